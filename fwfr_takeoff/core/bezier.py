@@ -1,0 +1,256 @@
+"""Bezier trajectories with exact derivatives, and piecewise Bezier references.
+
+A segment is a Bezier curve in normalized time s = (t - start) / duration ∈ [0, 1] with one
+row of control points per joint (rad). Its k-th time derivative is the Bezier curve of the
+k-th forward differences of the control points, scaled by d!/(d-k)! / duration^k. Outside
+its interval a segment is clamped: it holds its end value with zero derivatives.
+
+The flat encoding (`PiecewiseBezier.to_flat` / `from_flat`) is the payload of the
+/fwfr/trajectory topic, so that every node evaluates exactly the same polynomial.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+class TrajectoryError(ValueError):
+    """Raised for an ill-formed trajectory definition."""
+
+
+MAX_ORDER = 4
+
+
+@dataclass(frozen=True)
+class BezierSegment:
+    """Bezier segment: start (s), duration (s) > 0, control_points (joints, degree+1) in rad."""
+
+    start: float
+    duration: float
+    control_points: np.ndarray
+    _tables: np.ndarray = field(init=False, repr=False, compare=False)
+    _binomials: np.ndarray = field(init=False, repr=False, compare=False)
+    _powers: np.ndarray = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self):
+        points = np.atleast_2d(np.asarray(self.control_points, dtype=float))
+        if not (math.isfinite(self.start) and math.isfinite(self.duration) and self.duration > 0):
+            raise TrajectoryError(
+                f'a Bezier segment needs a finite start and a duration > 0, got '
+                f'start={self.start}, duration={self.duration}')
+        if not np.all(np.isfinite(points)):
+            raise TrajectoryError('Bezier control points must be finite')
+        object.__setattr__(self, 'control_points', points)
+        # Every derivative up to MAX_ORDER as a curve of the segment's own degree (the
+        # scaled forward differences, degree-elevated back to d), so that one Bernstein basis
+        # per sample gives position, velocity and acceleration in a single product.
+        degree = points.shape[1] - 1
+        tables = np.zeros((MAX_ORDER + 1,) + points.shape)
+        for order in range(min(degree, MAX_ORDER) + 1):
+            curve = np.diff(points, n=order, axis=1) * (math.perm(degree, order)
+                                                          / self.duration ** order)
+            for m in range(degree - order, degree):
+                i = np.arange(1, m + 1) / (m + 1)
+                curve = np.column_stack((curve[:, :1], i * curve[:, :-1] + (1 - i) * curve[:, 1:],
+                                         curve[:, -1:]))
+            tables[order] = curve
+        object.__setattr__(self, '_tables', tables)
+        object.__setattr__(self, '_binomials',
+                           np.array([math.comb(degree, i) for i in range(degree + 1)], dtype=float))
+        object.__setattr__(self, '_powers', np.arange(degree + 1))
+
+    @property
+    def degree(self) -> int:
+        return self.control_points.shape[1] - 1
+
+    @property
+    def end(self) -> float:
+        return self.start + self.duration
+
+    def _basis(self, t: float):
+        """Bernstein basis at t (clamped) and whether t lies outside the segment."""
+        s = (t - self.start) / self.duration
+        outside = s < 0.0 or s > 1.0
+        s = min(max(s, 0.0), 1.0)
+        return self._binomials * s ** self._powers * (1.0 - s) ** self._powers[::-1], outside
+
+    def evaluate(self, t: float, order: int = 0) -> np.ndarray:
+        """The order-th time derivative (rad/s^order) at time t, clamped outside the segment."""
+        if not 0 <= order <= MAX_ORDER:
+            raise TrajectoryError(f'derivatives are provided for orders 0..{MAX_ORDER}')
+        basis, outside = self._basis(t)
+        if outside and order > 0:
+            return np.zeros(self.control_points.shape[0])
+        return self._tables[order] @ basis
+
+    def reference(self, t: float):
+        """(q*, q̇*, q̈*) at t in one evaluation."""
+        basis, outside = self._basis(t)
+        if outside:
+            zero = np.zeros(self.control_points.shape[0])
+            return self._tables[0] @ basis, zero, zero
+        values = self._tables[:3] @ basis
+        return values[0], values[1], values[2]
+
+
+def rest_to_rest(start: float, duration: float, q_from, q_to, degree: int = 7) -> BezierSegment:
+    """Move from q_from to q_to (rad) with zero derivatives up to order (degree-1)/2 at both ends.
+
+    degree must be odd; degree 7 gives zero velocity, acceleration and jerk at the ends.
+    """
+    if degree < 1 or degree % 2 == 0:
+        raise TrajectoryError(f'a rest-to-rest Bezier needs an odd degree, got {degree}')
+    q_from = np.atleast_1d(np.asarray(q_from, dtype=float))
+    q_to = np.atleast_1d(np.asarray(q_to, dtype=float))
+    half = (degree + 1) // 2
+    points = np.hstack((np.repeat(q_from[:, None], half, axis=1),
+                        np.repeat(q_to[:, None], half, axis=1)))
+    return BezierSegment(start, duration, points)
+
+
+def quintic_hermite(start: float, duration: float, p0, v0, a0, p1, v1, a1) -> BezierSegment:
+    """Quintic segment matching position, velocity and acceleration at both ends."""
+    p0, v0, a0, p1, v1, a1 = (np.atleast_1d(np.asarray(x, dtype=float))
+                              for x in (p0, v0, a0, p1, v1, a1))
+    h = duration
+    points = np.stack((p0, p0 + v0 * h / 5.0, p0 + 2.0 * v0 * h / 5.0 + a0 * h * h / 20.0,
+                       p1 - 2.0 * v1 * h / 5.0 + a1 * h * h / 20.0, p1 - v1 * h / 5.0, p1), axis=1)
+    return BezierSegment(start, duration, points)
+
+
+class PiecewiseBezier:
+    """A sequence of non-overlapping Bezier segments for the same joints.
+
+    Before the first segment the reference holds the first segment's start value; in gaps
+    and after the last segment it holds the previous segment's end value.
+    """
+
+    def __init__(self, segments):
+        segments = sorted(segments, key=lambda seg: seg.start)
+        if not segments:
+            raise TrajectoryError('a trajectory needs at least one segment')
+        joints = segments[0].control_points.shape[0]
+        for earlier, later in zip(segments[:-1], segments[1:]):
+            if later.start < earlier.end - 1e-12:
+                raise TrajectoryError(
+                    f'Bezier segments overlap: one ends at {earlier.end} s, the next starts at '
+                    f'{later.start} s')
+        if any(seg.control_points.shape[0] != joints for seg in segments):
+            raise TrajectoryError('all Bezier segments must have the same number of joints')
+        self.segments = tuple(segments)
+        self._starts = np.array([seg.start for seg in segments])
+
+    @property
+    def joints(self) -> int:
+        return self.segments[0].control_points.shape[0]
+
+    @property
+    def end(self) -> float:
+        return self.segments[-1].end
+
+    def segment_at(self, t: float) -> BezierSegment:
+        index = int(np.searchsorted(self._starts, t, side='right')) - 1
+        return self.segments[max(index, 0)]
+
+    def evaluate(self, t: float, order: int = 0) -> np.ndarray:
+        """order-th time derivative of the reference at t (rad/s^order)."""
+        return self.segment_at(t).evaluate(t, order)
+
+    def reference(self, t: float):
+        """(q*, q̇*, q̈*) at t."""
+        return self.segment_at(t).reference(t)
+
+    def to_flat(self) -> list:
+        """[joints, segments, then per segment: start, duration, degree, points row-major]."""
+        flat = [float(self.joints), float(len(self.segments))]
+        for seg in self.segments:
+            flat += [seg.start, seg.duration, float(seg.degree)]
+            flat += seg.control_points.reshape(-1).tolist()
+        return flat
+
+    @classmethod
+    def from_flat(cls, flat) -> 'PiecewiseBezier':
+        flat = [float(x) for x in flat]
+        try:
+            joints, count = int(flat[0]), int(flat[1])
+            pos, segments = 2, []
+            for _ in range(count):
+                start, duration, degree = flat[pos], flat[pos + 1], int(flat[pos + 2])
+                size = joints * (degree + 1)
+                points = np.array(flat[pos + 3:pos + 3 + size]).reshape(joints, degree + 1)
+                if points.size != size:
+                    raise IndexError
+                segments.append(BezierSegment(start, duration, points))
+                pos += 3 + size
+        except (IndexError, ValueError) as exc:
+            raise TrajectoryError(f'truncated or malformed trajectory array ({exc})') from None
+        if pos != len(flat):
+            raise TrajectoryError(f'trajectory array has {len(flat) - pos} trailing values')
+        return cls(segments)
+
+
+def waypoint_moves(times, waypoints, degree: int = 7) -> PiecewiseBezier:
+    """Rest-to-rest moves through waypoints (rows, rad) reached at increasing times (s)."""
+    waypoints = np.atleast_2d(np.asarray(waypoints, dtype=float))
+    times = np.asarray(times, dtype=float)
+    if times.size != waypoints.shape[0] or times.size < 2:
+        raise TrajectoryError(
+            f'need one time per waypoint and at least two waypoints, got {times.size} times '
+            f'for {waypoints.shape[0]} waypoints')
+    if np.any(np.diff(times) <= 0):
+        raise TrajectoryError(f'waypoint times must increase strictly, got {times.tolist()}')
+    return PiecewiseBezier([rest_to_rest(t0, t1 - t0, w0, w1, degree)
+                            for t0, t1, w0, w1 in zip(times[:-1], times[1:],
+                                                      waypoints[:-1], waypoints[1:])])
+
+
+def sinusoid(center, amplitude, frequency: float, duration: float,
+             pieces_per_period: int = 8) -> PiecewiseBezier:
+    """center + e(t)·amplitude·sin(2π f t) on [0, duration], then a hold at center.
+
+    e(t) is a raised-cosine envelope that rises from 0 to 1 over the first half period and
+    falls back over the last one, so the reference starts and ends at rest with bounded
+    derivatives up to the 4th. That matters: the flat output's disturbance contains the
+    hip's 4th derivative, and a sine switched on at full velocity (or ramped in fast)
+    makes the ADRC spend the knee's whole torque cancelling it. Quintic Hermite pieces
+    (pieces_per_period per period) match position, velocity and acceleration at every
+    knot. duration must be at least one period.
+    """
+    center = np.atleast_1d(np.asarray(center, dtype=float))
+    amplitude = np.atleast_1d(np.asarray(amplitude, dtype=float))
+    if frequency <= 0 or duration < 1.0 / frequency:
+        raise TrajectoryError(f'sinusoid needs frequency > 0 and duration >= one period, '
+                              f'got {frequency} Hz, {duration} s')
+    w = 2.0 * math.pi * frequency
+    ramp = 0.5 / frequency
+    k = math.pi / ramp
+
+    def envelope(t):
+        if t < ramp:
+            return 0.5 * (1 - math.cos(k * t)), 0.5 * k * math.sin(k * t), 0.5 * k * k * math.cos(k * t)
+        if t > duration - ramp:
+            e, de, dde = envelope(duration - t)
+            return e, -de, dde
+        return 1.0, 0.0, 0.0
+
+    def state(t):
+        e, de, dde = envelope(t)
+        sn, cs = math.sin(w * t), math.cos(w * t)
+        return (center + amplitude * e * sn, amplitude * (de * sn + e * w * cs),
+                amplitude * (dde * sn + 2 * de * w * cs - e * w * w * sn))
+    pieces = max(1, int(math.ceil(duration * frequency * pieces_per_period)))
+    knots = np.linspace(0.0, duration, pieces + 1)
+    return PiecewiseBezier([quintic_hermite(t0, t1 - t0, *state(t0), *state(t1))
+                            for t0, t1 in zip(knots[:-1], knots[1:])])
+
+
+def blend_to_goal(trajectory: PiecewiseBezier, now: float, goal, duration: float) -> PiecewiseBezier:
+    """New trajectory leaving the current reference at `now` smoothly (position, velocity and
+    acceleration continuous) and coming to rest at `goal` (rad) after `duration` (s)."""
+    p0, v0, a0 = trajectory.reference(now)
+    goal = np.atleast_1d(np.asarray(goal, dtype=float))
+    zero = np.zeros_like(goal)
+    kept = [seg for seg in trajectory.segments if seg.end <= now]
+    return PiecewiseBezier(kept + [quintic_hermite(now, duration, p0, v0, a0, goal, zero, zero)])

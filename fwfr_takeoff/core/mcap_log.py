@@ -1,0 +1,149 @@
+"""MCAP logs written the way rosbag2 writes them, and a reader that survives truncation.
+
+Writing: profile `ros2`, one `ros2msg` schema per type (with its dependencies), `cdr`
+messages, `offered_qos_profiles` channel metadata (rosbag2 Jazzy YAML), chunks with message
+indexes and a summary with statistics. The run's scenario and parameters go into an MCAP
+metadata record named `fwfr_takeoff` (values are JSON strings).
+
+Reading: a streaming pass over the records, so that a file cut short by a killed run still
+yields every message up to its last complete chunk (`LogData.truncated` says so).
+"""
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from mcap.exceptions import McapError
+from mcap.records import Channel, Message, Metadata, Schema
+from mcap.stream_reader import StreamReader
+from mcap.writer import CompressionType, Writer
+
+from .cdr import SCHEMAS
+
+METADATA_NAME = 'fwfr_takeoff'
+_INFINITE = {'sec': 9223372036, 'nsec': 854775807}
+
+
+class LogError(ValueError):
+    """A log file that is missing, not MCAP, or lacks what is asked of it."""
+
+
+def qos_profile_yaml(depth: int = 10, reliable: bool = True, transient_local: bool = False) -> str:
+    """offered_qos_profiles value for one publisher, in rosbag2 Jazzy's YAML layout."""
+    def duration(d):
+        return f"    sec: {d['sec']}\n    nsec: {d['nsec']}\n"
+    return ('- history: keep_last\n'
+            f'  depth: {depth}\n'
+            f"  reliability: {'reliable' if reliable else 'best_effort'}\n"
+            f"  durability: {'transient_local' if transient_local else 'volatile'}\n"
+            '  deadline:\n' + duration(_INFINITE)
+            + '  lifespan:\n' + duration(_INFINITE)
+            + '  liveliness: automatic\n'
+            '  liveliness_lease_duration:\n' + duration(_INFINITE)
+            + '  avoid_ros_namespace_conventions: false\n')
+
+
+class LogWriter:
+    """Append-only MCAP writer. Use as a context manager; close() writes the summary."""
+
+    def __init__(self, path, metadata: dict = None, chunk_size: int = 256 * 1024):
+        self.path = Path(path)
+        self._stream = open(self.path, 'wb')
+        self._writer = Writer(self._stream, chunk_size=chunk_size,
+                              compression=CompressionType.NONE)
+        self._writer.start(profile='ros2', library='fwfr_takeoff')
+        self._schemas = {}
+        self._channels = {}
+        self._sequence = {}
+        self.closed = False
+        if metadata:
+            self._writer.add_metadata(METADATA_NAME, {k: json.dumps(v) for k, v in metadata.items()})
+
+    def add_topic(self, topic: str, msgtype: str, qos_yaml: str = None) -> int:
+        if topic in self._channels:
+            return self._channels[topic]
+        if msgtype not in self._schemas:
+            if msgtype not in SCHEMAS:
+                raise LogError(f'no schema for message type {msgtype}')
+            self._schemas[msgtype] = self._writer.register_schema(
+                name=msgtype, encoding='ros2msg', data=SCHEMAS[msgtype].encode())
+        channel = self._writer.register_channel(
+            topic=topic, message_encoding='cdr', schema_id=self._schemas[msgtype],
+            metadata={'offered_qos_profiles': qos_yaml or qos_profile_yaml()})
+        self._channels[topic] = channel
+        self._sequence[topic] = 0
+        return channel
+
+    def write(self, topic: str, log_time_ns: int, data: bytes, publish_time_ns: int = None):
+        """Write one serialized message to a topic registered with add_topic."""
+        self._sequence[topic] += 1
+        self._writer.add_message(self._channels[topic], log_time=int(log_time_ns), data=data,
+                                 publish_time=int(log_time_ns if publish_time_ns is None
+                                                  else publish_time_ns),
+                                 sequence=self._sequence[topic])
+
+    def close(self):
+        if not self.closed:
+            self.closed = True
+            self._writer.finish()
+            self._stream.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+@dataclass
+class LogData:
+    """Messages per topic as (log_time_ns, cdr bytes), channel types, metadata, truncation."""
+
+    path: Path
+    messages: dict = field(default_factory=dict)
+    types: dict = field(default_factory=dict)
+    qos: dict = field(default_factory=dict)
+    metadata: dict = field(default_factory=dict)
+    truncated: bool = False
+
+    def require(self, *topics):
+        missing = [t for t in topics if not self.messages.get(t)]
+        if missing:
+            raise LogError(f"{self.path}: no messages on {', '.join(missing)}")
+
+    @property
+    def parameters(self) -> dict:
+        return self.metadata.get('parameters', {})
+
+
+def read_log(path) -> LogData:
+    """Read every message of an MCAP file, tolerating a truncated end."""
+    path = Path(path)
+    if not path.is_file():
+        raise LogError(f'{path}: no such file')
+    log = LogData(path)
+    schemas, channels = {}, {}
+    with open(path, 'rb') as stream:
+        if stream.read(8) != b'\x89MCAP0\r\n':
+            raise LogError(f'{path}: not an MCAP file (bad magic)')
+        stream.seek(0)
+        try:
+            for record in StreamReader(stream).records:
+                if isinstance(record, Schema):
+                    schemas[record.id] = record.name
+                elif isinstance(record, Channel):
+                    channels[record.id] = record.topic
+                    log.types[record.topic] = schemas.get(record.schema_id, '')
+                    log.qos[record.topic] = record.metadata.get('offered_qos_profiles', '')
+                    log.messages.setdefault(record.topic, [])
+                elif isinstance(record, Message):
+                    log.messages[channels[record.channel_id]].append((record.log_time, record.data))
+                elif isinstance(record, Metadata) and record.name == METADATA_NAME:
+                    log.metadata = {k: json.loads(v) for k, v in record.metadata.items()}
+        except (McapError, EOFError, ValueError, KeyError, OSError) as exc:
+            log.truncated = True
+            log.truncation_reason = f'{type(exc).__name__}: {exc}'
+    for items in log.messages.values():
+        items.sort(key=lambda item: item[0])
+    return log

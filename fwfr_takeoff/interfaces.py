@@ -1,0 +1,82 @@
+"""The graph's contract: joint names, topics, message types, QoS and array layouts.
+
+Every node, the offline simulator's log writer and the tests import these; nothing here
+imports rclpy (the nodes turn `QOS` entries into rclpy profiles).
+"""
+from __future__ import annotations
+
+from .core.mcap_log import qos_profile_yaml
+from .core.observer import FIELDS as OBSERVER_FIELDS
+
+_ROLE_NAMES = ('ankle', 'knee', 'hip', 'shoulder', 'elbow')
+
+
+def joint_names(n: int) -> list:
+    """Joint names of an n-link chain: ankle (passive), knee, hip, shoulder, elbow, joint6..."""
+    return [(_ROLE_NAMES[i] if i < len(_ROLE_NAMES) else f'joint{i + 1}') for i in range(n)]
+
+
+def actuated_joint_names(n: int) -> list:
+    return joint_names(n)[1:]
+
+
+def reference_joint_names(n: int) -> list:
+    """Joints driven by feedback linearization along the Bezier reference (3..n)."""
+    return joint_names(n)[2:]
+
+
+CLOCK = '/clock'
+JOINT_STATES = '/joint_states'
+JOINT_COMMANDS = '/fwfr/joint_commands'
+OBSERVER = '/fwfr/observer'
+TRAJECTORY = '/fwfr/trajectory'
+REFERENCE = '/fwfr/reference'
+DIAGNOSTICS = '/diagnostics'
+
+TYPES = {
+    CLOCK: 'rosgraph_msgs/msg/Clock',
+    JOINT_STATES: 'sensor_msgs/msg/JointState',
+    JOINT_COMMANDS: 'sensor_msgs/msg/JointState',
+    OBSERVER: 'std_msgs/msg/Float64MultiArray',
+    TRAJECTORY: 'std_msgs/msg/Float64MultiArray',
+    REFERENCE: 'sensor_msgs/msg/JointState',
+    DIAGNOSTICS: 'diagnostic_msgs/msg/DiagnosticArray',
+}
+
+# (depth, reliable, transient_local) per topic. Control topics are reliable: in lockstep a
+# lost sample would stall the loop. The trajectory is latched for late joiners.
+QOS = {
+    CLOCK: (10, True, False),
+    JOINT_STATES: (10, True, False),
+    JOINT_COMMANDS: (10, True, False),
+    OBSERVER: (10, True, False),
+    TRAJECTORY: (1, True, True),
+    REFERENCE: (10, True, False),
+    DIAGNOSTICS: (10, True, False),
+}
+
+
+def qos_yaml(topic: str) -> str:
+    return qos_profile_yaml(*QOS[topic])
+
+
+# /fwfr/observer: ŷ, ŷ', ŷ'', ŷ''', ẑ, then the stamp of the /joint_states sample the
+# estimate belongs to (sec, nanosec as exact float64 integers), so the controller pairs it
+# with its sample by stamp, not by arrival order.
+OBSERVER_LAYOUT = OBSERVER_FIELDS + ('stamp_sec', 'stamp_nanosec')
+OBSERVER_LABEL = ','.join(OBSERVER_LAYOUT)
+# /fwfr/trajectory: PiecewiseBezier.to_flat(); the label names the layout and the joints.
+TRAJECTORY_LABEL_PREFIX = 'piecewise_bezier:joints,segments,[start,duration,degree,points]:'
+
+
+def trajectory_label(n: int) -> str:
+    return TRAJECTORY_LABEL_PREFIX + ','.join(reference_joint_names(n))
+
+
+def split_stamp(stamp_ns: int):
+    return divmod(int(stamp_ns), 1_000_000_000)
+
+
+def seconds(stamp_ns: int) -> float:
+    """Sample time in s from integer ns: the one conversion every node and the simulator use."""
+    return stamp_ns / 1e9
