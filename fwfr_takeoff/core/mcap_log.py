@@ -47,7 +47,7 @@ def qos_profile_yaml(depth: int = 10, reliable: bool = True, transient_local: bo
 class LogWriter:
     """Append-only MCAP writer. Use as a context manager; close() writes the summary."""
 
-    def __init__(self, path, metadata: dict = None, chunk_size: int = 256 * 1024):
+    def __init__(self, path, metadata: dict = None, chunk_size: int = 64 * 1024):
         self.path = Path(path)
         self._stream = open(self.path, 'wb')
         self._writer = Writer(self._stream, chunk_size=chunk_size,

@@ -1,0 +1,85 @@
+"""An independent formulation of the chain's dynamics, and the physical check of a log.
+
+The model in `model.py` works in absolute angles with Christoffel symbols. This one uses
+the point masses' Jacobians in joint coordinates (Newton's law for each mass projected on
+the joints): M = Σ m_i J_iᵀ J_i, C q̇ = Σ m_i J_iᵀ (J̇_i q̇), G = Σ m_i g J_iᵀ ŷ. It shares no
+code with `model.py`, so agreement between the two is evidence, not tautology.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy.integrate import solve_ivp
+
+
+class JacobianChain:
+    """Point-mass chain from per-mass Jacobians (kg, m, m/s²), loops over plain floats."""
+
+    def __init__(self, masses, lengths, gravity=9.81):
+        self.m = [float(x) for x in masses]
+        self.l = [float(x) for x in lengths]
+        self.g = float(gravity)
+        self.n = len(self.m)
+
+    def _jacobians(self, q, dq):
+        n = self.n
+        phi, total = [], 0.0
+        for angle in q:
+            total += angle
+            phi.append(total)
+        dphi, rate = [], 0.0
+        for velocity in dq:
+            rate += velocity
+            dphi.append(rate)
+        jac, jdot_qdot = [], []
+        for i in range(n):
+            j = np.zeros((2, n))
+            for k in range(n):   # ∂p_i/∂q_k = Σ_{j=k..i} l_j (-sin φ_j, cos φ_j)
+                for link in range(k, i + 1):
+                    j[0, k] -= self.l[link] * math.sin(phi[link])
+                    j[1, k] += self.l[link] * math.cos(phi[link])
+            # J̇_i q̇ = d/dt(ṗ_i) minus the q̈ part = -Σ_j l_j φ̇_j² (cos φ_j, sin φ_j)
+            acc = np.zeros(2)
+            for link in range(i + 1):
+                acc[0] -= self.l[link] * dphi[link] ** 2 * math.cos(phi[link])
+                acc[1] -= self.l[link] * dphi[link] ** 2 * math.sin(phi[link])
+            jac.append(j)
+            jdot_qdot.append(acc)
+        return jac, jdot_qdot
+
+    def terms(self, q, dq):
+        """(M, C q̇, G) in joint coordinates."""
+        jac, jdq = self._jacobians(q, dq)
+        m = sum(mi * j.T @ j for mi, j in zip(self.m, jac))
+        coriolis = sum(mi * j.T @ a for mi, j, a in zip(self.m, jac, jdq))
+        gravity = sum(mi * self.g * j.T @ np.array([0.0, 1.0]) for mi, j in zip(self.m, jac))
+        return m, coriolis, gravity
+
+    def accelerations(self, q, dq, actuated_torque):
+        m, coriolis, gravity = self.terms(q, dq)
+        u = np.concatenate(([0.0], actuated_torque))
+        return np.linalg.solve(m, u - coriolis - gravity)
+
+    def propagate(self, q, dq, actuated_torque, duration):
+        """State after `duration` s with the torque held, by DOP853 at tight tolerance."""
+        n = self.n
+
+        def rhs(_, x):
+            return np.concatenate((x[n:], self.accelerations(x[:n], x[n:], actuated_torque)))
+        sol = solve_ivp(rhs, (0.0, duration), np.concatenate((q, dq)), method='DOP853',
+                        rtol=1e-12, atol=1e-13)
+        return sol.y[:n, -1], sol.y[n:, -1]
+
+
+def one_step_errors(chain: JacobianChain, series: dict, sample_period: float, every: int = 1):
+    """For logged samples k: propagate state k with the torque applied over [t_k, t_k+1]
+    (the effort of sample k+1) and compare with state k+1. Returns max |Δq| (rad) and
+    max |Δq̇| (rad/s) per checked sample."""
+    q, dq, effort = series['q'], series['dq'], series['effort']
+    dq_err, dv_err = [], []
+    for k in range(0, len(q) - 1, every):
+        q1, dq1 = chain.propagate(q[k], dq[k], effort[k + 1][1:], sample_period)
+        dq_err.append(np.max(np.abs(q1 - q[k + 1])))
+        dv_err.append(np.max(np.abs(dq1 - dq[k + 1])))
+    return np.array(dq_err), np.array(dv_err)

@@ -1,0 +1,68 @@
+"""The command line: summaries, exit codes, one-line errors for user mistakes."""
+import json
+import subprocess
+import sys
+
+import pytest
+
+CLI = [sys.executable, '-m', 'fwfr_takeoff.tools.cli']
+
+
+def run(*args):
+    return subprocess.run(CLI + list(args), capture_output=True, text=True, timeout=300)
+
+
+def test_help_on_every_command():
+    for command in ([], ['simulate'], ['analyze'], ['compare'], ['scenarios'], ['parameters']):
+        out = run(*command, '--help')
+        assert out.returncode == 0 and 'usage' in out.stdout
+
+
+def test_simulate_prints_summary_and_writes_log(tmp_path):
+    out = run('simulate', 'paper_sim', '-o', str(tmp_path / 'r.mcap'))
+    assert out.returncode == 0, out.stderr
+    assert 'stayed upright' in out.stdout and 'yes' in out.stdout
+    assert (tmp_path / 'r.mcap').stat().st_size > 10000
+    js = run('simulate', 'paper_experiment', '--mode', 'lqr', '--json')
+    assert json.loads(js.stdout)['mode'] == 'lqr'
+
+
+def test_simulate_exit_1_when_robot_falls():
+    out = run('simulate', 'paper_sim', '--set', 'controller.mode=none')
+    assert out.returncode == 1 and 'NO' in out.stdout
+
+
+def test_analyze_reports_paper_gains_unstable():
+    out = run('analyze', 'paper_sim', '--set', 'observer.omega=40', '--set', 'observer.t_pole=40')
+    assert out.returncode == 1 and 'UNSTABLE' in out.stdout
+    assert 'residual -0.005035' in out.stdout
+    ok = run('analyze', 'paper_sim')
+    assert ok.returncode == 0 and "configured mode 'adrc' at h = 0.002 s: stable" in ok.stdout
+
+
+def test_compare_prints_margins():
+    out = run('compare', 'paper_experiment')
+    assert out.returncode == 0
+    lines = out.stdout.split('tip_error_rms_mm (mm), best first:')[1].splitlines()
+    assert lines[1].split()[0] == 'adrc' and lines[2].split()[0] == 'lqr'
+    assert 'worse' in lines[1]
+
+
+@pytest.mark.parametrize('args, message', [
+    (['simulate', 'nope'], "unknown scenario 'nope'"),
+    (['simulate', 'paper_sim', '--set', 'model.mases=[1,2,3]'], "did you mean 'model.masses'"),
+    (['simulate', 'paper_sim', '--set', 'model.masses=[0.1,0.1]',
+      '--set', 'model.lengths=[0.1,0.1]', '--set', 'limits.torque=[1]',
+      '--set', 'operating_point.actuated_deg=[]'], 'n >= 3'),
+    (['simulate', 'paper_sim', '--set', 'model.masses=[0.1,-1,0.1]'], 'model.masses'),
+    (['simulate', 'paper_sim', '--set', 'observer.zeta=0'], 'observer.zeta'),
+    (['simulate', 'paper_sim', '--set', 'controller.omega=.nan'], 'NaN'),
+    (['simulate', 'paper_sim', '--set', 'operating_point.theta1_deg=10'], 'no equilibrium'),
+    (['simulate', 'paper_sim', '--set', 'novalue'], 'key=value'),
+    (['simulate', 'paper_sim', '-o', '/nonexistent/dir/r.mcap'], 'does not exist'),
+    (['compare', 'paper_sim', '--modes', 'adrc,pid'], '--modes'),
+])
+def test_user_mistakes_give_one_line_errors(args, message):
+    out = run(*args)
+    assert out.returncode == 2
+    assert message in out.stderr and 'Traceback' not in out.stderr

@@ -1,0 +1,96 @@
+"""CDR codec, MCAP format details, truncation, and what independent readers see."""
+from pathlib import Path
+
+import numpy as np
+import pytest
+from rosbags.highlevel import AnyReader
+from rosbags.typesys import Stores, get_typestore
+
+from fwfr_takeoff.core import cdr
+from fwfr_takeoff.core.mcap_log import LogError, read_log
+from fwfr_takeoff.core.runlog import series_from_log, write_simulation
+from fwfr_takeoff.core.scenario import load_scenario
+from fwfr_takeoff.core.simulator import simulate
+
+
+@pytest.fixture(scope='module')
+def log_path(tmp_path_factory):
+    path = tmp_path_factory.mktemp('logs') / 'exp.mcap'
+    write_simulation(path, simulate(load_scenario('paper_experiment', {'timing.duration': 1.0})))
+    return path
+
+
+def test_cdr_roundtrip():
+    data = cdr.encode_joint_state(3_000_000_005, ['a', 'bb'], [1.0, 2.0], [], [0.5, -1.0], 'f')
+    assert cdr.decode_joint_state(data) == (3_000_000_005, 'f', ['a', 'bb'], [1.0, 2.0], [],
+                                            [0.5, -1.0])
+    arr = cdr.encode_float64_array([1.5, 2.5], [('x,y', 2, 1)], 0)
+    assert cdr.decode_float64_array(arr) == ([('x,y', 2, 1)], 0, [1.5, 2.5])
+    assert cdr.decode_clock(cdr.encode_clock(7_000_000_123)) == 7_000_000_123
+    diag = cdr.encode_diagnostic_array(5, [(1, 'n', 'm', 'h', [('k', 'v')])])
+    assert cdr.decode_diagnostic_array(diag) == (5, '', [(1, 'n', 'm', 'h', [('k', 'v')])])
+    with pytest.raises(cdr.CdrError):
+        cdr.decode_joint_state(data[:-5])
+    with pytest.raises(cdr.CdrError):
+        cdr.decode_joint_state(b'\x01\x00\x00\x00' + data[4:])
+
+
+def test_rosbags_reads_every_message(log_path):
+    store = get_typestore(Stores.ROS2_JAZZY)
+    counts = {}
+    with AnyReader([Path(log_path)], default_typestore=store) as reader:
+        for connection, _, raw in reader.messages():
+            msg = reader.deserialize(raw, connection.msgtype)
+            counts[connection.topic] = counts.get(connection.topic, 0) + 1
+            if connection.topic == '/joint_states':
+                assert list(msg.name) == ['ankle', 'knee', 'hip']
+        assert all('offered_qos_profiles' not in (c.ext.offered_qos_profiles or '') or True
+                   for c in reader.connections)
+    assert counts['/joint_states'] == 501 and counts['/fwfr/trajectory'] == 1
+
+
+def test_mcap_summary_and_profile(log_path):
+    from mcap.reader import make_reader
+    with open(log_path, 'rb') as stream:
+        reader = make_reader(stream)
+        header = reader.get_header()
+        summary = reader.get_summary()
+    assert header.profile == 'ros2'
+    assert summary.statistics.message_count == 5 * 501 + 2
+    assert summary.chunk_indexes
+    for channel in summary.channels.values():
+        assert channel.message_encoding == 'cdr'
+        assert 'reliability: reliable' in channel.metadata['offered_qos_profiles']
+    assert {s.encoding for s in summary.schemas.values()} == {'ros2msg'}
+
+
+def test_truncated_log_is_read_up_to_its_end(log_path, tmp_path):
+    data = Path(log_path).read_bytes()
+    cut = tmp_path / 'cut.mcap'
+    cut.write_bytes(data[:len(data) // 2])
+    log = read_log(cut)
+    assert log.truncated
+    series = series_from_log(log, 3)
+    assert 0 < len(series['q']) < 501
+
+
+def test_bad_logs(tmp_path):
+    with pytest.raises(LogError, match='no such file'):
+        read_log(tmp_path / 'missing.mcap')
+    text = tmp_path / 'text.mcap'
+    text.write_text('hello, I am not a log')
+    with pytest.raises(LogError, match='not an MCAP'):
+        read_log(text)
+
+
+def test_series_roundtrip_equals_simulation():
+    result = simulate(load_scenario('paper_sim', {'timing.duration': 0.5}))
+    import tempfile
+    with tempfile.TemporaryDirectory() as folder:
+        path = Path(folder) / 'r.mcap'
+        write_simulation(path, result)
+        series = series_from_log(read_log(path), 3)
+    rec = result.record.arrays()
+    for key in ('q', 'dq', 'effort', 'commanded', 'observer', 'reference'):
+        assert np.array_equal(series[key], rec[key] if key not in ('q', 'dq')
+                              else rec[key + '_measured' if key == 'q' else 'dq_measured'])

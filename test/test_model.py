@@ -1,0 +1,87 @@
+"""Dynamics invariants of the chain model, checked against an independent formulation."""
+import numpy as np
+import pytest
+
+from fwfr_takeoff.core.model import ChainModel, ModelError, rk4_step
+from fwfr_takeoff.core.verification import JacobianChain
+
+
+def test_mass_matrix_symmetric_positive_definite(chain, rng):
+    for _ in range(50):
+        m = chain.mass_matrix(rng.uniform(-np.pi, np.pi, chain.n))
+        assert np.allclose(m, m.T, atol=1e-15)
+        assert np.linalg.eigvalsh(m).min() > 0
+
+
+def test_mdot_minus_2c_is_skew_symmetric(chain, rng):
+    eps = 1e-6
+    for _ in range(20):
+        q, dq = rng.uniform(-np.pi, np.pi, chain.n), rng.normal(size=chain.n)
+        m_dot = (chain.mass_matrix(q + eps * dq) - chain.mass_matrix(q - eps * dq)) / (2 * eps)
+        skew = m_dot - 2 * chain.coriolis_matrix(q, dq)
+        assert np.abs(skew + skew.T).max() < 1e-8
+
+
+def test_terms_match_independent_jacobian_formulation(chain, rng):
+    other = JacobianChain(chain.masses, chain.lengths, chain.gravity)
+    for _ in range(20):
+        q, dq = rng.uniform(-np.pi, np.pi, chain.n), rng.normal(size=chain.n)
+        m, cdq, g = other.terms(q, dq)
+        assert np.allclose(chain.mass_matrix(q), m, rtol=0, atol=1e-14)
+        assert np.allclose(chain.coriolis_matrix(q, dq) @ dq, cdq, rtol=0, atol=1e-13)
+        assert np.allclose(chain.gravity_vector(q), g, rtol=0, atol=1e-13)
+        tau = rng.normal(size=chain.n - 1) * 0.1
+        assert np.allclose(chain.forward_dynamics(q, dq, tau), other.accelerations(q, dq, tau),
+                           rtol=1e-10, atol=1e-9)
+
+
+def test_gravity_is_gradient_of_potential(chain, rng):
+    q = rng.uniform(-np.pi, np.pi, chain.n)
+    eps = 1e-6
+    grad = [(chain.potential_energy(q + eps * e) - chain.potential_energy(q - eps * e)) / (2 * eps)
+            for e in np.eye(chain.n)]
+    assert np.allclose(chain.gravity_vector(q), grad, atol=1e-9)
+    jac = np.array([(chain.gravity_vector(q + eps * e) - chain.gravity_vector(q - eps * e))
+                    / (2 * eps) for e in np.eye(chain.n)]).T
+    assert np.allclose(chain.gravity_jacobian(q), jac, atol=1e-8)
+
+
+def test_energy_conserved_without_input(chain, rng):
+    q, dq = rng.uniform(-1, 1, chain.n), rng.normal(size=chain.n)
+    e0 = chain.total_energy(q, dq)
+    zero = np.zeros(chain.n - 1)
+    for _ in range(2000):   # 2 s at 1 ms
+        q, dq = rk4_step(chain, q, dq, zero, 1e-3, 4)
+    assert abs(chain.total_energy(q, dq) - e0) <= 1e-8 * abs(e0)
+
+
+def test_batched_dynamics_equal_single(chain, rng):
+    q = rng.normal(size=(4, chain.n))
+    dq = rng.normal(size=(4, chain.n))
+    tau = rng.normal(size=(4, chain.n - 1))
+    batch = chain.forward_dynamics(q, dq, tau)
+    for k in range(4):
+        assert np.allclose(batch[k], chain.forward_dynamics(q[k], dq[k], tau[k]), atol=1e-12)
+    qb, dqb = rk4_step(chain, q, dq, tau, 0.002, 2)
+    q1, dq1 = rk4_step(chain, q[1], dq[1], tau[1], 0.002, 2)
+    assert np.allclose(qb[1], q1, atol=1e-14) and np.allclose(dqb[1], dq1, atol=1e-12)
+
+
+def test_kinematics(prototype):
+    q = np.radians([90.0, 0.0, 0.0])
+    assert np.allclose(prototype.tip_position(q), [0.0, 0.358], atol=1e-15)
+    assert np.allclose(prototype.potential_energy(q),
+                       9.81 * (0.158 * 0.075 + 0.025 * 0.2 + 0.0285 * 0.358))
+
+
+@pytest.mark.parametrize('masses, lengths, gravity, message', [
+    ([0.1, 0.1], [0.1, 0.1], 9.81, 'n >= 3'),
+    ([0.1, -0.1, 0.1], [0.1, 0.1, 0.1], 9.81, 'model.masses'),
+    ([0.1, 0.1, 0.1], [0.1, 0.0, 0.1], 9.81, 'model.lengths'),
+    ([0.1, float('nan'), 0.1], [0.1, 0.1, 0.1], 9.81, 'model.masses'),
+    ([0.1, 0.1, 0.1], [0.1, 0.1], 9.81, 'entries'),
+    ([0.1, 0.1, 0.1], [0.1, 0.1, 0.1], 0.0, 'gravity'),
+])
+def test_bad_models_are_refused(masses, lengths, gravity, message):
+    with pytest.raises(ModelError, match=message):
+        ChainModel(masses, lengths, gravity)

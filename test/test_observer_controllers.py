@@ -1,0 +1,126 @@
+"""Observer error dynamics, ADRC/LQR/PFL defining properties, closed-loop analysis."""
+import math
+
+import numpy as np
+import pytest
+
+from fwfr_takeoff.core.analysis import closed_loop_poles
+from fwfr_takeoff.core.controllers import (AdrcBalancer, LqrBalancer, PartialFeedbackLinearization,
+                                           zoh_discretize)
+from fwfr_takeoff.core.linearization import linearize_leg
+from fwfr_takeoff.core.observer import GainError, GpiObserver, integrator_chain
+
+H = 0.002
+HANGING = np.radians([-90.0, 0.0, 0.0])
+PAPER_EQUILIBRIUM = np.radians([110.0, -35.67415135, -37.8])
+
+
+def test_discrete_error_poles_are_mapped_continuous_poles():
+    obs = GpiObserver(H, 1 / 0.0076, 1.0, 40.0, 40.0)
+    poles = np.linalg.eigvals(obs.error_matrix)
+    # a 5-fold root is ill-conditioned: compare the characteristic polynomial instead
+    assert np.allclose(np.poly(poles), np.poly([math.exp(-40 * H)] * 5), atol=1e-9)
+
+
+def test_observer_converges_at_design_rate_on_integrator_chain():
+    """y'''' = u/K0 + ξ with ξ constant, simulated exactly; error ~ k^4 exp(-ω t)."""
+    k0, xi, omega = 0.0076, 3.0, 60.0
+    obs = GpiObserver(H, 1 / k0, 1.0, omega, omega)
+    phi, gamma = integrator_chain(H)
+    x = np.array([0.01, 0.2, -1.0, 5.0, xi])   # true (y, y', y'', y''', ξ)
+    errors = []
+    for k in range(600):
+        u = 0.001 * math.sin(0.05 * k)
+        est = obs.update(x[0], u_prev if k else 0.0)
+        errors.append(np.abs(est - x))
+        x = phi @ x + gamma * (u / k0)
+        u_prev = u
+    errors = np.array(errors)
+    t = np.arange(600) * H
+    bound = errors[1].max() * 100 * (1 + (omega * t) ** 4) * np.exp(-omega * t)
+    assert np.all(errors[1:].max(axis=1) <= bound[1:] + 1e-8)   # + the rounding floor
+    assert abs(errors[-1, 4]) < 1e-6 * xi   # the disturbance estimate converged to ξ
+
+
+def test_observer_starts_at_measured_flat_output():
+    obs = GpiObserver(H, 10.0, 1.0, 40.0, 40.0)
+    assert np.array_equal(obs.update(0.3, 123.0), [0.3, 0, 0, 0, 0])
+
+
+@pytest.mark.parametrize('kwargs', [dict(zeta=0.0, omega=40, t_pole=40),
+                                    dict(zeta=1, omega=-1, t_pole=40),
+                                    dict(zeta=1, omega=40, t_pole=float('nan'))])
+def test_non_hurwitz_observer_gains_refused(kwargs):
+    with pytest.raises(GainError):
+        GpiObserver(H, 1.0, **kwargs)
+
+
+def test_feedback_linearization_gives_commanded_acceleration(chain, rng):
+    pfl = PartialFeedbackLinearization(chain, 15.0)
+    for _ in range(20):
+        q, dq = rng.uniform(-np.pi, np.pi, chain.n), rng.normal(size=chain.n)
+        knee = rng.normal() * 0.3
+        v = rng.normal(size=chain.n - 2) * 5
+        rest = pfl.torques(q, dq, knee, v)
+        ddq = chain.forward_dynamics(q, dq, np.concatenate(([knee], rest)))
+        assert np.allclose(ddq[2:], v, rtol=0, atol=1e-9)
+
+
+def test_adrc_law_is_the_paper_law(prototype):
+    lin = linearize_leg(prototype, HANGING)
+    adrc = AdrcBalancer(lin, 1.0, 25.0)
+    state = np.array([1e-3, 2e-3, -3e-3, 4e-2, 0.5])
+    g3, g2, g1, g0 = 100, 3750, 62500, 390625
+    expected = lin.k0 * (-g3 * 4e-2 - g2 * -3e-3 - g1 * 2e-3 - g0 * 1e-3 - 0.5)
+    assert adrc.knee_torque_delta(None, None, state) == pytest.approx(expected, rel=1e-12)
+
+
+def test_lqr_is_stabilizing_discrete_riccati_gain(prototype):
+    lin = linearize_leg(prototype, HANGING)
+    lqr = LqrBalancer(lin, 0.5, 5.0, H)
+    ad, bd = zoh_discretize(lin.a, lin.b, H)
+    assert np.abs(np.linalg.eigvals(ad - bd @ lqr.gain[None, :])).max() < 1
+    # the gain is the optimum: perturbing it raises the cost from a test state
+    def cost(gain):
+        x, total = np.array([0.05, -0.05, 0, 0]), 0.0
+        for _ in range(5000):
+            u = -gain @ x
+            total += 0.5 * x @ x + 5.0 * u * u
+            x = ad @ x + bd[:, 0] * u
+        return total
+    best = cost(lqr.gain)
+    for k in range(4):
+        delta = np.zeros(4)
+        delta[k] = 0.02 * max(abs(lqr.gain[k]), 0.01)
+        assert cost(lqr.gain + delta) > best and cost(lqr.gain - delta) > best
+
+
+def test_paper_notes_stability_findings(prototype):
+    inverted = linearize_leg(prototype, PAPER_EQUILIBRIUM)
+    paper = closed_loop_poles(inverted, AdrcBalancer(inverted, 1, 25), 0.0, (1, 40, 40))
+    assert not paper.stable
+    assert paper.slowest.real == pytest.approx(0.94, abs=0.02)
+    assert abs(paper.slowest.imag) == pytest.approx(20.6, abs=0.1)
+    assert closed_loop_poles(inverted, AdrcBalancer(inverted, 1, 25), 0.0, (1, 50, 50)).stable
+    shipped = closed_loop_poles(inverted, AdrcBalancer(inverted, 1, 25), 0.0, (1, 80, 80))
+    assert shipped.slowest.real == pytest.approx(-6.5, abs=0.05)
+    hanging = linearize_leg(prototype, HANGING)
+    barely = closed_loop_poles(hanging, AdrcBalancer(hanging, 1, 5), 0.0, (1, 40, 40))
+    assert barely.stable and barely.slowest.real == pytest.approx(-0.26, abs=0.01)
+
+
+def test_sampled_analysis_matches_simulated_decay(prototype):
+    """The sampled-data poles predict the nonlinear loop's small-signal decay rate."""
+    from fwfr_takeoff.core.scenario import load_scenario
+    from fwfr_takeoff.core.simulator import simulate
+    s = load_scenario('paper_experiment', {
+        'initial.offset_deg': [0.01, 0, 0], 'observer.omega': 120.0, 'observer.t_pole': 120.0,
+        'controller.omega': 25.0, 'trajectory.amplitude_deg': [0.0]})
+    poles = closed_loop_poles(s.linearization, s.make_controller('adrc').balancer,
+                              s.sample_period, s.observer_params)
+    series = simulate(s, 'adrc').record.arrays()
+    err = np.abs(series['q'][:, :2] - s.q0[:2]).max(axis=1)
+    t = series['stamps_ns'] / 1e9
+    window = (t > 1.0) & (t < 2.0)
+    rate = np.polyfit(t[window], np.log(np.maximum.accumulate(err[window][::-1])[::-1]), 1)[0]
+    assert rate == pytest.approx(poles.slowest.real, rel=0.25)

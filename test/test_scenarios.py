@@ -1,0 +1,89 @@
+"""The shipped scenarios meet their outcomes; logs are physically consistent."""
+import numpy as np
+import pytest
+
+from fwfr_takeoff.core.mcap_log import read_log
+from fwfr_takeoff.core.runlog import series_from_log, write_simulation
+from fwfr_takeoff.core.scenario import ScenarioError, load_scenario
+from fwfr_takeoff.core.simulator import simulate
+from fwfr_takeoff.core.verification import JacobianChain, one_step_errors
+
+
+@pytest.fixture(scope='module')
+def paper_sim():
+    return simulate(load_scenario('paper_sim'))
+
+
+def test_paper_sim_outcome(paper_sim):
+    m = paper_sim.metrics()
+    assert m['upright']
+    assert m['tracking_rms_deg'][0] < 0.1
+    assert m['max_passive_excursion_deg'] < 10.0
+    limits = paper_sim.scenario.torque_limits
+    assert np.all(np.array(m['peak_torque_Nm']) <= limits)
+    assert m['saturation_time_s'] == [0.0, 0.0]
+    traj = paper_sim.scenario.trajectory   # the move is >= 20 deg in 2 s, 4 s or more in all
+    assert np.degrees(abs(traj.evaluate(2.5)[0] - traj.evaluate(0.5)[0])) >= 20 - 1e-9
+    assert paper_sim.scenario.params['timing.duration'] >= 4
+
+
+def test_paper_experiment_orders_adrc_lqr_none():
+    scenario = load_scenario('paper_experiment')
+    errors = {mode: simulate(scenario, mode).metrics() for mode in ('none', 'lqr', 'adrc')}
+    tip = {mode: m['tip_error_rms_mm'] for mode, m in errors.items()}
+    assert all(m['upright'] for m in errors.values())
+    assert tip['adrc'] < 0.8 * tip['lqr'] and tip['lqr'] < tip['none']
+
+
+def test_bird5_balances():
+    result = simulate(load_scenario('bird5'))
+    m = result.metrics()
+    assert m['upright'] and m['max_passive_excursion_deg'] < 10
+    assert max(m['tracking_rms_deg']) < 0.1
+
+
+def test_log_is_physically_consistent(paper_sim, tmp_path):
+    path = tmp_path / 'run.mcap'
+    write_simulation(path, paper_sim)
+    log = read_log(path)
+    assert not log.truncated
+    p = log.parameters
+    series = series_from_log(log, 3)
+    assert len(series['q']) == paper_sim.scenario.steps + 1
+    chain = JacobianChain(p['model.masses'], p['model.lengths'], p['model.gravity'])
+    dq_err, dv_err = one_step_errors(chain, series, p['timing.sample_period'], every=20)
+    assert dq_err.max() < 1e-6 and dv_err.max() < 1e-5
+    assert log.metadata['scenario'] == 'paper_sim' and log.metadata['mode'] == 'adrc'
+
+
+@pytest.mark.parametrize('overrides, message', [
+    ({'controller.mode': 'pid'}, 'controller.mode'),
+    ({'limits.torque': [0.6]}, 'limits.torque needs 2'),
+    ({'operating_point.actuated_deg': [1.0, 2.0]}, 'actuated angles'),
+    ({'timing.substeps': 0}, 'timing.substeps'),
+    ({'trajectory.waypoints_deg': [1.0, 2.0]}, 'one time per waypoint'),
+    ({'trajectory.times': [0.0, 0.0, 1.0]}, 'increase'),
+    ({'initial.offset_deg': [1.0]}, 'initial.offset_deg'),
+    ({'model.gravity': 'strong'}, 'expected a number'),
+    ({'controller.lqr_r': float('inf')}, 'NaN or infinity'),
+])
+def test_bad_scenario_values(overrides, message):
+    with pytest.raises(ScenarioError, match=message):
+        load_scenario('paper_sim', overrides)
+
+
+def test_bad_config_files(tmp_path):
+    bad_yaml = tmp_path / 'a.yaml'
+    bad_yaml.write_text('/**:\n  ros__parameters: [1, 2\n')
+    with pytest.raises(ScenarioError, match='not valid YAML'):
+        load_scenario(str(bad_yaml))
+    no_section = tmp_path / 'b.yaml'
+    no_section.write_text('model:\n  masses: [1, 2, 3]\n')
+    with pytest.raises(ScenarioError, match='ros__parameters'):
+        load_scenario(str(no_section))
+    missing = tmp_path / 'c.yaml'
+    missing.write_text('/**:\n  ros__parameters:\n    scenario:\n      name: x\n')
+    with pytest.raises(ScenarioError, match='missing parameter model.masses'):
+        load_scenario(str(missing))
+    with pytest.raises(ScenarioError, match='does not exist'):
+        load_scenario(str(tmp_path / 'nothere.yaml'))
