@@ -44,16 +44,22 @@ TYPES = {
 }
 
 # (depth, reliable, transient_local) per topic. Control topics are reliable: in lockstep a
-# lost sample would stall the loop. The trajectory is latched for late joiners.
+# lost sample would stall the loop. The depth is large because a reliable keep-last writer
+# drops samples a slow reader (the recorder) has not acknowledged once its history is
+# full; the loop itself never has more than one sample in flight. The trajectory is
+# latched for late joiners.
+DEPTH = 2000
 QOS = {
-    CLOCK: (10, True, False),
-    JOINT_STATES: (10, True, False),
-    JOINT_COMMANDS: (10, True, False),
-    OBSERVER: (10, True, False),
+    CLOCK: (DEPTH, True, False),
+    JOINT_STATES: (DEPTH, True, False),
+    JOINT_COMMANDS: (DEPTH, True, False),
+    OBSERVER: (DEPTH, True, False),
     TRAJECTORY: (1, True, True),
-    REFERENCE: (10, True, False),
-    DIAGNOSTICS: (10, True, False),
+    REFERENCE: (DEPTH, True, False),
+    DIAGNOSTICS: (100, True, False),
 }
+# The plant's last /diagnostics message of a run has one of these as its message.
+FINAL_DIAGNOSTICS = ('completed', 'FELL', 'stalled')
 
 
 def qos_yaml(topic: str) -> str:

@@ -44,12 +44,32 @@ def qos_profile_yaml(depth: int = 10, reliable: bool = True, transient_local: bo
             + '  avoid_ros_namespace_conventions: false\n')
 
 
+class _FlushingFile:
+    """Binary file whose every write (a whole chunk or record from the MCAP writer) reaches
+    the OS at once, so a killed process leaves every complete chunk on disk."""
+
+    def __init__(self, path):
+        self._file = open(path, 'wb')
+
+    def write(self, data):
+        written = self._file.write(data)
+        self._file.flush()
+        return written
+
+    def tell(self):
+        return self._file.tell()
+
+    def close(self):
+        self._file.close()
+
+
 class LogWriter:
     """Append-only MCAP writer. Use as a context manager; close() writes the summary."""
 
-    def __init__(self, path, metadata: dict = None, chunk_size: int = 64 * 1024):
+    def __init__(self, path, metadata: dict = None, chunk_size: int = 64 * 1024,
+                 flush_chunks: bool = False):
         self.path = Path(path)
-        self._stream = open(self.path, 'wb')
+        self._stream = _FlushingFile(self.path) if flush_chunks else open(self.path, 'wb')
         self._writer = Writer(self._stream, chunk_size=chunk_size,
                               compression=CompressionType.NONE)
         self._writer.start(profile='ros2', library='fwfr_takeoff')

@@ -18,10 +18,12 @@ from . import cdr
 from .mcap_log import LogError, LogWriter
 
 
-def open_run_log(path, scenario, mode: str, source: str, chunk_size: int = 64 * 1024):
+def open_run_log(path, scenario, mode: str, source: str, chunk_size: int = 64 * 1024,
+                 flush_chunks: bool = False):
     """A LogWriter with every graph topic registered and the run's metadata written."""
     writer = LogWriter(path, {'scenario': scenario.name, 'mode': mode, 'source': source,
-                              'parameters': scenario.params}, chunk_size=chunk_size)
+                              'parameters': scenario.params}, chunk_size=chunk_size,
+                       flush_chunks=flush_chunks)
     for topic, msgtype in I.TYPES.items():
         writer.add_topic(topic, msgtype, I.qos_yaml(topic))
     return writer

@@ -9,7 +9,10 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import signal
+import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -154,6 +157,131 @@ def cmd_compare(args) -> int:
     return 0
 
 
+def _progress(done: int, total: int, started: float, stream=sys.stderr):
+    fraction = done / total if total else 1.0
+    bar = '#' * int(30 * fraction)
+    text = (f'  [{bar:<30}] {100 * fraction:5.1f}%  sample {done}/{total}  '
+            f'{time.monotonic() - started:6.1f} s')
+    if stream.isatty():
+        stream.write('\r' + text)
+    elif done in (0, total) or int(10 * fraction) != int(10 * max(done - 100, 0) / total):
+        stream.write(text + '\n')
+    stream.flush()
+
+
+def _raise_interrupt(*_):
+    raise KeyboardInterrupt
+
+
+def cmd_run(args) -> int:
+    from .launch import DomainLock, Graph, graph_environment, log_tail, write_parameter_file
+    extra = {'controller.mode': args.mode} if args.mode else None
+    scenario = _scenario(args, extra)
+    out_dir = Path(args.output or f'runs/{scenario.name}')
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        (out_dir / 'nodes').mkdir(exist_ok=True)
+        probe = out_dir / '.write-test'
+        probe.write_text('')
+        probe.unlink()
+    except OSError as exc:
+        raise ConfigError(f'output folder {out_dir} cannot be written: {exc.strerror}') from None
+    log_path = out_dir / f'{scenario.name}.mcap'
+    parameter_file = out_dir / 'parameters.yaml'
+    from ..core.scenario import scenario_path
+    write_parameter_file(parameter_file, str(scenario_path(args.scenario).resolve()),
+                         scenario.params, {
+                             'plant': {'use_sim_time': False,
+                                       'realtime': bool(args.realtime), 'progress': True,
+                                       'wait_for_subscribers': 3,
+                                       'lockstep_timeout': 5.0},
+                             'recorder': {'output': str(log_path.resolve())}})
+    domain = DomainLock()
+    env = graph_environment(domain.domain)
+    graph = Graph(env, parameter_file, out_dir / 'nodes')
+    print(f'running {scenario.name} over the ROS graph '
+          f"({'real time' if args.realtime else 'lockstep'}, ROS_DOMAIN_ID={domain.domain}, "
+          f"DDS {env['ROS_AUTOMATIC_DISCOVERY_RANGE'].lower()})")
+    started = time.monotonic()
+    failure = None
+    previous = signal.signal(signal.SIGTERM, _raise_interrupt)
+    try:
+        for name in ('recorder', 'gpi_observer', 'controller', 'trajectory'):
+            graph.start(name)
+        plant = graph.start('plant', capture_stdout=True)
+        for line in plant.process.stdout:
+            parts = line.split()
+            if len(parts) == 3 and parts[0] == 'progress':
+                _progress(int(parts[1]), int(parts[2]), started)
+            early = graph.failed_early()
+            if early:
+                failure = f'node {early[0].name} exited early'
+                break
+            if time.monotonic() - started > args.timeout:
+                failure = f'run exceeded --timeout {args.timeout} s'
+                break
+        if sys.stderr.isatty():
+            sys.stderr.write('\n')
+        if failure is None:   # the recorder closes itself once the graph is quiet
+            recorder = graph.processes['recorder'].process
+            try:
+                recorder.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                failure = 'the recorder did not finish within 30 s of the plant'
+    except KeyboardInterrupt:
+        failure = 'interrupted by the user'
+    finally:
+        codes = graph.stop()
+        domain.close()
+        signal.signal(signal.SIGTERM, previous)
+    plant_code = codes.get('plant')
+    for name, code in codes.items():
+        if name != 'plant' and code not in (0, -2, 130) and failure is None:
+            failure = f'node {name} failed (exit {code})'
+    if plant_code not in (0, 1) and failure is None:
+        failure = f'node plant failed (exit {plant_code})'
+    if failure:
+        print(f'fwfr-takeoff: {failure}', file=sys.stderr)
+        for name, proc in graph.processes.items():
+            tail = log_tail(proc.log_path)
+            if tail:
+                print(f'    {name} ({proc.log_path}):\n{tail}', file=sys.stderr)
+    if not log_path.is_file():
+        print('fwfr-takeoff: no log was written', file=sys.stderr)
+        return 1
+    from ..core.mcap_log import read_log
+    from ..core.runlog import limited_commands, series_from_log
+    from ..core.simulator import run_metrics
+    log = read_log(log_path)
+    series = series_from_log(log, scenario.model.n)
+    series['limited'] = limited_commands(series, scenario.torque_limits)
+    metrics = run_metrics(scenario, series, scenario.params['controller.mode'])
+    wall = time.monotonic() - started
+    print(f'run of {scenario.name} over the graph: {len(series["q"])} samples in {wall:.1f} s '
+          f"wall ({scenario.params['timing.duration'] / wall:.2f}x real time incl. start-up)")
+    print(format_metrics(metrics, I.joint_names(scenario.model.n)))
+    print(f'  log: {log_path}' + (' (truncated)' if log.truncated else ''))
+    if not args.no_plots:
+        from .plots import plot_run
+        for path in plot_run(log_path, out_dir):
+            print(f'  plot: {path}')
+    return 1 if failure or plant_code != 0 or not metrics['upright'] else 0
+
+
+def cmd_nodes(args) -> int:
+    import importlib
+    from .launch import NODES
+    print('executables (ros2 run fwfr_takeoff <name> on a ROS install; console scripts '
+          'fwfr-<name> here). Every node also takes the scenario parameters '
+          '(fwfr-takeoff parameters).')
+    for name in NODES:
+        print(f'  {name}')
+        for key, default, text, _ in getattr(importlib.import_module(NODES[name]),
+                                             'PARAMETERS', []):
+            print(f'      {key:<22} default {default!r:<8} {text}')
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog='fwfr-takeoff',
@@ -182,6 +310,19 @@ def build_parser() -> argparse.ArgumentParser:
                          'their tracking errors', cmd_compare)
     p.add_argument('--modes', default='none,lqr,adrc', help='comma-separated modes')
     p.add_argument('-o', '--output', metavar='DIR', help='write one MCAP log per mode here')
+    p = scenario_command('run', 'run a scenario over the real ROS graph (nodes as separate '
+                         'processes, isolated DDS domain), record it to MCAP, print the '
+                         'summary, write plots', cmd_run)
+    p.add_argument('--mode', choices=MODES, help='leg controller (default: the scenario\'s)')
+    p.add_argument('--realtime', action='store_true',
+                   help='plant at the sample rate on a steady clock instead of lockstep')
+    p.add_argument('-o', '--output', metavar='DIR',
+                   help='output folder (default runs/SCENARIO): log, plots, node logs')
+    p.add_argument('--timeout', type=float, default=600.0, help='give up after this many s')
+    p.add_argument('--no-plots', action='store_true', help='skip the PNG plots')
+    p = sub.add_parser('nodes', help='list the node executables and their parameters',
+                       description='list the node executables and their parameters')
+    p.set_defaults(func=cmd_nodes)
     p = sub.add_parser('scenarios', help='list the scenarios', description='list the scenarios')
     p.set_defaults(func=cmd_scenarios)
     p = sub.add_parser('parameters', help='list every parameter with its default',

@@ -1,0 +1,284 @@
+"""plant: the robot. backend `sim` integrates the chain; `serial` (the Nucleo bridge) is
+planned and refused with a clear message until it lands.
+
+Lockstep (default): the plant owns time. For sample k it publishes /clock and
+/joint_states at t_k, waits for /fwfr/joint_commands stamped t_k, applies it over
+[t_k, t_k+1] and only then advances. If the command is overdue (`lockstep_timeout`, wall
+clock) it says which node is missing and sends the sample again (observer and controller
+answer a repeated stamp idempotently); after `lockstep_retries` it gives up (exit 1).
+
+Real time (`realtime: true`): a steady-clock timer at the sample rate; each tick applies
+the newest command for the previous sample, else holds the last one (counted as late); a
+command older than `command_timeout` drives the torques to zero. Counts and the
+state-to-command latency go to /diagnostics (and so into the log).
+
+Exit code: 0 when the run completed upright, 1 when the robot fell or the loop stalled.
+"""
+from __future__ import annotations
+
+import math
+import sys
+import time
+
+import numpy as np
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.clock import Clock, ClockType
+from rosgraph_msgs.msg import Clock as ClockMsg
+from sensor_msgs.msg import JointState
+
+from .. import interfaces as I
+from ..core.loop import PlantStage, SensorModel
+from .common import FwfrNode, NodeStartError, qos, run, stamp_ns, to_time
+
+
+def _positive(value):
+    return None if isinstance(value, (int, float)) and math.isfinite(value) and value > 0 \
+        else 'must be a finite number > 0'
+
+
+def _count(value):
+    return None if isinstance(value, int) and value >= 0 else 'must be an integer >= 0'
+
+
+def _boolean(value):
+    return None if isinstance(value, bool) else 'must be true or false'
+
+
+# (name, default, description, check) of the plant's own parameters
+PARAMETERS = [
+    ('backend', 'sim', 'sim: simulated chain; serial: STM32 Nucleo bridge (planned)',
+     lambda v: None if v in ('sim', 'serial') else 'must be sim or serial'),
+    ('realtime', False, 'publish at the sample rate on a steady clock instead of '
+     'lockstep', _boolean),
+    ('command_timeout', 0.05, 'real time: a command older than this zeroes the '
+     'torques (s, steady clock)', _positive),
+    ('lockstep_timeout', 5.0, 'lockstep: report and resend a sample whose command is '
+     'this late (s, wall clock)', _positive),
+    ('lockstep_retries', 3, 'lockstep: resends before giving up', _count),
+    ('wait_for_subscribers', 2, 'subscribers of /joint_states to wait for before the '
+     'first sample (observer, controller, recorder...)', _count),
+    ('progress', False, 'print "progress k N" lines on stdout (used by fwfr-takeoff run)',
+     _boolean),
+]
+
+
+class PlantNode(FwfrNode):
+    def __init__(self):
+        super().__init__('plant', extra_parameters=PARAMETERS)
+        p = self.node_parameters
+        if p['backend'] == 'serial':
+            raise NodeStartError('plant: backend "serial" (the STM32 Nucleo bridge) is not '
+                                 'implemented yet; use backend:=sim')
+        if self.get_parameter('use_sim_time').value:
+            raise NodeStartError('plant: owns the time and publishes /clock; it cannot run '
+                                 'with use_sim_time:=true')
+        self.steady = Clock(clock_type=ClockType.STEADY_TIME)
+        scenario = self.scenario
+        self.stage = PlantStage(scenario)
+        self.sensor = SensorModel(scenario)
+        self.period_ns = scenario.sample_period_ns
+        self.steps = scenario.steps
+        self.threshold = math.radians(scenario.params['metrics.fall_threshold_deg'])
+        self.actuated = I.actuated_joint_names(self.n)
+        self.k = 0
+        self.effort = np.zeros(self.n)
+        self.waiting_since = None
+        self.started = False
+        self.finished = False
+        self.exit_code = 0
+        self.fell = False
+        self.counts = {'refused_commands': 0, 'stale_commands': 0, 'late_commands': 0,
+                       'timeouts': 0, 'resent_samples': 0, 'zeroed_samples': 0}
+        self.latencies = []
+        self.last_command = None          # (stamp, effort, steady time received)
+        self.clock_pub = self.create_publisher(ClockMsg, I.CLOCK, qos(I.CLOCK))
+        self.state_pub = self.create_publisher(JointState, I.JOINT_STATES, qos(I.JOINT_STATES))
+        self.diag_pub = self.create_publisher(DiagnosticArray, I.DIAGNOSTICS, qos(I.DIAGNOSTICS))
+        self.create_subscription(JointState, I.JOINT_COMMANDS, self.on_command,
+                                 qos(I.JOINT_COMMANDS))
+        self.startup_timer = self.create_timer(0.05, self.try_start, clock=self.steady)
+        self.last_wait_report = 0.0
+        self.published_at = None
+
+    # --- start --------------------------------------------------------------------
+    def missing_nodes(self) -> list:
+        missing = []
+        if self.count_publishers(I.JOINT_COMMANDS) < 1:
+            missing.append(f'no publisher on {I.JOINT_COMMANDS} (controller not running or '
+                           f'not ready)')
+        if self.scenario.params['controller.mode'] == 'adrc' and \
+                self.count_publishers(I.OBSERVER) < 1:
+            missing.append(f'no publisher on {I.OBSERVER} (gpi_observer not running)')
+        subscribers = self.count_subscribers(I.JOINT_STATES)
+        wanted = self.node_parameters['wait_for_subscribers']
+        if subscribers < wanted:
+            missing.append(f'{subscribers} of {wanted} subscribers on {I.JOINT_STATES}')
+        return missing
+
+    def try_start(self):
+        missing = self.missing_nodes()
+        now = time.monotonic()
+        if missing:
+            if now - self.last_wait_report > 2.0:
+                self.last_wait_report = now
+                self.get_logger().info('waiting: ' + '; '.join(missing))
+            return
+        self.startup_timer.cancel()
+        self.started = True
+        mode = 'real time' if self.node_parameters['realtime'] else 'lockstep'
+        self.get_logger().info(f'starting {self.scenario.name} ({mode}, {self.steps} steps of '
+                               f'{self.period_ns / 1e6:g} ms)')
+        self.publish_sample()
+        if self.node_parameters['realtime']:
+            self.create_timer(self.period_ns / 1e9, self.realtime_tick, clock=self.steady)
+        else:
+            self.create_timer(0.25, self.lockstep_watchdog, clock=self.steady)
+
+    # --- samples ------------------------------------------------------------------
+    def publish_sample(self):
+        stamp = self.k * self.period_ns
+        self.current_stamp = stamp
+        q_m, dq_m = self.sensor.measure(self.stage.q, self.stage.dq)
+        self.clock_pub.publish(ClockMsg(clock=to_time(stamp)))
+        msg = JointState()
+        msg.header.stamp = to_time(stamp)
+        msg.name = self.joint_names
+        msg.position = [float(x) for x in q_m]
+        msg.velocity = [float(x) for x in dq_m]
+        msg.effort = [float(x) for x in self.effort]
+        self.current_message = msg
+        self.state_pub.publish(msg)
+        self.published_at = self.steady.now().nanoseconds
+        self.waiting_since = time.monotonic()
+        if not abs(self.stage.q[0] - self.scenario.q0[0]) <= self.threshold:
+            self.fell = True
+        if self.node_parameters['progress'] and self.k % 100 == 0:
+            print(f'progress {self.k} {self.steps}', flush=True)
+        if self.k % 500 == 0:
+            self.publish_diagnostics('running')
+
+    def advance(self, command):
+        applied = self.stage.advance(command)
+        if self.stage.refused_commands > self.counts['refused_commands']:
+            self.counts['refused_commands'] = self.stage.refused_commands
+            self.get_logger().warning(f'sample {self.k}: command {list(command)} refused '
+                                      f'(not finite or wrong size): zero torque applied')
+        self.effort = np.concatenate(([0.0], applied))
+        self.k += 1
+
+    def end_after_this_sample(self) -> bool:
+        return self.fell or self.k >= self.steps
+
+    def finish(self):
+        if self.finished:
+            return
+        self.finished = True
+        self.exit_code = 1 if self.fell or self.counts['timeouts'] > \
+            self.node_parameters['lockstep_retries'] else 0
+        verdict = 'FELL' if self.fell else ('stalled' if self.exit_code else 'completed')
+        self.publish_diagnostics(verdict)
+        if self.node_parameters['progress']:
+            print(f'progress {self.k} {self.steps}', flush=True)
+        self.get_logger().info(f'{verdict} after {self.k} steps; ' + ', '.join(
+            f'{k} {v}' for k, v in self.counts.items()))
+        self.create_timer(0.2, self.stop, clock=self.steady)   # let /diagnostics go out first
+
+    def stop(self):
+        rclpy.try_shutdown()
+
+    def command_effort(self, msg: JointState):
+        """The command's Γ2..Γn in this node's joint order, or None if it does not fit."""
+        if not self.check_joint_names(I.JOINT_COMMANDS, msg.name, self.actuated):
+            return None
+        if len(msg.effort) != self.n - 1:
+            self.get_logger().error(f'{I.JOINT_COMMANDS}: {len(msg.effort)} efforts for '
+                                    f'{self.n - 1} actuated joints; ignored')
+            return None
+        return list(msg.effort)
+
+    def on_command(self, msg: JointState):
+        if not self.started or self.finished:
+            return
+        effort = self.command_effort(msg)
+        if effort is None:
+            return
+        stamp = stamp_ns(msg.header.stamp)
+        if self.node_parameters['realtime']:
+            if stamp == self.current_stamp:
+                self.latencies.append(self.steady.now().nanoseconds - self.published_at)
+                self.last_command = (stamp, effort, self.steady.now().nanoseconds)
+            else:
+                self.counts['stale_commands'] += 1
+            return
+        if stamp != self.current_stamp:
+            self.counts['stale_commands'] += 1
+            return
+        if self.end_after_this_sample():
+            self.finish()
+            return
+        self.advance(effort)
+        self.publish_sample()
+
+    def lockstep_watchdog(self):
+        if self.finished or self.waiting_since is None:
+            return
+        if time.monotonic() - self.waiting_since < self.node_parameters['lockstep_timeout']:
+            return
+        self.counts['timeouts'] += 1
+        missing = self.missing_nodes() or [f'{I.JOINT_COMMANDS} is offered but did not answer']
+        self.get_logger().error(f'no command for sample {self.k} (t = '
+                                f'{self.current_stamp / 1e9:.3f} s) after '
+                                f'{self.node_parameters["lockstep_timeout"]} s: '
+                                + '; '.join(missing))
+        if self.counts['timeouts'] > self.node_parameters['lockstep_retries']:
+            self.finish()
+            return
+        self.counts['resent_samples'] += 1
+        self.state_pub.publish(self.current_message)
+        self.waiting_since = time.monotonic()
+
+    def realtime_tick(self):
+        if self.finished:
+            return
+        now = self.steady.now().nanoseconds
+        if self.end_after_this_sample():
+            self.finish()
+            return
+        command = self.last_command
+        if command is None or command[0] != self.current_stamp:
+            self.counts['late_commands'] += 1
+        timeout_ns = self.node_parameters['command_timeout'] * 1e9
+        if command is None or now - command[2] > timeout_ns:
+            self.counts['zeroed_samples'] += 1
+            effort = [0.0] * (self.n - 1)
+        else:
+            effort = command[1]
+        self.advance(effort)
+        self.publish_sample()
+
+    def publish_diagnostics(self, message: str):
+        values = [('sample', str(self.k)), ('steps', str(self.steps)),
+                  ('fell', str(self.fell).lower())]
+        values += [(k, str(v)) for k, v in self.counts.items()]
+        if self.latencies:
+            lat = np.array(self.latencies) / 1e6
+            values += [('latency_p50_ms', f'{np.percentile(lat, 50):.4f}'),
+                       ('latency_p99_ms', f'{np.percentile(lat, 99):.4f}'),
+                       ('latency_max_ms', f'{lat.max():.4f}')]
+        level = DiagnosticStatus.ERROR if self.fell else DiagnosticStatus.OK
+        status = DiagnosticStatus(level=level, name='fwfr_takeoff/plant', message=message,
+                                  hardware_id=self.node_parameters['backend'],
+                                  values=[KeyValue(key=k, value=v) for k, v in values])
+        diag = DiagnosticArray()
+        diag.header.stamp = to_time(self.k * self.period_ns)
+        diag.status = [status]
+        self.diag_pub.publish(diag)
+
+
+def main(args=None):
+    sys.exit(run(PlantNode, args))
+
+
+if __name__ == '__main__':
+    main()

@@ -1,0 +1,93 @@
+"""recorder: every topic of the graph into one MCAP file, as rosbag2 would write it.
+
+Messages are recorded exactly as DDS delivers them (raw subscriptions: no re-encoding),
+with the node's clock as log time (sim time when `use_sim_time` is set, as in every
+`fwfr-takeoff run`). Chunks are flushed to the OS as they are written, so after a SIGKILL
+the file is readable up to its last complete chunk; SIGINT / SIGTERM close it properly
+(summary, statistics, indexes).
+
+When the plant's final /diagnostics arrives, the recorder keeps listening until the graph
+has been quiet for `drain_quiet` seconds (the last command and reference are still in
+flight), closes the file and exits 0: `fwfr-takeoff run` waits for that, so nothing the
+graph published is lost to a stop signal.
+"""
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+import rclpy
+
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.clock import Clock, ClockType
+from rosgraph_msgs.msg import Clock as ClockMsg
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+
+from .. import interfaces as I
+from ..core import cdr
+from ..core.runlog import open_run_log
+from .common import FwfrNode, NodeStartError, qos, run
+
+MESSAGE_CLASSES = {'rosgraph_msgs/msg/Clock': ClockMsg, 'sensor_msgs/msg/JointState': JointState,
+                   'std_msgs/msg/Float64MultiArray': Float64MultiArray,
+                   'diagnostic_msgs/msg/DiagnosticArray': DiagnosticArray}
+
+
+PARAMETERS = [
+    ('output', '', 'MCAP file to write (its folder must exist)',
+     lambda v: None if isinstance(v, str) and v else 'must be a file path'),
+    ('source', 'graph', 'written into the log metadata (who produced the run)', None),
+    ('drain_quiet', 0.5, 'after the plant\'s final diagnostics: close once no message came '
+     'for this long (s)', lambda v: None if isinstance(v, (int, float)) and v > 0
+     else 'must be a number > 0'),
+]
+
+
+class RecorderNode(FwfrNode):
+    def __init__(self):
+        super().__init__('recorder', extra_parameters=PARAMETERS)
+        path = Path(self.node_parameters['output'])
+        if not path.parent.is_dir():
+            raise NodeStartError(f'recorder: output folder {path.parent} does not exist')
+        try:
+            self.log = open_run_log(path, self.scenario, self.scenario.params['controller.mode'],
+                                    self.node_parameters['source'], flush_chunks=True)
+        except OSError as exc:
+            raise NodeStartError(f'recorder: cannot write {path}: {exc.strerror}') from None
+        self.count = 0
+        self.last_message = time.monotonic()
+        self.draining = False
+        for topic, msgtype in I.TYPES.items():
+            depth, reliable, latched = I.QOS[topic]
+            self.create_subscription(MESSAGE_CLASSES[msgtype], topic,
+                                     lambda data, topic=topic: self.on_message(topic, data),
+                                     qos(topic), raw=True)
+        self.get_logger().info(f'recording {len(I.TYPES)} topics to {path}')
+
+    def on_message(self, topic: str, data: bytes):
+        self.log.write(topic, self.get_clock().now().nanoseconds, data)
+        self.count += 1
+        self.last_message = time.monotonic()
+        if topic == I.DIAGNOSTICS and not self.draining:
+            statuses = cdr.decode_diagnostic_array(data)[2]
+            if any(status[2] in I.FINAL_DIAGNOSTICS for status in statuses):
+                self.draining = True
+                self.create_timer(0.05, self.drain, clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    def drain(self):
+        if time.monotonic() - self.last_message >= self.node_parameters['drain_quiet']:
+            rclpy.try_shutdown()
+
+    def shutdown_hook(self):
+        self.log.close()
+        print(f'[recorder] closed {self.log.path} with {self.count} messages', flush=True)
+
+
+def main(args=None):
+    sys.exit(run(RecorderNode, args))
+
+
+if __name__ == '__main__':
+    main()
