@@ -1,4 +1,5 @@
-"""The graph's contract: joint names, topics, message types, QoS and array layouts.
+"""
+The graph's contract: joint names, topics, message types, QoS and array layouts.
 
 Every node, the offline simulator's log writer and the tests import these; nothing here
 imports rclpy (the nodes turn `QOS` entries into rclpy profiles).

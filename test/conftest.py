@@ -1,5 +1,9 @@
-"""Shared fixtures. DDS stays on loopback for every test that starts rclpy (here or in a
-child process): these variables are set before anything imports rclpy."""
+"""
+Shared fixtures.
+
+DDS stays on loopback for every test that starts rclpy (here or in a child process):
+these variables are set before anything imports rclpy.
+"""
 import os
 
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'

@@ -23,18 +23,17 @@ def test_discrete_error_poles_are_mapped_continuous_poles():
 
 
 def test_observer_converges_at_design_rate_on_integrator_chain():
-    """y'''' = u/K0 + ξ with ξ constant, simulated exactly; error ~ k^4 exp(-ω t)."""
+    """Simulate y'''' = u/K0 + ξ (ξ constant) exactly; the error decays as t^4 exp(-ω t)."""
     k0, xi, omega = 0.0076, 3.0, 60.0
     obs = GpiObserver(H, 1 / k0, 1.0, omega, omega)
     phi, gamma = integrator_chain(H)
     x = np.array([0.01, 0.2, -1.0, 5.0, xi])   # true (y, y', y'', y''', ξ)
-    errors = []
+    errors, u_prev = [], 0.0
     for k in range(600):
-        u = 0.001 * math.sin(0.05 * k)
-        est = obs.update(x[0], u_prev if k else 0.0)
+        est = obs.update(x[0], u_prev)
         errors.append(np.abs(est - x))
-        x = phi @ x + gamma * (u / k0)
-        u_prev = u
+        u_prev = 0.001 * math.sin(0.05 * k)
+        x = phi @ x + gamma * (u_prev / k0)
     errors = np.array(errors)
     t = np.arange(600) * H
     bound = errors[1].max() * 100 * (1 + (omega * t) ** 4) * np.exp(-omega * t)
@@ -80,8 +79,8 @@ def test_lqr_is_stabilizing_discrete_riccati_gain(prototype):
     lqr = LqrBalancer(lin, 0.5, 5.0, H)
     ad, bd = zoh_discretize(lin.a, lin.b, H)
     assert np.abs(np.linalg.eigvals(ad - bd @ lqr.gain[None, :])).max() < 1
-    # the gain is the optimum: perturbing it raises the cost from a test state
-    def cost(gain):
+
+    def cost(gain):   # the gain is the optimum: perturbing it raises the cost
         x, total = np.array([0.05, -0.05, 0, 0]), 0.0
         for _ in range(5000):
             u = -gain @ x

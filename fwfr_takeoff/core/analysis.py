@@ -1,4 +1,5 @@
-"""Linear closed-loop analysis of the leg: plant linearization + GPI observer + ADRC (or LQR).
+"""
+Linear closed-loop analysis of the leg: plant linearization + GPI observer + ADRC (or LQR).
 
 Links 3..n are held still (perfect feedback linearization of a constant reference), so the
 leg's linearization (A, B) is the plant. Two views:
@@ -33,7 +34,7 @@ class ClosedLoopPoles:
 
     @property
     def slowest(self) -> complex:
-        """The pole with the largest real part (the one that decides stability)."""
+        """Return the pole with the largest real part (it decides stability)."""
         return complex(self.poles[np.argmax(self.poles.real)])
 
     @property
@@ -67,8 +68,8 @@ def _sampled_adrc(lin: LegLinearization, balancer: AdrcBalancer, observer: GpiOb
     correction = np.eye(ORDER) - np.outer(observer.gain, np.eye(ORDER)[0])
     predicted = observer.phi + np.outer(observer.gamma * observer.input_gain, feedback)
     top = np.hstack((ad, bd @ feedback[None, :]))
-    bottom = np.hstack((np.outer(observer.gain, c_y @ ad),
-                        correction @ predicted + np.outer(observer.gain, c_y @ bd) @ feedback[None, :]))
+    innovation = np.outer(observer.gain, c_y @ bd) @ feedback[None, :]
+    bottom = np.hstack((np.outer(observer.gain, c_y @ ad), correction @ predicted + innovation))
     return np.vstack((top, bottom))
 
 

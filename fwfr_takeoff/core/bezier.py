@@ -1,4 +1,5 @@
-"""Bezier trajectories with exact derivatives, and piecewise Bezier references.
+"""
+Bezier trajectories with exact derivatives, and piecewise Bezier references.
 
 A segment is a Bezier curve in normalized time s = (t - start) / duration ∈ [0, 1] with one
 row of control points per joint (rad). Its k-th time derivative is the Bezier curve of the
@@ -49,16 +50,16 @@ class BezierSegment:
         degree = points.shape[1] - 1
         tables = np.zeros((MAX_ORDER + 1,) + points.shape)
         for order in range(min(degree, MAX_ORDER) + 1):
-            curve = np.diff(points, n=order, axis=1) * (math.perm(degree, order)
-                                                          / self.duration ** order)
+            scale = math.perm(degree, order) / self.duration ** order
+            curve = np.diff(points, n=order, axis=1) * scale
             for m in range(degree - order, degree):
                 i = np.arange(1, m + 1) / (m + 1)
                 curve = np.column_stack((curve[:, :1], i * curve[:, :-1] + (1 - i) * curve[:, 1:],
                                          curve[:, -1:]))
             tables[order] = curve
         object.__setattr__(self, '_tables', tables)
-        object.__setattr__(self, '_binomials',
-                           np.array([math.comb(degree, i) for i in range(degree + 1)], dtype=float))
+        binomials = np.array([math.comb(degree, i) for i in range(degree + 1)], dtype=float)
+        object.__setattr__(self, '_binomials', binomials)
         object.__setattr__(self, '_powers', np.arange(degree + 1))
 
     @property
@@ -77,7 +78,7 @@ class BezierSegment:
         return self._binomials * s ** self._powers * (1.0 - s) ** self._powers[::-1], outside
 
     def evaluate(self, t: float, order: int = 0) -> np.ndarray:
-        """The order-th time derivative (rad/s^order) at time t, clamped outside the segment."""
+        """Evaluate the order-th time derivative (rad/s^order) at t, clamped outside."""
         if not 0 <= order <= MAX_ORDER:
             raise TrajectoryError(f'derivatives are provided for orders 0..{MAX_ORDER}')
         basis, outside = self._basis(t)
@@ -96,7 +97,8 @@ class BezierSegment:
 
 
 def rest_to_rest(start: float, duration: float, q_from, q_to, degree: int = 7) -> BezierSegment:
-    """Move from q_from to q_to (rad) with zero derivatives up to order (degree-1)/2 at both ends.
+    """
+    Move from q_from to q_to (rad) with zero derivatives up to order (degree-1)/2 at both ends.
 
     degree must be odd; degree 7 gives zero velocity, acceleration and jerk at the ends.
     """
@@ -121,7 +123,8 @@ def quintic_hermite(start: float, duration: float, p0, v0, a0, p1, v1, a1) -> Be
 
 
 class PiecewiseBezier:
-    """A sequence of non-overlapping Bezier segments for the same joints.
+    """
+    A sequence of non-overlapping Bezier segments for the same joints.
 
     Before the first segment the reference holds the first segment's start value; in gaps
     and after the last segment it holds the previous segment's end value.
@@ -208,7 +211,8 @@ def waypoint_moves(times, waypoints, degree: int = 7) -> PiecewiseBezier:
 
 def sinusoid(center, amplitude, frequency: float, duration: float,
              pieces_per_period: int = 8) -> PiecewiseBezier:
-    """center + e(t)·amplitude·sin(2π f t) on [0, duration], then a hold at center.
+    """
+    Return center + e(t)·amplitude·sin(2π f t) on [0, duration], then a hold at center.
 
     e(t) is a raised-cosine envelope that rises from 0 to 1 over the first half period and
     falls back over the last one, so the reference starts and ends at rest with bounded
@@ -229,7 +233,8 @@ def sinusoid(center, amplitude, frequency: float, duration: float,
 
     def envelope(t):
         if t < ramp:
-            return 0.5 * (1 - math.cos(k * t)), 0.5 * k * math.sin(k * t), 0.5 * k * k * math.cos(k * t)
+            c, s = math.cos(k * t), math.sin(k * t)
+            return 0.5 * (1 - c), 0.5 * k * s, 0.5 * k * k * c
         if t > duration - ramp:
             e, de, dde = envelope(duration - t)
             return e, -de, dde
@@ -246,9 +251,14 @@ def sinusoid(center, amplitude, frequency: float, duration: float,
                             for t0, t1 in zip(knots[:-1], knots[1:])])
 
 
-def blend_to_goal(trajectory: PiecewiseBezier, now: float, goal, duration: float) -> PiecewiseBezier:
-    """New trajectory leaving the current reference at `now` smoothly (position, velocity and
-    acceleration continuous) and coming to rest at `goal` (rad) after `duration` (s)."""
+def blend_to_goal(trajectory: PiecewiseBezier, now: float, goal,
+                  duration: float) -> PiecewiseBezier:
+    """
+    Leave the current reference at `now` smoothly and come to rest at `goal`.
+
+    Position, velocity and acceleration stay continuous at `now`; the reference reaches
+    `goal` (rad) at rest after `duration` (s).
+    """
     p0, v0, a0 = trajectory.reference(now)
     goal = np.atleast_1d(np.asarray(goal, dtype=float))
     zero = np.zeros_like(goal)

@@ -1,4 +1,5 @@
-"""Plain-Python CDR (XCDR1, little endian) for the few message types the project logs.
+"""
+Plain-Python CDR (XCDR1, little endian) for the few message types the project logs.
 
 The bytes equal what a DDS `raw=True` subscription delivers (a test checks it against
 rclpy), so that logs written offline and logs recorded from the graph are the same

@@ -1,4 +1,5 @@
-"""Controllers: the leg balancers (ADRC, LQR, none) and the partial feedback linearization.
+"""
+Controllers: the leg balancers (ADRC, LQR, none) and the partial feedback linearization.
 
 Cascade order (paper, Section 3.2): the balancer gives the knee torque Γ2 first, it is
 limited, and only then does the partial feedback linearization of links 3..n use the
@@ -51,7 +52,8 @@ def zoh_discretize(a: np.ndarray, b: np.ndarray, sample_period: float):
 
 
 class LqrBalancer:
-    """LQR on the linearized leg state (θ1δ, θ2δ, θ̇1, θ̇2) with Q = q·I, R = r.
+    """
+    LQR on the linearized leg state (θ1δ, θ2δ, θ̇1, θ̇2) with Q = q·I, R = r.
 
     The gain is the *discrete* LQR of the ZOH model at the sample period, so that it is
     optimal and stabilizing at the rate it runs; `continuous_gain` is the paper's design.
@@ -101,7 +103,8 @@ def make_balancer(mode: str, linearization: LegLinearization, *, zeta: float, om
 
 
 class PartialFeedbackLinearization:
-    """Collocated partial feedback linearization of links 3..n (eqs. 10-12).
+    """
+    Collocated partial feedback linearization of links 3..n (eqs. 10-12).
 
     τ3n = (M3n - Mcᵀ M12⁻¹ Mc) v + h3n - Mcᵀ M12⁻¹ (h12 - τ12), h = C q̇ + G, with the
     outer loop v = q̈* - 2p (q̇ - q̇*) - p² (q - q*) (double pole at -p, p in rad/s).
@@ -115,7 +118,7 @@ class PartialFeedbackLinearization:
         self.pole = float(pole)
 
     def outer_loop(self, q3n, dq3n, reference) -> np.ndarray:
-        """v (rad/s²) from the actuated-joint state and the reference (q*, q̇*, q̈*)."""
+        """Return v (rad/s²) from the actuated-joint state and the reference (q*, q̇*, q̈*)."""
         q_ref, dq_ref, ddq_ref = reference
         p = self.pole
         return ddq_ref - 2.0 * p * (dq3n - dq_ref) - p * p * (q3n - q_ref)
@@ -135,7 +138,8 @@ class PartialFeedbackLinearization:
 
 
 class CascadeController:
-    """Balancer for the knee, then feedback linearization for links 3..n, with torque limits.
+    """
+    Balancer for the knee, then feedback linearization for links 3..n, with torque limits.
 
     torque_limits: (Γ2max, ..., Γnmax) in N·m, symmetric.
     """
@@ -153,7 +157,8 @@ class CascadeController:
         return self.balancer.mode
 
     def torques(self, q, dq, observer_state, reference):
-        """(commanded, limited) actuated torques Γ2..Γn (N·m) for the measured state.
+        """
+        (commanded, limited) actuated torques Γ2..Γn (N·m) for the measured state.
 
         reference is (q*, q̇*, q̈*) of links 3..n at this sample.
         """

@@ -1,4 +1,5 @@
-"""Equilibria of the chain and the linearized θ1-θ2 (leg) subsystem with its flat output.
+"""
+Equilibria of the chain and the linearized θ1-θ2 (leg) subsystem with its flat output.
 
 With the typos of the paper corrected (PAPER-NOTES.md), the leg subsystem linearized at an
 equilibrium q0 with zero velocity is
@@ -31,7 +32,8 @@ def passive_joint_residual(model: ChainModel, q) -> float:
 
 def solve_knee_equilibrium(model: ChainModel, theta1: float, theta_rest, theta2_guess: float,
                            search_range: float = math.radians(30.0)) -> np.ndarray:
-    """Solve θ2 (rad) so that the chain is balanced on its passive joint.
+    """
+    Solve θ2 (rad) so that the chain is balanced on its passive joint.
 
     theta1 (rad) and theta_rest = (θ3..θn) (rad) are kept; the root of G1 closest to
     theta2_guess within ±search_range is returned as the full equilibrium q0.
@@ -62,7 +64,8 @@ def solve_knee_equilibrium(model: ChainModel, theta1: float, theta_rest, theta2_
 
 @dataclass(frozen=True)
 class LegLinearization:
-    """Linear model of the θ1-θ2 subsystem at the equilibrium q0 (SI units).
+    """
+    Linear model of the θ1-θ2 subsystem at the equilibrium q0 (SI units).
 
     mass: M12 (kg·m²); stiffness: ∂g12/∂q12 (N·m/rad); knee_torque0: G2(q0), the knee torque
     that holds the equilibrium (N·m); k0: the ADRC input gain of eq. (6) (kg·m²·s⁻⁴ per ...,

@@ -1,4 +1,5 @@
-"""The three stages of one control sample, shared by the offline simulator and the nodes.
+"""
+The three stages of one control sample, shared by the offline simulator and the nodes.
 
 Order per sample k (DESIGN.md, "Time and the loop"):
   1. the plant measures (q, q̇) at t_k and reports the torque applied over [t_{k-1}, t_k];
@@ -19,7 +20,8 @@ from .scenario import Scenario
 
 
 class SensorModel:
-    """Encoder quantization of θ1, θ2, white noise on every angle, whole-sample delay.
+    """
+    Encoder quantization of θ1, θ2, white noise on every angle, whole-sample delay.
 
     Velocities are reported as the plant's velocities (with the same delay): in SIL the
     simulator knows them; on hardware the bridge estimates them.
@@ -53,7 +55,8 @@ class SensorModel:
 
 
 class PlantStage:
-    """Integrates the chain over one sample period with the command held (RK4 sub-steps).
+    """
+    Integrates the chain over one sample period with the command held (RK4 sub-steps).
 
     Commands are limited to the torque limits; a non-finite command is refused: that
     period gets zero torque and `refused_commands` counts it.

@@ -1,4 +1,5 @@
-"""MCAP logs written the way rosbag2 writes them, and a reader that survives truncation.
+"""
+MCAP logs written the way rosbag2 writes them, and a reader that survives truncation.
 
 Writing: profile `ros2`, one `ros2msg` schema per type (with its dependencies), `cdr`
 messages, `offered_qos_profiles` channel metadata (rosbag2 Jazzy YAML), chunks with message
@@ -45,8 +46,12 @@ def qos_profile_yaml(depth: int = 10, reliable: bool = True, transient_local: bo
 
 
 class _FlushingFile:
-    """Binary file whose every write (a whole chunk or record from the MCAP writer) reaches
-    the OS at once, so a killed process leaves every complete chunk on disk."""
+    """
+    Binary file whose every write reaches the OS at once.
+
+    The MCAP writer writes whole chunks and records, so a killed process leaves every
+    complete chunk on disk.
+    """
 
     def __init__(self, path):
         self._file = open(path, 'wb')
@@ -78,7 +83,8 @@ class LogWriter:
         self._sequence = {}
         self.closed = False
         if metadata:
-            self._writer.add_metadata(METADATA_NAME, {k: json.dumps(v) for k, v in metadata.items()})
+            encoded = {key: json.dumps(value) for key, value in metadata.items()}
+            self._writer.add_metadata(METADATA_NAME, encoded)
 
     def add_topic(self, topic: str, msgtype: str, qos_yaml: str = None) -> int:
         if topic in self._channels:
@@ -158,7 +164,8 @@ def read_log(path) -> LogData:
                     log.qos[record.topic] = record.metadata.get('offered_qos_profiles', '')
                     log.messages.setdefault(record.topic, [])
                 elif isinstance(record, Message):
-                    log.messages[channels[record.channel_id]].append((record.log_time, record.data))
+                    topic = channels[record.channel_id]
+                    log.messages[topic].append((record.log_time, record.data))
                 elif isinstance(record, Metadata) and record.name == METADATA_NAME:
                     log.metadata = {k: json.loads(v) for k, v in record.metadata.items()}
         except (McapError, EOFError, ValueError, KeyError, OSError) as exc:

@@ -1,4 +1,5 @@
-"""Planar n-link chain with point masses at the link tips and a passive first joint.
+"""
+Planar n-link chain with point masses at the link tips and a passive first joint.
 
 Conventions (they fit the paper's numbers best, see PAPER-NOTES.md):
 
@@ -77,7 +78,7 @@ class ChainModel:
 
     @property
     def n(self) -> int:
-        """Number of links (and joints)."""
+        """Return the number of links (and joints)."""
         return self.masses.size
 
     # --- kinematics -------------------------------------------------------------------
@@ -155,7 +156,8 @@ class ChainModel:
         return np.concatenate((zero, actuated_torque), axis=-1)
 
     def forward_dynamics(self, q, dq, actuated_torque):
-        """Joint accelerations q̈ (rad/s²) under the actuated torques Γ2..Γn (N·m).
+        """
+        Joint accelerations q̈ (rad/s²) under the actuated torques Γ2..Γn (N·m).
 
         Solved in absolute angles: M_φ φ̈ = S⁻ᵀ U - C_φ φ̇ - G_φ, then q̈ = S⁻¹ φ̈
         (S⁻ᵀ U has entries U_j - U_{j+1}; S⁻¹ takes successive differences).
@@ -167,7 +169,8 @@ class ChainModel:
             # np.linalg.solve for one small system, and this runs 2000 times per second.
             _, ddphi, info = lapack.dposv(m_abs, rhs)
             if info != 0:
-                raise np.linalg.LinAlgError(f'mass matrix not positive definite (dposv info {info})')
+                raise np.linalg.LinAlgError(
+                    f'mass matrix not positive definite (dposv info {info})')
         else:
             ddphi = np.linalg.solve(m_abs, rhs[..., None])[..., 0]
         return ddphi @ self._differencer

@@ -1,4 +1,5 @@
-"""GPI observer of the flat output: ŷ, ŷ', ŷ'', ŷ''' and the total disturbance ẑ.
+"""
+GPI observer of the flat output: ŷ, ŷ', ŷ'', ŷ''' and the total disturbance ẑ.
 
 Continuous design (paper, Section 3.1): the internal model is the chain of integrators
 y⁽⁴⁾ = u / K0 + z with ż = 0, corrected by l4..l0 so that the error polynomial is
@@ -74,7 +75,8 @@ class GpiObserver:
                  t_pole: float):
         _check_positive(**{'sample_period': sample_period})
         if not (math.isfinite(input_gain) and input_gain != 0.0):
-            raise GainError(f'observer input gain 1/K0 must be finite and non-zero, got {input_gain}')
+            raise GainError(
+                f'observer input gain 1/K0 must be finite and non-zero, got {input_gain}')
         self.sample_period = float(sample_period)
         self.input_gain = float(input_gain)
         self.continuous_poles = observer_poles(zeta, omega, t_pole)
@@ -108,7 +110,8 @@ class GpiObserver:
         return self.state.copy()
 
     def update(self, y: float, applied_input: float) -> np.ndarray:
-        """Process sample y_k given the input Γ2δ (N·m) applied over the previous period.
+        """
+        Process sample y_k given the input Γ2δ (N·m) applied over the previous period.
 
         The first call initializes the observer at y (its input is then ignored).
         Returns (ŷ, ŷ', ŷ'', ŷ''', ẑ).

@@ -1,4 +1,5 @@
-"""The parameter registry: every scenario / node parameter with type, default, unit and check.
+"""
+The parameter registry: every scenario / node parameter with type, default, unit and check.
 
 Scenario files are ROS 2 parameter YAML (`/**: {ros__parameters: {...}}`, nested keys
 flattened with dots). The same registry declares the nodes' parameters (with these
@@ -36,7 +37,9 @@ def _non_negative(value):
 
 
 def _positive_list(value):
-    return None if value and all(v > 0 for v in value) else 'must be a non-empty list of values > 0'
+    if value and all(v > 0 for v in value):
+        return None
+    return 'must be a non-empty list of values > 0'
 
 
 def _one_of(*choices):
@@ -67,7 +70,8 @@ SPECS = [
     ParameterSpec('operating_point.theta2_guess_deg', float, REQUIRED,
                   'start value for solving the knee angle θ2 of the equilibrium (deg)'),
     ParameterSpec('operating_point.search_range_deg', float, 30.0,
-                  'the equilibrium θ2 must lie within this distance of the guess (deg)', _positive),
+                  'the equilibrium θ2 must lie within this distance of the guess (deg)',
+                  _positive),
     ParameterSpec('initial.offset_deg', list, [],
                   'offset of the initial state from the equilibrium, θ1..θn (deg); empty = none'),
     ParameterSpec('timing.sample_period', float, 0.002, 'control sample period h (s)', _positive),
@@ -89,14 +93,16 @@ SPECS = [
     ParameterSpec('controller.lqr_q', float, 0.5, 'LQR state weight: Q = lqr_q·I', _positive),
     ParameterSpec('controller.lqr_r', float, 5.0, 'LQR input weight: R = lqr_r', _positive),
     ParameterSpec('trajectory.kind', str, 'moves',
-                  'moves: rest-to-rest Bezier moves through waypoints; sinusoid: a sine, then hold',
+                  'moves: rest-to-rest Bezier moves through waypoints; '
+                  'sinusoid: a sine, then hold',
                   _one_of('moves', 'sinusoid')),
     ParameterSpec('trajectory.times', list, [], 'moves: time each waypoint is reached (s)'),
     ParameterSpec('trajectory.waypoints_deg', list, [],
                   'moves: waypoints of θ3..θn, row after row (deg)'),
     ParameterSpec('trajectory.degree', int, 7, 'moves: odd Bezier degree of each move',
                   _int_range(1, 31)),
-    ParameterSpec('trajectory.amplitude_deg', list, [], 'sinusoid: amplitude per joint θ3..θn (deg)'),
+    ParameterSpec('trajectory.amplitude_deg', list, [],
+                  'sinusoid: amplitude per joint θ3..θn (deg)'),
     ParameterSpec('trajectory.frequency', float, 1.0, 'sinusoid: frequency (Hz)', _positive),
     ParameterSpec('trajectory.sine_duration', float, 2.0,
                   'sinusoid: how long the sine lasts before the hold (s)', _positive),

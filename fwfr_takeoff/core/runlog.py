@@ -1,4 +1,5 @@
-"""Run logs: the graph's topics written from an offline run, and series read back from any log.
+"""
+Run logs: the graph's topics written from an offline run, and series read back from any log.
 
 One format for every run (offline `simulate`, the ROS graph's recorder): the topics and
 message types of `interfaces`, CDR as DDS delivers it, and the metadata record
@@ -13,78 +14,79 @@ from __future__ import annotations
 
 import numpy as np
 
-from .. import interfaces as I
+from .. import interfaces as ifc
 from . import cdr
 from .mcap_log import LogError, LogWriter
 
 
 def open_run_log(path, scenario, mode: str, source: str, chunk_size: int = 64 * 1024,
                  flush_chunks: bool = False):
-    """A LogWriter with every graph topic registered and the run's metadata written."""
+    """Open a LogWriter with every graph topic registered and the run's metadata."""
     writer = LogWriter(path, {'scenario': scenario.name, 'mode': mode, 'source': source,
                               'parameters': scenario.params}, chunk_size=chunk_size,
                        flush_chunks=flush_chunks)
-    for topic, msgtype in I.TYPES.items():
-        writer.add_topic(topic, msgtype, I.qos_yaml(topic))
+    for topic, msgtype in ifc.TYPES.items():
+        writer.add_topic(topic, msgtype, ifc.qos_yaml(topic))
     return writer
 
 
 def trajectory_message(scenario, trajectory=None) -> bytes:
     flat = (trajectory or scenario.trajectory).to_flat()
-    return cdr.encode_float64_array(flat, [(I.trajectory_label(scenario.model.n), len(flat), 1)])
+    return cdr.encode_float64_array(flat, [(ifc.trajectory_label(scenario.model.n), len(flat), 1)])
 
 
 def observer_message(stamp_ns: int, state) -> bytes:
-    data = list(state) + [float(x) for x in I.split_stamp(stamp_ns)]
-    return cdr.encode_float64_array(data, [(I.OBSERVER_LABEL, len(data), 1)])
+    data = list(state) + [float(x) for x in ifc.split_stamp(stamp_ns)]
+    return cdr.encode_float64_array(data, [(ifc.OBSERVER_LABEL, len(data), 1)])
 
 
 def write_simulation(path, result) -> None:
     """Write an offline SimulationResult as the graph would have recorded it."""
     scenario = result.scenario
     n = scenario.model.n
-    names, actuated, referenced = I.joint_names(n), I.actuated_joint_names(n), \
-        I.reference_joint_names(n)
+    names, actuated, referenced = ifc.joint_names(n), ifc.actuated_joint_names(n), \
+        ifc.reference_joint_names(n)
     rec = result.record
     with open_run_log(path, scenario, result.mode, 'offline') as log:
-        log.write(I.TRAJECTORY, 0, trajectory_message(scenario))
+        log.write(ifc.TRAJECTORY, 0, trajectory_message(scenario))
         for k, stamp in enumerate(rec.stamps_ns):
-            log.write(I.CLOCK, stamp, cdr.encode_clock(stamp))
-            log.write(I.JOINT_STATES, stamp, cdr.encode_joint_state(
+            log.write(ifc.CLOCK, stamp, cdr.encode_clock(stamp))
+            log.write(ifc.JOINT_STATES, stamp, cdr.encode_joint_state(
                 stamp, names, rec.q_measured[k], rec.dq_measured[k], rec.effort[k]))
-            log.write(I.OBSERVER, stamp, observer_message(stamp, rec.observer[k]))
-            log.write(I.JOINT_COMMANDS, stamp, cdr.encode_joint_state(
+            log.write(ifc.OBSERVER, stamp, observer_message(stamp, rec.observer[k]))
+            log.write(ifc.JOINT_COMMANDS, stamp, cdr.encode_joint_state(
                 stamp, actuated, effort=rec.commanded[k]))
-            log.write(I.REFERENCE, stamp, cdr.encode_joint_state(
+            log.write(ifc.REFERENCE, stamp, cdr.encode_joint_state(
                 stamp, referenced, rec.reference[k], rec.reference_velocity[k]))
         last = rec.stamps_ns[-1]
-        log.write(I.DIAGNOSTICS, last, cdr.encode_diagnostic_array(last, [(
+        log.write(ifc.DIAGNOSTICS, last, cdr.encode_diagnostic_array(last, [(
             0, 'fwfr_takeoff/plant', 'offline run finished', 'sim',
             [('refused_commands', str(result.refused_commands)),
              ('fell', str(result.fell).lower())])]))
 
 
 def series_from_log(log, n: int) -> dict:
-    """Per-sample arrays keyed like RunRecord.arrays(), from a log's messages.
+    """
+    Per-sample arrays keyed like RunRecord.arrays(), from a log's messages.
 
     Samples are the /joint_states stamps that also have a command, a reference and an
     observer estimate (a truncated log ends at its last complete sample).
     """
-    log.require(I.JOINT_STATES, I.JOINT_COMMANDS, I.REFERENCE)
+    log.require(ifc.JOINT_STATES, ifc.JOINT_COMMANDS, ifc.REFERENCE)
     states = {}
-    for _, data in log.messages[I.JOINT_STATES]:
+    for _, data in log.messages[ifc.JOINT_STATES]:
         stamp, _, names, pos, vel, eff = cdr.decode_joint_state(data)
         if len(names) != n or len(pos) != n:
             raise LogError(f'{log.path}: /joint_states has {len(names)} joints, the scenario {n}')
         states[stamp] = (pos, vel, eff)
     commands = {cdr.decode_joint_state(d)[0]: cdr.decode_joint_state(d)[5]
-                for _, d in log.messages[I.JOINT_COMMANDS]}
+                for _, d in log.messages[ifc.JOINT_COMMANDS]}
     references = {}
-    for _, data in log.messages[I.REFERENCE]:
+    for _, data in log.messages[ifc.REFERENCE]:
         stamp, _, _, pos, vel, _ = cdr.decode_joint_state(data)
         references[stamp] = (pos, vel)
     observers = {}
-    for _, data in log.messages.get(I.OBSERVER, []):
+    for _, data in log.messages.get(ifc.OBSERVER, []):
         values = cdr.decode_float64_array(data)[2]
         observers[int(values[5]) * 1_000_000_000 + int(values[6])] = values[:5]
     stamps = sorted(s for s in states if s in commands and s in references)

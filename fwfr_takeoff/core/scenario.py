@@ -1,4 +1,5 @@
-"""A scenario: model, operating point, trajectory, timing, gains: everything a run needs.
+"""
+A scenario: model, operating point, trajectory, timing, gains: everything a run needs.
 
 `load_scenario(name)` finds `config/<name>.yaml` (installed share/ folder, or the source
 tree), resolves and checks every parameter, solves the equilibrium and builds the objects.
@@ -143,7 +144,8 @@ def build_scenario(values: dict, overrides: dict = None) -> Scenario:
         linearization = linearize_leg(model, q0)
         offset = np.radians(p['initial.offset_deg']) if p['initial.offset_deg'] else np.zeros(n)
         if offset.size != n:
-            raise ScenarioError(f'initial.offset_deg needs {n} values (θ1..θ{n}), got {offset.size}')
+            raise ScenarioError(
+                f'initial.offset_deg needs {n} values (θ1..θ{n}), got {offset.size}')
         trajectory = _trajectory(p, n - 2, q0[2:])
         scenario = Scenario(p, model, q0, linearization, trajectory, q0 + offset)
         scenario.make_observer()
@@ -158,7 +160,7 @@ def load_scenario(name_or_path: str, overrides: dict = None) -> Scenario:
 
 
 def operating_point_report(scenario: Scenario) -> dict:
-    """The equilibrium used and the residual of the point the user wrote down."""
+    """Report the equilibrium used and the residual of the point the user wrote down."""
     p = scenario.params
     given = np.radians([p['operating_point.theta1_deg'], p['operating_point.theta2_guess_deg'],
                         *p['operating_point.actuated_deg']])

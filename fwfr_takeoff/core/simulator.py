@@ -13,7 +13,8 @@ from .scenario import Scenario
 
 @dataclass
 class RunRecord:
-    """Time series of a run, one row per sample k (SI units).
+    """
+    Time series of a run, one row per sample k (SI units).
 
     q, dq: plant state at t_k; q_measured, dq_measured: what the sensors reported;
     effort: torque applied over [t_{k-1}, t_k] (what /joint_states carries, zero at k=0);
@@ -57,7 +58,8 @@ class SimulationResult:
 
 
 def simulate(scenario: Scenario, mode: str = None, progress=None) -> SimulationResult:
-    """Run the scenario's closed loop; stops early once the robot has fallen.
+    """
+    Run the scenario's closed loop; stops early once the robot has fallen.
 
     progress, if given, is called as progress(k, steps) every 250 samples.
     """
@@ -102,7 +104,8 @@ def simulate(scenario: Scenario, mode: str = None, progress=None) -> SimulationR
 
 
 def run_metrics(scenario: Scenario, series: dict, mode: str) -> dict:
-    """Summary figures of a run from its time series (as in RunRecord.arrays()).
+    """
+    Summary figures of a run from its time series (as in RunRecord.arrays()).
 
     tip_error_rms_mm is the tracking error this project compares controllers by: the
     distance between the tip and where the tip would be at the desired posture
@@ -119,6 +122,7 @@ def run_metrics(scenario: Scenario, series: dict, mode: str) -> dict:
     commanded = series['commanded']
     threshold = scenario.params['metrics.fall_threshold_deg']
     excursion = float(np.degrees(np.max(np.abs(q[:, 0] - q0[0]))))
+    leg_error = np.degrees(np.sqrt(np.mean(np.sum((q[:, :2] - q0[:2]) ** 2, axis=1))))
     complete = len(q) == scenario.steps + 1
     return {
         'scenario': scenario.name,
@@ -128,8 +132,7 @@ def run_metrics(scenario: Scenario, series: dict, mode: str) -> dict:
         'upright': bool(complete and excursion <= threshold and np.all(np.isfinite(q))),
         'max_passive_excursion_deg': excursion,
         'max_knee_excursion_deg': float(np.degrees(np.max(np.abs(q[:, 1] - q0[1])))),
-        'leg_error_rms_deg': float(np.degrees(np.sqrt(np.mean(np.sum((q[:, :2] - q0[:2]) ** 2,
-                                                                       axis=1))))),
+        'leg_error_rms_deg': float(leg_error),
         'tracking_rms_deg': tracking.tolist(),
         'tip_error_rms_mm': float(1e3 * np.sqrt(np.mean(tip_error ** 2))),
         'peak_torque_Nm': np.max(np.abs(series['limited']), axis=0).tolist(),

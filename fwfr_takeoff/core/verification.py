@@ -1,4 +1,5 @@
-"""An independent formulation of the chain's dynamics, and the physical check of a log.
+"""
+An independent formulation of the chain's dynamics, and the physical check of a log.
 
 The model in `model.py` works in absolute angles with Christoffel symbols. This one uses
 the point masses' Jacobians in joint coordinates (Newton's law for each mass projected on
@@ -18,7 +19,7 @@ class JacobianChain:
 
     def __init__(self, masses, lengths, gravity=9.81):
         self.m = [float(x) for x in masses]
-        self.l = [float(x) for x in lengths]
+        self.lengths = [float(x) for x in lengths]
         self.g = float(gravity)
         self.n = len(self.m)
 
@@ -37,13 +38,13 @@ class JacobianChain:
             j = np.zeros((2, n))
             for k in range(n):   # ∂p_i/∂q_k = Σ_{j=k..i} l_j (-sin φ_j, cos φ_j)
                 for link in range(k, i + 1):
-                    j[0, k] -= self.l[link] * math.sin(phi[link])
-                    j[1, k] += self.l[link] * math.cos(phi[link])
+                    j[0, k] -= self.lengths[link] * math.sin(phi[link])
+                    j[1, k] += self.lengths[link] * math.cos(phi[link])
             # J̇_i q̇ = d/dt(ṗ_i) minus the q̈ part = -Σ_j l_j φ̇_j² (cos φ_j, sin φ_j)
             acc = np.zeros(2)
             for link in range(i + 1):
-                acc[0] -= self.l[link] * dphi[link] ** 2 * math.cos(phi[link])
-                acc[1] -= self.l[link] * dphi[link] ** 2 * math.sin(phi[link])
+                acc[0] -= self.lengths[link] * dphi[link] ** 2 * math.cos(phi[link])
+                acc[1] -= self.lengths[link] * dphi[link] ** 2 * math.sin(phi[link])
             jac.append(j)
             jdot_qdot.append(acc)
         return jac, jdot_qdot
@@ -73,9 +74,12 @@ class JacobianChain:
 
 
 def one_step_errors(chain: JacobianChain, series: dict, sample_period: float, every: int = 1):
-    """For logged samples k: propagate state k with the torque applied over [t_k, t_k+1]
-    (the effort of sample k+1) and compare with state k+1. Returns max |Δq| (rad) and
-    max |Δq̇| (rad/s) per checked sample."""
+    """
+    Propagate each logged state one sample and compare with the next logged state.
+
+    State k is driven by the torque applied over [t_k, t_k+1] (the effort of sample k+1).
+    Returns max |Δq| (rad) and max |Δq̇| (rad/s) per checked sample.
+    """
     q, dq, effort = series['q'], series['dq'], series['effort']
     dq_err, dv_err = [], []
     for k in range(0, len(q) - 1, every):

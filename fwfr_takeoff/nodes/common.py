@@ -1,4 +1,5 @@
-"""What every node shares: localhost-only DDS by default, QoS, stamps, scenario parameters.
+"""
+What every node shares: localhost-only DDS by default, QoS, stamps, scenario parameters.
 
 Each node declares the whole parameter registry (`core.parameters`) with its descriptions,
 taking its defaults from the scenario named by the `scenario` parameter and its overrides
@@ -26,11 +27,13 @@ localhost_by_default()
 import rclpy  # noqa: E402
 from builtin_interfaces.msg import Time  # noqa: E402
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult  # noqa: E402
+import rclpy.executors  # noqa: E402
 from rclpy.executors import ExternalShutdownException  # noqa: E402
+from rclpy.experimental import EventsExecutor  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
 
-from .. import interfaces as I  # noqa: E402
+from .. import interfaces as ifc  # noqa: E402
 from ..core import parameters as P  # noqa: E402
 from ..core.mcap_log import LogError  # noqa: E402
 from ..core.scenario import ScenarioError, build_scenario, scenario_path  # noqa: E402
@@ -41,7 +44,7 @@ class NodeStartError(RuntimeError):
 
 
 def qos(topic: str) -> QoSProfile:
-    depth, reliable, latched = I.QOS[topic]
+    depth, reliable, latched = ifc.QOS[topic]
     return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
                       reliability=ReliabilityPolicy.RELIABLE if reliable
                       else ReliabilityPolicy.BEST_EFFORT,
@@ -54,7 +57,7 @@ def stamp_ns(stamp) -> int:
 
 
 def to_time(ns: int) -> Time:
-    sec, nanosec = I.split_stamp(ns)
+    sec, nanosec = ifc.split_stamp(ns)
     return Time(sec=sec, nanosec=nanosec)
 
 
@@ -65,8 +68,8 @@ def _descriptor(text: str) -> ParameterDescriptor:
 class FwfrNode(Node):
     """A node that knows the scenario. Subclasses call `super().__init__(name)` first."""
 
-    def __init__(self, name: str, extra_parameters=()):
-        super().__init__(name)
+    def __init__(self, name: str, extra_parameters=(), **node_options):
+        super().__init__(name, **node_options)
         self._startup_done = False
         scenario_name = self.declare_parameter(
             'scenario', 'paper_sim',
@@ -96,12 +99,12 @@ class FwfrNode(Node):
         except ScenarioError as exc:
             raise NodeStartError(f'{name}: {exc}') from None
         self.n = self.scenario.model.n
-        self.joint_names = I.joint_names(self.n)
+        self.joint_names = ifc.joint_names(self.n)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self._startup_done = True
 
     def shutdown_hook(self) -> None:
-        """Called once when the node stops (close files, report)."""
+        """Close files and report when the node stops (called once)."""
 
     def live_parameters(self) -> dict:
         """{name: check(value) -> reason or None} of parameters a subclass accepts at run time."""
@@ -130,7 +133,7 @@ class FwfrNode(Node):
         return SetParametersResult(successful=True)
 
     def check_joint_names(self, topic: str, names, expected) -> bool:
-        """True if names match; otherwise log an error naming both sides (once per topic)."""
+        """Return True if names match; else log an error naming both sides (once per topic)."""
         if list(names) == list(expected):
             return True
         key = f'_names_warned_{topic}'
@@ -143,14 +146,28 @@ class FwfrNode(Node):
 
 
 def run(node_class, args=None) -> int:
-    """Start a node, spin until shutdown; exit 0 on a clean stop, 2 on a start-up error."""
+    """
+    Start a node, spin until shutdown; exit 0 on a clean stop, 2 on a start-up error.
+
+    Nodes spin on rclpy's EventsExecutor (C++ event queue): its per-callback cost is a
+    fraction of the wait-set executor's, and every hop of the control loop pays it
+    (the benchmark measures both; FWFR_EXECUTOR=single selects the classic one). It is
+    driven by spin_once: its spin() does not return to Python, so signals would never
+    be handled and shutdown would hang.
+    """
     rclpy.init(args=sys.argv if args is None else args)
     signal.signal(signal.SIGTERM, lambda *_: rclpy.try_shutdown())
     node = None
     code = 0
     try:
         node = node_class()
-        rclpy.spin(node)
+        if os.environ.get('FWFR_EXECUTOR', 'events') == 'single':
+            executor = rclpy.executors.SingleThreadedExecutor()
+        else:
+            executor = EventsExecutor()
+        executor.add_node(node)
+        while rclpy.ok():
+            executor.spin_once(timeout_sec=0.1)
         code = getattr(node, 'exit_code', 0)
     except NodeStartError as exc:
         print(f'[ERROR] {exc}', file=sys.stderr)

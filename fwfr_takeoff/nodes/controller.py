@@ -1,4 +1,5 @@
-"""controller: the cascade (ADRC / LQR / none on the knee, feedback linearization on 3..n).
+"""
+controller: the cascade (ADRC / LQR / none on the knee, feedback linearization on 3..n).
 
 Subscribes /joint_states, /fwfr/observer (paired by the stamp it carries) and
 /fwfr/trajectory; publishes /fwfr/joint_commands (stamped with the sample it answers,
@@ -16,59 +17,59 @@ from rclpy.clock import Clock, ClockType
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from .. import interfaces as I
+from .. import interfaces as ifc
 from ..core.bezier import PiecewiseBezier, TrajectoryError
 from ..core.loop import ControllerStage
 from .common import FwfrNode, qos, run, stamp_ns
 
 
 class ControllerNode(FwfrNode):
-    def __init__(self):
-        super().__init__('controller')
+    def __init__(self, **node_options):
+        super().__init__('controller', **node_options)
         self.stage = ControllerStage(self.scenario)
         self.mode = self.stage.controller.mode
-        self.actuated = I.actuated_joint_names(self.n)
-        self.referenced = I.reference_joint_names(self.n)
+        self.actuated = ifc.actuated_joint_names(self.n)
+        self.referenced = ifc.reference_joint_names(self.n)
         self.states, self.estimates, self.answers = {}, {}, {}
         self.trajectory_received = False
         self.command_pub = None
-        self.reference_pub = self.create_publisher(JointState, I.REFERENCE, qos(I.REFERENCE))
-        self.create_subscription(JointState, I.JOINT_STATES, self.on_joint_states,
-                                 qos(I.JOINT_STATES))
-        self.create_subscription(Float64MultiArray, I.TRAJECTORY, self.on_trajectory,
-                                 qos(I.TRAJECTORY))
+        self.reference_pub = self.create_publisher(JointState, ifc.REFERENCE, qos(ifc.REFERENCE))
+        self.create_subscription(JointState, ifc.JOINT_STATES, self.on_joint_states,
+                                 qos(ifc.JOINT_STATES))
+        self.create_subscription(Float64MultiArray, ifc.TRAJECTORY, self.on_trajectory,
+                                 qos(ifc.TRAJECTORY))
         if self.stage.needs_observer:
-            self.create_subscription(Float64MultiArray, I.OBSERVER, self.on_observer,
-                                     qos(I.OBSERVER))
+            self.create_subscription(Float64MultiArray, ifc.OBSERVER, self.on_observer,
+                                     qos(ifc.OBSERVER))
         self.ready_timer = self.create_timer(0.05, self.offer_commands,
                                              clock=Clock(clock_type=ClockType.STEADY_TIME))
-        self.get_logger().info(f'mode {self.mode}: waiting for {I.TRAJECTORY}'
-                               + (f' and {I.OBSERVER}' if self.stage.needs_observer else ''))
+        self.get_logger().info(f'mode {self.mode}: waiting for {ifc.TRAJECTORY}'
+                               + (f' and {ifc.OBSERVER}' if self.stage.needs_observer else ''))
 
     def offer_commands(self):
         if not self.trajectory_received:
             return
-        if self.stage.needs_observer and self.count_publishers(I.OBSERVER) < 1:
+        if self.stage.needs_observer and self.count_publishers(ifc.OBSERVER) < 1:
             return
-        self.command_pub = self.create_publisher(JointState, I.JOINT_COMMANDS,
-                                                 qos(I.JOINT_COMMANDS))
+        self.command_pub = self.create_publisher(JointState, ifc.JOINT_COMMANDS,
+                                                 qos(ifc.JOINT_COMMANDS))
         self.ready_timer.cancel()
-        self.get_logger().info(f'ready: answering {I.JOINT_STATES} on {I.JOINT_COMMANDS}')
+        self.get_logger().info(f'ready: answering {ifc.JOINT_STATES} on {ifc.JOINT_COMMANDS}')
 
     def on_trajectory(self, msg: Float64MultiArray):
         label = msg.layout.dim[0].label if msg.layout.dim else ''
-        expected = I.trajectory_label(self.n)
+        expected = ifc.trajectory_label(self.n)
         if label != expected:
-            self.get_logger().error(f'{I.TRAJECTORY}: layout "{label}" does not match this '
+            self.get_logger().error(f'{ifc.TRAJECTORY}: layout "{label}" does not match this '
                                     f'controller\'s "{expected}"; ignored')
             return
         try:
             trajectory = PiecewiseBezier.from_flat(msg.data)
         except TrajectoryError as exc:
-            self.get_logger().error(f'{I.TRAJECTORY}: {exc}; ignored')
+            self.get_logger().error(f'{ifc.TRAJECTORY}: {exc}; ignored')
             return
         if trajectory.joints != self.n - 2:
-            self.get_logger().error(f'{I.TRAJECTORY}: {trajectory.joints} joints, this '
+            self.get_logger().error(f'{ifc.TRAJECTORY}: {trajectory.joints} joints, this '
                                     f'controller drives {self.n - 2}; ignored')
             return
         self.stage.trajectory = trajectory
@@ -77,19 +78,19 @@ class ControllerNode(FwfrNode):
     def on_observer(self, msg: Float64MultiArray):
         data = list(msg.data)
         label = msg.layout.dim[0].label if msg.layout.dim else ''
-        if label != I.OBSERVER_LABEL or len(data) != len(I.OBSERVER_LAYOUT):
-            self.get_logger().error(f'{I.OBSERVER}: layout "{label}" with {len(data)} values '
-                                    f'does not match "{I.OBSERVER_LABEL}"; ignored')
+        if label != ifc.OBSERVER_LABEL or len(data) != len(ifc.OBSERVER_LAYOUT):
+            self.get_logger().error(f'{ifc.OBSERVER}: layout "{label}" with {len(data)} values '
+                                    f'does not match "{ifc.OBSERVER_LABEL}"; ignored')
             return
         stamp = int(data[5]) * 1_000_000_000 + int(data[6])
         self.estimates[stamp] = data[:5]
         self.try_answer(stamp)
 
     def on_joint_states(self, msg: JointState):
-        if not self.check_joint_names(I.JOINT_STATES, msg.name, self.joint_names):
+        if not self.check_joint_names(ifc.JOINT_STATES, msg.name, self.joint_names):
             return
         if len(msg.position) != self.n or len(msg.velocity) != self.n:
-            self.get_logger().error(f'{I.JOINT_STATES}: needs {self.n} positions and '
+            self.get_logger().error(f'{ifc.JOINT_STATES}: needs {self.n} positions and '
                                     f'velocities; ignored')
             return
         stamp = stamp_ns(msg.header.stamp)
@@ -106,7 +107,7 @@ class ControllerNode(FwfrNode):
             return
         q, dq = self.states[stamp]
         commanded, _, (q_ref, dq_ref, _) = self.stage.process(
-            I.seconds(stamp), np.array(q), np.array(dq), self.estimates.get(stamp))
+            ifc.seconds(stamp), np.array(q), np.array(dq), self.estimates.get(stamp))
         self.answers = {stamp: (commanded, q_ref, dq_ref)}
         for table in (self.states, self.estimates):
             for old in [s for s in table if s < stamp]:
@@ -115,7 +116,7 @@ class ControllerNode(FwfrNode):
 
     def publish(self, stamp, commanded, q_ref, dq_ref):
         cmd = JointState()
-        cmd.header.stamp.sec, cmd.header.stamp.nanosec = I.split_stamp(stamp)
+        cmd.header.stamp.sec, cmd.header.stamp.nanosec = ifc.split_stamp(stamp)
         cmd.name = self.actuated
         cmd.effort = [float(x) for x in commanded]
         self.command_pub.publish(cmd)

@@ -1,4 +1,5 @@
-"""gpi_observer: /joint_states -> /fwfr/observer (ŷ, ŷ', ŷ'', ŷ''', ẑ, stamp of the sample).
+"""
+gpi_observer: /joint_states -> /fwfr/observer (ŷ, ŷ', ŷ'', ŷ''', ẑ, stamp of the sample).
 
 Event-driven: one estimate per /joint_states sample, using that sample's effort (the knee
 torque applied over the previous period). A repeated stamp gets the cached answer again
@@ -12,21 +13,21 @@ import sys
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
-from .. import interfaces as I
+from .. import interfaces as ifc
 from ..core.loop import ObserverStage
 from .common import FwfrNode, qos, run, stamp_ns
 
 
 class GpiObserverNode(FwfrNode):
-    def __init__(self):
-        super().__init__('gpi_observer')
+    def __init__(self, **node_options):
+        super().__init__('gpi_observer', **node_options)
         self.stage = ObserverStage(self.scenario)
-        self.publisher = self.create_publisher(Float64MultiArray, I.OBSERVER, qos(I.OBSERVER))
-        self.create_subscription(JointState, I.JOINT_STATES, self.on_joint_states,
-                                 qos(I.JOINT_STATES))
+        self.publisher = self.create_publisher(Float64MultiArray, ifc.OBSERVER, qos(ifc.OBSERVER))
+        self.create_subscription(JointState, ifc.JOINT_STATES, self.on_joint_states,
+                                 qos(ifc.JOINT_STATES))
         self.last_stamp = -1
         self.last_message = None
-        self.get_logger().info(f'waiting for {I.JOINT_STATES} ({self.scenario.name}, '
+        self.get_logger().info(f'waiting for {ifc.JOINT_STATES} ({self.scenario.name}, '
                                f'K0 = {self.scenario.linearization.k0:+.6g})')
 
     def on_joint_states(self, msg: JointState):
@@ -36,16 +37,16 @@ class GpiObserverNode(FwfrNode):
             return
         if stamp < self.last_stamp:
             return
-        if not self.check_joint_names(I.JOINT_STATES, msg.name, self.joint_names):
+        if not self.check_joint_names(ifc.JOINT_STATES, msg.name, self.joint_names):
             return
         if len(msg.position) != self.n or len(msg.effort) != self.n:
-            self.get_logger().error(f'{I.JOINT_STATES}: {len(msg.position)} positions and '
+            self.get_logger().error(f'{ifc.JOINT_STATES}: {len(msg.position)} positions and '
                                     f'{len(msg.effort)} efforts for {self.n} joints; ignored')
             return
         state = self.stage.process(list(msg.position), msg.effort[1])
         out = Float64MultiArray()
-        out.layout.dim = [MultiArrayDimension(label=I.OBSERVER_LABEL,
-                                              size=len(I.OBSERVER_LAYOUT), stride=1)]
+        out.layout.dim = [MultiArrayDimension(label=ifc.OBSERVER_LABEL,
+                                              size=len(ifc.OBSERVER_LAYOUT), stride=1)]
         out.data = [float(x) for x in state] + [float(msg.header.stamp.sec),
                                                 float(msg.header.stamp.nanosec)]
         self.last_stamp, self.last_message = stamp, out

@@ -1,5 +1,7 @@
-"""plant: the robot. backend `sim` integrates the chain; `serial` (the Nucleo bridge) is
-planned and refused with a clear message until it lands.
+"""
+plant: the robot, simulated (backend `sim`) or, later, the Nucleo bridge (`serial`).
+
+The serial backend is planned and refused with a clear message until it lands.
 
 Lockstep (default): the plant owns time. For sample k it publishes /clock and
 /joint_states at t_k, waits for /fwfr/joint_commands stamped t_k, applies it over
@@ -27,7 +29,7 @@ from rclpy.clock import Clock, ClockType
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 
-from .. import interfaces as I
+from .. import interfaces as ifc
 from ..core.loop import PlantStage, SensorModel
 from .common import FwfrNode, NodeStartError, qos, run, stamp_ns, to_time
 
@@ -64,8 +66,8 @@ PARAMETERS = [
 
 
 class PlantNode(FwfrNode):
-    def __init__(self):
-        super().__init__('plant', extra_parameters=PARAMETERS)
+    def __init__(self, **node_options):
+        super().__init__('plant', extra_parameters=PARAMETERS, **node_options)
         p = self.node_parameters
         if p['backend'] == 'serial':
             raise NodeStartError('plant: backend "serial" (the STM32 Nucleo bridge) is not '
@@ -80,7 +82,7 @@ class PlantNode(FwfrNode):
         self.period_ns = scenario.sample_period_ns
         self.steps = scenario.steps
         self.threshold = math.radians(scenario.params['metrics.fall_threshold_deg'])
-        self.actuated = I.actuated_joint_names(self.n)
+        self.actuated = ifc.actuated_joint_names(self.n)
         self.k = 0
         self.effort = np.zeros(self.n)
         self.waiting_since = None
@@ -92,11 +94,13 @@ class PlantNode(FwfrNode):
                        'timeouts': 0, 'resent_samples': 0, 'zeroed_samples': 0}
         self.latencies = []
         self.last_command = None          # (stamp, effort, steady time received)
-        self.clock_pub = self.create_publisher(ClockMsg, I.CLOCK, qos(I.CLOCK))
-        self.state_pub = self.create_publisher(JointState, I.JOINT_STATES, qos(I.JOINT_STATES))
-        self.diag_pub = self.create_publisher(DiagnosticArray, I.DIAGNOSTICS, qos(I.DIAGNOSTICS))
-        self.create_subscription(JointState, I.JOINT_COMMANDS, self.on_command,
-                                 qos(I.JOINT_COMMANDS))
+        self.clock_pub = self.create_publisher(ClockMsg, ifc.CLOCK, qos(ifc.CLOCK))
+        self.state_pub = self.create_publisher(JointState, ifc.JOINT_STATES,
+                                               qos(ifc.JOINT_STATES))
+        self.diag_pub = self.create_publisher(DiagnosticArray, ifc.DIAGNOSTICS,
+                                              qos(ifc.DIAGNOSTICS))
+        self.create_subscription(JointState, ifc.JOINT_COMMANDS, self.on_command,
+                                 qos(ifc.JOINT_COMMANDS))
         self.startup_timer = self.create_timer(0.05, self.try_start, clock=self.steady)
         self.last_wait_report = 0.0
         self.published_at = None
@@ -104,16 +108,16 @@ class PlantNode(FwfrNode):
     # --- start --------------------------------------------------------------------
     def missing_nodes(self) -> list:
         missing = []
-        if self.count_publishers(I.JOINT_COMMANDS) < 1:
-            missing.append(f'no publisher on {I.JOINT_COMMANDS} (controller not running or '
+        if self.count_publishers(ifc.JOINT_COMMANDS) < 1:
+            missing.append(f'no publisher on {ifc.JOINT_COMMANDS} (controller not running or '
                            f'not ready)')
         if self.scenario.params['controller.mode'] == 'adrc' and \
-                self.count_publishers(I.OBSERVER) < 1:
-            missing.append(f'no publisher on {I.OBSERVER} (gpi_observer not running)')
-        subscribers = self.count_subscribers(I.JOINT_STATES)
+                self.count_publishers(ifc.OBSERVER) < 1:
+            missing.append(f'no publisher on {ifc.OBSERVER} (gpi_observer not running)')
+        subscribers = self.count_subscribers(ifc.JOINT_STATES)
         wanted = self.node_parameters['wait_for_subscribers']
         if subscribers < wanted:
-            missing.append(f'{subscribers} of {wanted} subscribers on {I.JOINT_STATES}')
+            missing.append(f'{subscribers} of {wanted} subscribers on {ifc.JOINT_STATES}')
         return missing
 
     def try_start(self):
@@ -188,11 +192,11 @@ class PlantNode(FwfrNode):
         rclpy.try_shutdown()
 
     def command_effort(self, msg: JointState):
-        """The command's Γ2..Γn in this node's joint order, or None if it does not fit."""
-        if not self.check_joint_names(I.JOINT_COMMANDS, msg.name, self.actuated):
+        """Return the command's Γ2..Γn in this node's joint order, or None if it does not fit."""
+        if not self.check_joint_names(ifc.JOINT_COMMANDS, msg.name, self.actuated):
             return None
         if len(msg.effort) != self.n - 1:
-            self.get_logger().error(f'{I.JOINT_COMMANDS}: {len(msg.effort)} efforts for '
+            self.get_logger().error(f'{ifc.JOINT_COMMANDS}: {len(msg.effort)} efforts for '
                                     f'{self.n - 1} actuated joints; ignored')
             return None
         return list(msg.effort)
@@ -205,11 +209,13 @@ class PlantNode(FwfrNode):
             return
         stamp = stamp_ns(msg.header.stamp)
         if self.node_parameters['realtime']:
+            newest = self.last_command[0] if self.last_command else -1
+            if stamp < newest or stamp > self.current_stamp:
+                self.counts['stale_commands'] += 1
+                return
             if stamp == self.current_stamp:
                 self.latencies.append(self.steady.now().nanoseconds - self.published_at)
-                self.last_command = (stamp, effort, self.steady.now().nanoseconds)
-            else:
-                self.counts['stale_commands'] += 1
+            self.last_command = (stamp, effort, self.steady.now().nanoseconds)
             return
         if stamp != self.current_stamp:
             self.counts['stale_commands'] += 1
@@ -226,7 +232,7 @@ class PlantNode(FwfrNode):
         if time.monotonic() - self.waiting_since < self.node_parameters['lockstep_timeout']:
             return
         self.counts['timeouts'] += 1
-        missing = self.missing_nodes() or [f'{I.JOINT_COMMANDS} is offered but did not answer']
+        missing = self.missing_nodes() or [f'{ifc.JOINT_COMMANDS} is offered but did not answer']
         self.get_logger().error(f'no command for sample {self.k} (t = '
                                 f'{self.current_stamp / 1e9:.3f} s) after '
                                 f'{self.node_parameters["lockstep_timeout"]} s: '

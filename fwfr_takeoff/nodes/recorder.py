@@ -1,4 +1,5 @@
-"""recorder: every topic of the graph into one MCAP file, as rosbag2 would write it.
+"""
+recorder: every topic of the graph into one MCAP file, as rosbag2 would write it.
 
 Messages are recorded exactly as DDS delivers them (raw subscriptions: no re-encoding),
 with the node's clock as log time (sim time when `use_sim_time` is set, as in every
@@ -25,7 +26,7 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from .. import interfaces as I
+from .. import interfaces as ifc
 from ..core import cdr
 from ..core.runlog import open_run_log
 from .common import FwfrNode, NodeStartError, qos, run
@@ -46,8 +47,8 @@ PARAMETERS = [
 
 
 class RecorderNode(FwfrNode):
-    def __init__(self):
-        super().__init__('recorder', extra_parameters=PARAMETERS)
+    def __init__(self, **node_options):
+        super().__init__('recorder', extra_parameters=PARAMETERS, **node_options)
         path = Path(self.node_parameters['output'])
         if not path.parent.is_dir():
             raise NodeStartError(f'recorder: output folder {path.parent} does not exist')
@@ -59,20 +60,20 @@ class RecorderNode(FwfrNode):
         self.count = 0
         self.last_message = time.monotonic()
         self.draining = False
-        for topic, msgtype in I.TYPES.items():
-            depth, reliable, latched = I.QOS[topic]
+        for topic, msgtype in ifc.TYPES.items():
+            depth, reliable, latched = ifc.QOS[topic]
             self.create_subscription(MESSAGE_CLASSES[msgtype], topic,
                                      lambda data, topic=topic: self.on_message(topic, data),
                                      qos(topic), raw=True)
-        self.get_logger().info(f'recording {len(I.TYPES)} topics to {path}')
+        self.get_logger().info(f'recording {len(ifc.TYPES)} topics to {path}')
 
     def on_message(self, topic: str, data: bytes):
         self.log.write(topic, self.get_clock().now().nanoseconds, data)
         self.count += 1
         self.last_message = time.monotonic()
-        if topic == I.DIAGNOSTICS and not self.draining:
+        if topic == ifc.DIAGNOSTICS and not self.draining:
             statuses = cdr.decode_diagnostic_array(data)[2]
-            if any(status[2] in I.FINAL_DIAGNOSTICS for status in statuses):
+            if any(status[2] in ifc.FINAL_DIAGNOSTICS for status in statuses):
                 self.draining = True
                 self.create_timer(0.05, self.drain, clock=Clock(clock_type=ClockType.STEADY_TIME))
 

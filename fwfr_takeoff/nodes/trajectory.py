@@ -1,4 +1,5 @@
-"""trajectory: publishes the Bezier reference of joints 3..n on /fwfr/trajectory (latched).
+"""
+trajectory: publishes the Bezier reference of joints 3..n on /fwfr/trajectory (latched).
 
 At start it publishes the scenario's trajectory. Setting the parameter `goal_deg` (θ3..θn,
 deg) at run time blends from the current reference (position, velocity and acceleration
@@ -13,7 +14,7 @@ import sys
 import numpy as np
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
-from .. import interfaces as I
+from .. import interfaces as ifc
 from ..core.bezier import blend_to_goal
 from .common import FwfrNode, qos, run
 
@@ -30,20 +31,20 @@ PARAMETERS = [
 
 
 class TrajectoryNode(FwfrNode):
-    def __init__(self):
-        super().__init__('trajectory', extra_parameters=PARAMETERS)
+    def __init__(self, **node_options):
+        super().__init__('trajectory', extra_parameters=PARAMETERS, **node_options)
         self.trajectory = self.scenario.trajectory
         self.blend_duration = float(self.node_parameters['blend_duration'])
-        self.publisher = self.create_publisher(Float64MultiArray, I.TRAJECTORY,
-                                               qos(I.TRAJECTORY))
+        self.publisher = self.create_publisher(Float64MultiArray, ifc.TRAJECTORY,
+                                               qos(ifc.TRAJECTORY))
         self.publish_trajectory()
         self.get_logger().info(f'published {len(self.trajectory.segments)} Bezier segments for '
-                               f'{", ".join(I.reference_joint_names(self.n))}')
+                               f'{", ".join(ifc.reference_joint_names(self.n))}')
 
     def publish_trajectory(self):
         msg = Float64MultiArray()
         flat = self.trajectory.to_flat()
-        msg.layout.dim = [MultiArrayDimension(label=I.trajectory_label(self.n), size=len(flat),
+        msg.layout.dim = [MultiArrayDimension(label=ifc.trajectory_label(self.n), size=len(flat),
                                               stride=1)]
         msg.data = flat
         self.publisher.publish(msg)

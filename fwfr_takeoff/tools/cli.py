@@ -1,4 +1,5 @@
-"""`fwfr-takeoff`: the command-line front end for whole jobs.
+"""
+`fwfr-takeoff`: the command-line front end for whole jobs.
 
 Exit codes: 0 success; 1 the job ran but its outcome failed (the robot fell, a node
 failed); 2 a user mistake (unknown scenario, bad parameter, unreadable log), reported in
@@ -8,7 +9,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import signal
 import subprocess
 import sys
@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import interfaces as I
+from .. import interfaces as ifc
 from ..core.analysis import closed_loop_poles
 from ..core.controllers import MODES, LqrBalancer
 from ..core.mcap_log import LogError
@@ -81,7 +81,7 @@ def cmd_simulate(args) -> int:
         print(json.dumps(metrics, indent=2))
     else:
         print(f'offline simulation of {scenario.name}')
-        print(format_metrics(metrics, I.joint_names(scenario.model.n)))
+        print(format_metrics(metrics, ifc.joint_names(scenario.model.n)))
         if output:
             print(f'  log: {output}')
     return 0 if metrics['upright'] else 1
@@ -105,7 +105,7 @@ def cmd_analyze(args) -> int:
     print(f'  K0 = {lin.k0:+.7f}   1/K0 = {1 / lin.k0:+.6f}   C·A³·B = {markov:+.6f}')
     zeta_o, omega_o, t_o = scenario.observer_params
     p = scenario.params
-    print(f'gains')
+    print('gains')
     print(f'  observer (ζo={zeta_o}, ωo={omega_o}, To={t_o}): l4..l0 = '
           f'{observer_gains(zeta_o, omega_o, t_o).tolist()}')
     print(f"  ADRC (ζc={p['controller.zeta']}, ωc={p['controller.omega']}): γ3..γ0 = "
@@ -144,7 +144,7 @@ def cmd_compare(args) -> int:
         result = simulate(scenario)
         results[mode] = result.metrics()
         print(f'--- {mode}')
-        print(format_metrics(results[mode], I.joint_names(scenario.model.n)))
+        print(format_metrics(results[mode], ifc.joint_names(scenario.model.n)))
         if out_dir:
             path = out_dir / f'{scenario.name}_{mode}.mcap'
             write_simulation(path, result)
@@ -259,7 +259,7 @@ def cmd_run(args) -> int:
     wall = time.monotonic() - started
     print(f'run of {scenario.name} over the graph: {len(series["q"])} samples in {wall:.1f} s '
           f"wall ({scenario.params['timing.duration'] / wall:.2f}x real time incl. start-up)")
-    print(format_metrics(metrics, I.joint_names(scenario.model.n)))
+    print(format_metrics(metrics, ifc.joint_names(scenario.model.n)))
     print(f'  log: {log_path}' + (' (truncated)' if log.truncated else ''))
     if not args.no_plots:
         from .plots import plot_run

@@ -1,5 +1,7 @@
-"""Start the node graph as separate processes (there is no `ros2 launch` here), watch it,
-stop it cleanly.
+"""
+Start the node graph as separate processes, watch it, stop it cleanly.
+
+There is no `ros2 launch` on a machine with the PyPI wheels, so this does its job.
 
 Each run gets its own ROS_DOMAIN_ID, claimed with an exclusive lock file so that parallel
 runs on one machine never share a domain, and DDS stays on loopback unless the user set

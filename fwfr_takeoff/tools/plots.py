@@ -1,4 +1,5 @@
-"""Paper-style figures from any log (matplotlib, written as PNG without a display).
+"""
+Paper-style figures from any log (matplotlib, written as PNG without a display).
 
 * `plot_run`: like the paper's Fig. 3: joint angles with the equilibrium / references,
   torques with their limits, the GPI observer's disturbance estimate ẑ, and the tracking
@@ -16,7 +17,7 @@ matplotlib.use('Agg')
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from .. import interfaces as I  # noqa: E402
+from .. import interfaces as ifc  # noqa: E402
 from ..core.mcap_log import LogError, read_log  # noqa: E402
 from ..core.runlog import series_from_log  # noqa: E402
 from ..core.scenario import build_scenario  # noqa: E402
@@ -45,7 +46,7 @@ def run_figure(scenario, series, title: str):
     q = np.degrees(series['q'])
     q0 = np.degrees(scenario.q0)
     n = scenario.model.n
-    names = I.joint_names(n)
+    names = ifc.joint_names(n)
     fig, axes = plt.subplots(4, 1, figsize=(10, 11), sharex=True)
     ax = axes[0]
     for i in range(n):
@@ -106,7 +107,7 @@ def plot_run(path, out_dir) -> list:
 
 
 def comparison_figure(runs: list):
-    """runs: [(label, scenario, series)] of one scenario."""
+    """Draw several runs [(label, scenario, series)] of one scenario on one figure."""
     scenario = runs[0][1]
     n = scenario.model.n
     fig, axes = plt.subplots(n + 1, 1, figsize=(10, 2.6 * (n + 1)), sharex=True)

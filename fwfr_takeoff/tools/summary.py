@@ -32,7 +32,8 @@ def format_metrics(metrics: dict, joint_names) -> str:
 
 def format_poles(result) -> str:
     poles = result.poles
-    kind = 'continuous' if result.sample_period == 0 else f'sampled at h = {result.sample_period} s'
+    kind = ('continuous' if result.sample_period == 0
+            else f'sampled at h = {result.sample_period} s')
     verdict = 'STABLE' if result.stable else 'UNSTABLE'
     slow = result.slowest
     lines = [f'  {result.mode} ({kind}): {verdict}, slowest pole {slow.real:+.3f}'

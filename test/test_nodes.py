@@ -1,0 +1,133 @@
+"""Message handling of each node, in-process: callbacks fed directly, publishers captured."""
+import math
+
+import numpy as np
+import pytest
+import rclpy
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+
+from fwfr_takeoff import interfaces as ifc
+from fwfr_takeoff.core.loop import ControllerStage, ObserverStage
+from fwfr_takeoff.core.scenario import load_scenario
+from fwfr_takeoff.nodes.common import NodeStartError
+from fwfr_takeoff.nodes.controller import ControllerNode
+from fwfr_takeoff.nodes.gpi_observer import GpiObserverNode
+from fwfr_takeoff.nodes.plant import PlantNode
+from fwfr_takeoff.nodes.trajectory import TrajectoryNode
+
+
+@pytest.fixture
+def context():
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=231)   # nothing else runs in this domain
+    yield ctx
+    rclpy.shutdown(context=ctx)
+
+
+def make(cls, context, **params):
+    overrides = [Parameter('scenario', value='paper_sim')]
+    overrides += [Parameter(k, value=v) for k, v in params.items()]
+    return cls(context=context, parameter_overrides=overrides)
+
+
+def capture(publisher):
+    sent = []
+    publisher.publish = sent.append
+    return sent
+
+
+def joint_states(stamp_ns, q, dq, effort, names=('ankle', 'knee', 'hip')):
+    msg = JointState()
+    msg.header.stamp.sec, msg.header.stamp.nanosec = ifc.split_stamp(stamp_ns)
+    msg.name, msg.position, msg.velocity, msg.effort = list(names), list(q), list(dq), list(effort)
+    return msg
+
+
+def test_observer_node_equals_core_stage_and_is_idempotent(context):
+    node = make(GpiObserverNode, context)
+    sent = capture(node.publisher)
+    stage = ObserverStage(load_scenario('paper_sim'))
+    q0 = node.scenario.q0
+    for k in range(3):
+        q = q0 + 0.001 * k
+        node.on_joint_states(joint_states(k * 2_000_000, q, [0, 0, 0], [0, 0.05, 0.03]))
+        expected = stage.process(q, 0.05)
+        assert sent[-1].data[:5].tolist() == expected.tolist()
+        assert sent[-1].data[5:].tolist() == [0.0, float(k * 2_000_000)]
+    node.on_joint_states(joint_states(4_000_000, q0, [0, 0, 0], [0, 0.05, 0.03]))
+    assert len(sent) == 4 and sent[-1] is sent[-2]   # repeated stamp: same answer again
+    node.destroy_node()
+
+
+def test_controller_pairs_by_stamp_and_rejects_mismatched_joints(context, caplog):
+    node = make(ControllerNode, context)
+    traj = make(TrajectoryNode, context)
+    traj_sent = capture(traj.publisher)
+    traj.publish_trajectory()
+    node.on_trajectory(traj_sent[-1])
+    node.count_publishers = lambda topic: 1     # stands for the observer node
+    node.offer_commands()
+    commands, references = capture(node.command_pub), capture(node.reference_pub)
+    q = node.scenario.q0
+    node.on_joint_states(joint_states(0, q, [0, 0, 0], [0, 0, 0]))
+    assert commands == []                       # adrc waits for the estimate of this stamp
+    estimate = Float64MultiArray()
+    estimate.layout.dim = [MultiArrayDimension(label=ifc.OBSERVER_LABEL, size=7, stride=1)]
+    estimate.data = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+    node.on_observer(estimate)
+    stage = ControllerStage(load_scenario('paper_sim'))
+    expected, _, _ = stage.process(0.0, q, np.zeros(3), [0.0] * 5)
+    assert commands[-1].effort.tolist() == expected.tolist()
+    assert commands[-1].name == ['knee', 'hip'] and references[-1].name == ['hip']
+    node.on_joint_states(joint_states(2_000_000, q, [0, 0, 0], [0, 0, 0],
+                                      names=('a', 'b', 'c')))
+    assert len(commands) == 1
+    node.destroy_node()
+    traj.destroy_node()
+
+
+def test_plant_refuses_nan_and_stale_commands(context):
+    node = make(PlantNode, context)
+    states = capture(node.state_pub)
+    node.started = True
+    node.publish_sample()
+    cmd = JointState()
+    cmd.name = ['knee', 'hip']
+    cmd.effort = [math.nan, 0.0]
+    node.on_command(cmd)                        # stamp 0: accepted, but not finite
+    assert node.counts['refused_commands'] == 1
+    assert states[-1].effort.tolist() == [0.0, 0.0, 0.0] and node.k == 1
+    cmd.effort = [0.1, 0.1]
+    node.on_command(cmd)                        # stamp 0 again: stale now
+    assert node.counts['stale_commands'] == 1 and node.k == 1
+    cmd.header.stamp.nanosec = 2_000_000
+    cmd.effort = [5.0, -5.0]
+    node.on_command(cmd)                        # limited to the torque limits
+    assert states[-1].effort.tolist() == [0.0, 0.6, -0.2]
+    node.destroy_node()
+
+
+def test_bad_parameters_stop_the_node(context):
+    with pytest.raises(NodeStartError, match='controller.mode'):
+        make(ControllerNode, context, **{'controller.mode': 'pid'})
+    with pytest.raises(NodeStartError, match='not implemented yet'):
+        make(PlantNode, context, backend='serial')
+    with pytest.raises(NodeStartError, match='backend'):
+        make(PlantNode, context, backend='usb')
+    with pytest.raises(NodeStartError, match="unknown scenario 'nope'"):
+        GpiObserverNode(context=context, parameter_overrides=[Parameter('scenario', value='nope')])
+
+
+def test_trajectory_goal_change_is_validated_and_blended(context):
+    node = make(TrajectoryNode, context)
+    sent = capture(node.publisher)
+    result = node.set_parameters([Parameter('goal_deg', value=[1.0, 2.0])])[0]
+    assert not result.successful and 'needs 1' in result.reason
+    result = node.set_parameters([Parameter('observer.omega', value=50.0)])[0]
+    assert not result.successful and 'start-up only' in result.reason
+    assert node.set_parameters([Parameter('goal_deg', value=[-20.0])])[0].successful
+    assert len(sent) == 1
+    assert math.degrees(node.trajectory.evaluate(node.trajectory.end)[0]) == pytest.approx(-20.0)
+    node.destroy_node()
