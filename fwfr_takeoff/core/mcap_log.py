@@ -12,6 +12,7 @@ yields every message up to its last complete chunk (`LogData.truncated` says so)
 from __future__ import annotations
 
 import json
+import struct
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -168,7 +169,7 @@ def read_log(path) -> LogData:
                     log.messages[topic].append((record.log_time, record.data))
                 elif isinstance(record, Metadata) and record.name == METADATA_NAME:
                     log.metadata = {k: json.loads(v) for k, v in record.metadata.items()}
-        except (McapError, EOFError, ValueError, KeyError, OSError) as exc:
+        except (McapError, EOFError, ValueError, KeyError, OSError, struct.error) as exc:
             log.truncated = True
             log.truncation_reason = f'{type(exc).__name__}: {exc}'
     for items in log.messages.values():

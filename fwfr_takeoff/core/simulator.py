@@ -61,8 +61,11 @@ def simulate(scenario: Scenario, mode: str = None, progress=None) -> SimulationR
     """
     Run the scenario's closed loop; stops early once the robot has fallen.
 
-    progress, if given, is called as progress(k, steps) every 250 samples.
+    progress, if given, is called as progress(k, steps) every 250 samples. A mode other
+    than the scenario's is written into the result's scenario, so its log says what ran.
     """
+    if mode is not None and mode != scenario.params['controller.mode']:
+        scenario = scenario.with_overrides({'controller.mode': mode})
     plant = PlantStage(scenario)
     sensor = SensorModel(scenario)
     observer = ObserverStage(scenario)

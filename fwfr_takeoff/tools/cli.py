@@ -149,6 +149,11 @@ def cmd_compare(args) -> int:
             path = out_dir / f'{scenario.name}_{mode}.mcap'
             write_simulation(path, result)
             print(f'  log: {path}')
+    if out_dir:
+        from .plots import plot_comparison
+        figure = plot_comparison([out_dir / f'{scenario.name}_{mode}.mcap' for mode in modes],
+                                 out_dir / f'{scenario.name}_fig4.png')
+        print(f'  plot: {figure}')
     print('comparison')
     print(format_comparison(results, COMPARE_METRIC, 'mm'))
     print(format_comparison(results, 'leg_error_rms_deg', 'deg'))
@@ -282,6 +287,57 @@ def cmd_nodes(args) -> int:
     return 0
 
 
+def _log_metrics(path):
+    from ..core.runlog import limited_commands
+    from ..core.simulator import run_metrics
+    from .plots import load_run
+    log, scenario, series = load_run(path)
+    series['limited'] = limited_commands(series, scenario.torque_limits)
+    metrics = run_metrics(scenario, series, log.metadata.get('mode', '?'))
+    metrics['source'] = log.metadata.get('source', '?')
+    metrics['truncated'] = log.truncated
+    return log, scenario, metrics
+
+
+def cmd_report(args) -> int:
+    reports = []
+    for path in args.logs:
+        log, scenario, metrics = _log_metrics(path)
+        reports.append((str(path), log.parameters, scenario, metrics))
+    keys = sorted({k for _, params, _, _ in reports for k in params})
+    differing = {k: [params.get(k) for _, params, _, _ in reports] for k in keys
+                 if len({json.dumps(params.get(k)) for _, params, _, _ in reports}) > 1}
+    if args.json:
+        print(json.dumps({'logs': {path: metrics for path, _, _, metrics in reports},
+                          'differing_parameters': differing}, indent=2, ensure_ascii=False))
+        return 0
+    for path, _, scenario, metrics in reports:
+        note = ' (truncated: partial results)' if metrics['truncated'] else ''
+        print(f"{path}  [{metrics['source']} run]{note}")
+        print(format_metrics(metrics, ifc.joint_names(scenario.model.n)))
+    if len(reports) > 1:
+        print('parameters that differ between the logs:' if differing else
+              'all logs have the same parameters')
+        for key, values in differing.items():
+            print(f'  {key}: ' + ' | '.join(json.dumps(v, ensure_ascii=False) for v in values))
+    return 0
+
+
+def cmd_plot(args) -> int:
+    from .plots import plot_comparison, plot_run
+    out_dir = Path(args.output or '.')
+    out_dir.mkdir(parents=True, exist_ok=True)
+    written = []
+    for path in args.logs:
+        written += plot_run(path, out_dir)
+    if len(args.logs) > 1:
+        name = Path(args.logs[0]).stem.split('_')[0] if args.name is None else args.name
+        written.append(plot_comparison(args.logs, out_dir / f'{name}_fig4.png'))
+    for path in written:
+        print(f'plot: {path}')
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog='fwfr-takeoff',
@@ -320,6 +376,22 @@ def build_parser() -> argparse.ArgumentParser:
                    help='output folder (default runs/SCENARIO): log, plots, node logs')
     p.add_argument('--timeout', type=float, default=600.0, help='give up after this many s')
     p.add_argument('--no-plots', action='store_true', help='skip the PNG plots')
+    p = sub.add_parser('report', help='summary metrics of one or more logs, and the '
+                       'parameters that differ between them',
+                       description='summary metrics of one or more logs, and the parameters '
+                       'that differ between them')
+    p.add_argument('logs', nargs='+', metavar='LOG', help='MCAP logs of this package')
+    p.add_argument('--json', action='store_true', help='print JSON instead of tables')
+    p.set_defaults(func=cmd_report)
+    p = sub.add_parser('plot', help='paper-style PNG figures from logs (Fig. 3 per log; Fig. 4 '
+                       'comparing several logs of one scenario)',
+                       description='paper-style PNG figures from logs: Fig. 3 (angles with '
+                       'references, torques, disturbance estimate, errors) per log, and Fig. 4 '
+                       '(angles and tip tracking error of several runs) when given several')
+    p.add_argument('logs', nargs='+', metavar='LOG', help='MCAP logs of this package')
+    p.add_argument('-o', '--output', metavar='DIR', help='folder for the PNGs (default .)')
+    p.add_argument('--name', help='file name prefix of the comparison figure')
+    p.set_defaults(func=cmd_plot)
     p = sub.add_parser('nodes', help='list the node executables and their parameters',
                        description='list the node executables and their parameters')
     p.set_defaults(func=cmd_nodes)

@@ -1,0 +1,89 @@
+"""Log tools: report, plot (figure contents through matplotlib objects), bad inputs."""
+import json
+import subprocess
+import sys
+
+import matplotlib
+import pytest
+
+from fwfr_takeoff.core.runlog import write_simulation
+from fwfr_takeoff.core.scenario import load_scenario
+from fwfr_takeoff.core.simulator import simulate
+from fwfr_takeoff.tools.plots import comparison_figure, load_run, run_figure
+
+matplotlib.use('Agg')
+CLI = [sys.executable, '-m', 'fwfr_takeoff.tools.cli']
+
+
+@pytest.fixture(scope='module')
+def logs(tmp_path_factory):
+    folder = tmp_path_factory.mktemp('logs')
+    scenario = load_scenario('paper_experiment', {'timing.duration': 1.5})
+    paths = []
+    for mode in ('none', 'lqr', 'adrc'):
+        path = folder / f'exp_{mode}.mcap'
+        write_simulation(path, simulate(scenario, mode))
+        paths.append(path)
+    data = paths[2].read_bytes()
+    cut = folder / 'cut.mcap'
+    cut.write_bytes(data[:len(data) // 2])
+    return paths, cut
+
+
+def run(*args):
+    return subprocess.run(CLI + [str(a) for a in args], capture_output=True, text=True,
+                          timeout=300)
+
+
+def test_report_tables_and_json(logs):
+    paths, _ = logs
+    out = run('report', *paths)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.count('stayed upright') == 3
+    assert 'controller.mode: "none" | "lqr" | "adrc"' in out.stdout
+    data = json.loads(run('report', '--json', *paths).stdout)
+    assert data['differing_parameters'] == {'controller.mode': ['none', 'lqr', 'adrc']}
+    assert {m['mode'] for m in data['logs'].values()} == {'none', 'lqr', 'adrc'}
+
+
+def test_fig3_contents(logs):
+    paths, _ = logs
+    log, scenario, series = load_run(paths[2])
+    fig = run_figure(scenario, series, 'title')
+    axes = fig.axes
+    assert axes[0].get_ylabel() == 'angle (deg)' and axes[1].get_ylabel() == 'torque (N·m)'
+    labels = [line.get_label() for line in axes[0].get_lines()]
+    assert 'θ3* reference' in labels and 'θ1 equilibrium' in labels
+    assert any('ẑ' in line.get_label() for line in axes[2].get_lines())
+    assert len(axes[0].get_lines()[0].get_xdata()) == len(series['q'])
+
+
+def test_fig4_contents(logs):
+    paths, _ = logs
+    runs = [(p.stem, *load_run(p)[1:]) for p in paths]
+    fig = comparison_figure(runs)
+    assert fig.axes[-1].get_ylabel() == 'tip tracking error (mm)'
+    assert [line.get_label() for line in fig.axes[-1].get_lines()] == [p.stem for p in paths]
+
+
+def test_plot_command_writes_pngs_also_from_truncated_log(logs, tmp_path):
+    paths, cut = logs
+    out = run('plot', *paths, '-o', tmp_path, '--name', 'exp')
+    assert out.returncode == 0, out.stderr
+    assert (tmp_path / 'exp_fig4.png').stat().st_size > 30000
+    out = run('plot', cut, '-o', tmp_path)
+    assert out.returncode == 0, out.stderr
+    assert (tmp_path / 'cut_fig3.png').stat().st_size > 30000
+    report = run('report', cut)
+    assert report.returncode == 0 and 'truncated: partial results' in report.stdout
+
+
+@pytest.mark.parametrize('content, message', [
+    (None, 'no such file'), (b'not a log at all', 'not an MCAP file')])
+def test_bad_log_inputs(tmp_path, content, message):
+    path = tmp_path / 'x.mcap'
+    if content is not None:
+        path.write_bytes(content)
+    for command in ('report', 'plot'):
+        out = run(command, path)
+        assert out.returncode == 2 and message in out.stderr and 'Traceback' not in out.stderr
