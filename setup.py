@@ -10,7 +10,7 @@ from glob import glob
 from setuptools import find_packages, setup
 
 PACKAGE = 'fwfr_takeoff'
-NODES = ['plant', 'gpi_observer', 'controller', 'trajectory', 'recorder']
+NODES = ['plant', 'gpi_observer', 'controller', 'trajectory', 'recorder', 'replay']
 
 setup(
     name=PACKAGE,

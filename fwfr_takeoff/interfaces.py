@@ -33,6 +33,9 @@ OBSERVER = '/fwfr/observer'
 TRAJECTORY = '/fwfr/trajectory'
 REFERENCE = '/fwfr/reference'
 DIAGNOSTICS = '/diagnostics'
+# written by `fwfr-takeoff rerun` beside the recorded topics
+RERUN_COMMANDS = '/fwfr/rerun/joint_commands'
+RERUN_OBSERVER = '/fwfr/rerun/observer'
 
 TYPES = {
     CLOCK: 'rosgraph_msgs/msg/Clock',

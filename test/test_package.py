@@ -11,7 +11,7 @@ import pytest
 
 from graph_helpers import REPO
 
-NODES = ['plant', 'gpi_observer', 'controller', 'trajectory', 'recorder']
+NODES = ['plant', 'gpi_observer', 'controller', 'trajectory', 'recorder', 'replay']
 
 
 @pytest.fixture(scope='module')

@@ -110,3 +110,35 @@ def series_from_log(log, n: int) -> dict:
 def limited_commands(series: dict, torque_limits) -> np.ndarray:
     limits = np.asarray(torque_limits, dtype=float)
     return np.clip(series['commanded'], -limits, limits)
+
+
+def recorded_trajectory(log, scenario):
+    """Return the trajectory the run used: the last /fwfr/trajectory, else the scenario's."""
+    from .bezier import PiecewiseBezier
+    messages = log.messages.get(ifc.TRAJECTORY) or []
+    if not messages:
+        return scenario.trajectory
+    return PiecewiseBezier.from_flat(cdr.decode_float64_array(messages[-1][1])[2])
+
+
+def rerun_controller(scenario, series: dict, trajectory=None) -> dict:
+    """
+    Feed a log's samples through a fresh observer and controller (open loop).
+
+    Each sample's measured state and the effort it reports (the torque applied over the
+    previous period) go through the same stages as in the live loop, so a SIL log with
+    unchanged parameters gives back its recorded commands exactly. With other parameters
+    the answers show what the new tuning would have commanded in the same situations;
+    nothing is fed back, so the states are still the recorded ones.
+    """
+    from .loop import ControllerStage, ObserverStage
+    observer = ObserverStage(scenario)
+    controller = ControllerStage(scenario, trajectory=trajectory)
+    estimates, commands = [], []
+    for stamp, q, dq, effort in zip(series['stamps_ns'], series['q'], series['dq'],
+                                    series['effort']):
+        estimate = observer.process(q, effort[1])
+        commanded, _, _ = controller.process(ifc.seconds(int(stamp)), q, dq, estimate)
+        estimates.append(estimate)
+        commands.append(commanded)
+    return {'observer': np.array(estimates), 'commanded': np.array(commands)}

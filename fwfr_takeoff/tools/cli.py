@@ -323,6 +323,70 @@ def cmd_report(args) -> int:
     return 0
 
 
+def cmd_rerun(args) -> int:
+    from ..core import cdr
+    from ..core.mcap_log import LogWriter
+    from ..core.runlog import observer_message, recorded_trajectory, rerun_controller
+    from ..core.scenario import build_scenario
+    from .plots import load_run
+    log, recorded_scenario, series = load_run(args.log)
+    scenario = build_scenario(log.parameters, _overrides(args.set))
+    trajectory = recorded_trajectory(log, scenario)
+    result = rerun_controller(scenario, series, trajectory)
+    difference = np.abs(result['commanded'] - series['commanded'])
+    changed = {k: v for k, v in scenario.params.items() if log.parameters.get(k) != v}
+    print(f"re-ran {len(difference)} samples of {args.log} through a fresh observer and "
+          f"controller ({scenario.params['controller.mode']})")
+    print('  changed parameters: ' + (', '.join(f'{k}={json.dumps(v)}' for k, v in
+                                                changed.items()) or 'none'))
+    names = ifc.actuated_joint_names(scenario.model.n)
+    print('  max |recomputed - recorded| command (N·m): ' + ', '.join(
+        f'{n} {d:.3e}' for n, d in zip(names, difference.max(axis=0))))
+    output = Path(args.output or Path(args.log).with_name(Path(args.log).stem + '_rerun.mcap'))
+    _check_output(output)
+    metadata = dict(log.metadata, source=f'rerun of {Path(args.log).name}',
+                    parameters=scenario.params, mode=scenario.params['controller.mode'])
+    with LogWriter(output, metadata) as out:
+        merged = []
+        for topic, messages in log.messages.items():
+            out.add_topic(topic, log.types[topic], log.qos.get(topic) or None)
+            merged += [(t, topic, data) for t, data in messages]
+        out.add_topic(ifc.RERUN_COMMANDS, ifc.TYPES[ifc.JOINT_COMMANDS],
+                      ifc.qos_yaml(ifc.JOINT_COMMANDS))
+        out.add_topic(ifc.RERUN_OBSERVER, ifc.TYPES[ifc.OBSERVER], ifc.qos_yaml(ifc.OBSERVER))
+        by_stamp = {cdr.decode_joint_state(d)[0]: t for t, d in log.messages[ifc.JOINT_STATES]}
+        for stamp, estimate, command in zip(series['stamps_ns'], result['observer'],
+                                            result['commanded']):
+            t = by_stamp.get(int(stamp), int(stamp))
+            merged.append((t, ifc.RERUN_OBSERVER, observer_message(int(stamp), estimate)))
+            merged.append((t, ifc.RERUN_COMMANDS, cdr.encode_joint_state(
+                int(stamp), names, effort=command)))
+        for t, topic, data in sorted(merged, key=lambda item: item[0]):
+            out.write(topic, t, data)
+    print(f'  log with recorded and recomputed commands: {output}')
+    return 0
+
+
+def cmd_replay(args) -> int:
+    from ..core.mcap_log import read_log
+    read_log(args.log)   # a bad file is a user mistake: report it before starting DDS
+    ros_args = ['--ros-args', '-p', f'log:={Path(args.log).resolve()}', '-p',
+                f'rate:={float(args.rate)}', '-p', f'start_offset:={float(args.start)}',
+                '-p', f"loop:={'true' if args.loop else 'false'}", '-p',
+                f"publish_clock:={'true' if args.clock else 'false'}", '-p',
+                f'wait_for_subscribers:={args.wait_for_subscribers}']
+    if args.topics:
+        ros_args += ['-p', 'topics:=[' + ','.join(f"'{t}'" for t in args.topics) + ']']
+    from ..nodes.common import localhost_by_default
+    localhost_by_default()
+    from ..nodes import replay
+    try:
+        replay.main(['fwfr-takeoff-replay'] + ros_args)
+    except SystemExit as exc:
+        return int(exc.code or 0)
+    return 0
+
+
 def cmd_plot(args) -> int:
     from .plots import plot_comparison, plot_run
     out_dir = Path(args.output or '.')
@@ -383,6 +447,28 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('logs', nargs='+', metavar='LOG', help='MCAP logs of this package')
     p.add_argument('--json', action='store_true', help='print JSON instead of tables')
     p.set_defaults(func=cmd_report)
+    p = sub.add_parser('rerun', help='feed a log\'s /joint_states through a fresh observer and '
+                       'controller and compare the commands',
+                       description='feed a log\'s /joint_states through a fresh observer and '
+                       'controller (open loop) and write a log with the recorded and the '
+                       'recomputed commands (/fwfr/rerun/...)')
+    p.add_argument('log', metavar='LOG')
+    p.add_argument('--set', action='append', metavar='KEY=VALUE',
+                   help='change a parameter for the re-run, e.g. controller.omega=15')
+    p.add_argument('-o', '--output', metavar='FILE.mcap', help='default LOG_rerun.mcap')
+    p.set_defaults(func=cmd_rerun)
+    p = sub.add_parser('replay', help='republish a log\'s topics with the recorded timing',
+                       description='republish a log\'s topics with the recorded timing and '
+                       'QoS (DDS on loopback unless ROS_AUTOMATIC_DISCOVERY_RANGE is set)')
+    p.add_argument('log', metavar='LOG')
+    p.add_argument('--rate', type=float, default=1.0, help='time scale (2 = twice as fast)')
+    p.add_argument('--start', type=float, default=0.0, metavar='S', help='skip the first S s')
+    p.add_argument('--loop', action='store_true', help='start over at the end')
+    p.add_argument('--topics', nargs='+', metavar='TOPIC', help='replay only these topics')
+    p.add_argument('--clock', action='store_true', help='publish /clock from the log time')
+    p.add_argument('--wait-for-subscribers', type=int, default=0, metavar='N',
+                   help='wait (up to 30 s) until a replayed topic has N subscribers')
+    p.set_defaults(func=cmd_replay)
     p = sub.add_parser('plot', help='paper-style PNG figures from logs (Fig. 3 per log; Fig. 4 '
                        'comparing several logs of one scenario)',
                        description='paper-style PNG figures from logs: Fig. 3 (angles with '

@@ -29,6 +29,7 @@ NODES = {
     'controller': 'fwfr_takeoff.nodes.controller',
     'trajectory': 'fwfr_takeoff.nodes.trajectory',
     'recorder': 'fwfr_takeoff.nodes.recorder',
+    'replay': 'fwfr_takeoff.nodes.replay',
 }
 DOMAIN_IDS = range(20, 100)
 

@@ -1,0 +1,98 @@
+"""Replay timing over DDS and the offline re-run of a controller on a log."""
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from sensor_msgs.msg import JointState
+
+from fwfr_takeoff import interfaces as ifc
+from fwfr_takeoff.core import cdr
+from fwfr_takeoff.core.mcap_log import read_log
+from fwfr_takeoff.core.runlog import write_simulation
+from fwfr_takeoff.core.scenario import load_scenario
+from fwfr_takeoff.core.simulator import simulate
+from fwfr_takeoff.nodes.replay import recorded_qos
+from graph_helpers import NodeProcesses
+
+CLI = [sys.executable, '-m', 'fwfr_takeoff.tools.cli']
+
+
+@pytest.fixture(scope='module')
+def sim_log(tmp_path_factory):
+    path = tmp_path_factory.mktemp('replay') / 'sim.mcap'
+    write_simulation(path, simulate(load_scenario('paper_sim', {'timing.duration': 2.0})))
+    return path
+
+
+PERIOD = 0.01   # s: the timing log's samples, so that rate 10 (1 ms) stays measurable
+
+
+@pytest.fixture(scope='module')
+def timing_log(tmp_path_factory):
+    path = tmp_path_factory.mktemp('replay') / 'timing.mcap'
+    scenario = load_scenario('paper_experiment', {'timing.duration': 2.0,
+                                                  'timing.sample_period': PERIOD})
+    write_simulation(path, simulate(scenario, 'lqr'))
+    return path
+
+
+@pytest.mark.parametrize('rate, offset', [(1.0, 1.0), (10.0, 0.0)])
+def test_replay_timing(timing_log, tmp_path, rate, offset):
+    graph = NodeProcesses(tmp_path, {}, {'replay': {
+        'log': str(timing_log), 'rate': rate, 'start_offset': offset,
+        'topics': [ifc.JOINT_STATES], 'wait_for_subscribers': 1}})
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=graph.domain.domain)
+    node = rclpy.create_node('listener', context=context)
+    arrivals = []
+    node.create_subscription(JointState, ifc.JOINT_STATES,
+                             lambda m: arrivals.append((time.monotonic(), m.header.stamp.sec
+                                                        * 1_000_000_000
+                                                        + m.header.stamp.nanosec)),
+                             recorded_qos(ifc.qos_yaml(ifc.JOINT_STATES)))
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    expected = round((2.0 - offset) / PERIOD) + 1
+    try:
+        graph.start('replay')
+        deadline = time.monotonic() + 60
+        while len(arrivals) < expected and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.05)
+    finally:
+        node.destroy_node()
+        rclpy.shutdown(context=context)
+        graph.stop()
+    assert len(arrivals) == expected
+    stamps = [s for _, s in arrivals]
+    assert stamps == sorted(stamps) and len(set(stamps)) == expected   # in order, no repeats
+    times = np.array([t for t, _ in arrivals])
+    span = (expected - 1) * PERIOD / rate
+    assert times[-1] - times[0] == pytest.approx(span, rel=0.15)
+    assert np.median(np.diff(times)) == pytest.approx(PERIOD / rate, rel=0.3)
+
+
+def test_rerun_equals_recorded_and_shows_changes(sim_log, tmp_path):
+    out = subprocess.run(CLI + ['rerun', str(sim_log), '-o', str(tmp_path / 'same.mcap')],
+                         capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert 'knee 0.000e+00, hip 0.000e+00' in out.stdout
+    log = read_log(tmp_path / 'same.mcap')
+    recorded = [cdr.decode_joint_state(d)[5] for _, d in log.messages[ifc.JOINT_COMMANDS]]
+    recomputed = [cdr.decode_joint_state(d)[5] for _, d in log.messages[ifc.RERUN_COMMANDS]]
+    assert recorded == recomputed and len(recorded) == 1001
+    changed = subprocess.run(CLI + ['rerun', str(sim_log), '--set', 'controller.omega=15',
+                                    '-o', str(tmp_path / 'changed.mcap')],
+                             capture_output=True, text=True, timeout=120)
+    assert changed.returncode == 0 and 'controller.omega=15.0' in changed.stdout
+    assert 'knee 0.000e+00' not in changed.stdout
+
+
+def test_replay_and_rerun_bad_inputs(tmp_path):
+    for command in (['replay'], ['rerun']):
+        out = subprocess.run(CLI + command + [str(tmp_path / 'missing.mcap')],
+                             capture_output=True, text=True, timeout=60)
+        assert out.returncode == 2 and 'no such file' in out.stderr
