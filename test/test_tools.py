@@ -87,3 +87,22 @@ def test_bad_log_inputs(tmp_path, content, message):
     for command in ('report', 'plot'):
         out = run(command, path)
         assert out.returncode == 2 and message in out.stderr and 'Traceback' not in out.stderr
+
+
+def test_logs_of_other_origin_or_without_topics(tmp_path):
+    from fwfr_takeoff.core import cdr
+    from fwfr_takeoff.core.mcap_log import LogWriter
+    foreign = tmp_path / 'foreign.mcap'
+    with LogWriter(foreign) as log:
+        log.add_topic('/clock', 'rosgraph_msgs/msg/Clock')
+        log.write('/clock', 1, cdr.encode_clock(1))
+    out = run('report', foreign)
+    assert out.returncode == 2 and 'no fwfr_takeoff metadata' in out.stderr
+    scenario = load_scenario('paper_sim')
+    sparse = tmp_path / 'sparse.mcap'
+    with LogWriter(sparse, {'scenario': 'paper_sim', 'parameters': scenario.params}) as log:
+        log.add_topic('/clock', 'rosgraph_msgs/msg/Clock')
+        log.write('/clock', 1, cdr.encode_clock(1))
+    for command in ('report', 'plot', 'rerun'):
+        out = run(command, sparse)
+        assert out.returncode == 2 and 'no messages on /joint_states' in out.stderr, command
