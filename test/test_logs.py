@@ -44,8 +44,6 @@ def test_rosbags_reads_every_message(log_path):
             counts[connection.topic] = counts.get(connection.topic, 0) + 1
             if connection.topic == '/joint_states':
                 assert list(msg.name) == ['ankle', 'knee', 'hip']
-        assert all('offered_qos_profiles' not in (c.ext.offered_qos_profiles or '') or True
-                   for c in reader.connections)
     assert counts['/joint_states'] == 501 and counts['/fwfr/trajectory'] == 1
 
 

@@ -133,6 +133,7 @@ class LogData:
     qos: dict = field(default_factory=dict)
     metadata: dict = field(default_factory=dict)
     truncated: bool = False
+    truncation_reason: str = ''
 
     def require(self, *topics):
         missing = [t for t in topics if not self.messages.get(t)]

@@ -79,8 +79,10 @@ def series_from_log(log, n: int) -> dict:
         if len(names) != n or len(pos) != n:
             raise LogError(f'{log.path}: /joint_states has {len(names)} joints, the scenario {n}')
         states[stamp] = (pos, vel, eff)
-    commands = {cdr.decode_joint_state(d)[0]: cdr.decode_joint_state(d)[5]
-                for _, d in log.messages[ifc.JOINT_COMMANDS]}
+    commands = {}
+    for _, data in log.messages[ifc.JOINT_COMMANDS]:
+        decoded = cdr.decode_joint_state(data)
+        commands[decoded[0]] = decoded[5]
     references = {}
     for _, data in log.messages[ifc.REFERENCE]:
         stamp, _, _, pos, vel, _ = cdr.decode_joint_state(data)

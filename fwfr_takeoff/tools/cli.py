@@ -8,7 +8,9 @@ one line without a traceback.
 from __future__ import annotations
 
 import argparse
+import importlib
 import json
+import os
 import signal
 import subprocess
 import sys
@@ -18,15 +20,22 @@ from pathlib import Path
 import numpy as np
 
 from .. import interfaces as ifc
+from ..core import cdr
 from ..core.analysis import closed_loop_poles
 from ..core.controllers import MODES, LqrBalancer
-from ..core.mcap_log import LogError
+from ..core.mcap_log import LogError, LogWriter, read_log
 from ..core.observer import controller_gains, observer_gains
-from ..core.parameters import SPECS, ConfigError, parse_override
-from ..core.runlog import write_simulation
-from ..core.scenario import available_scenarios, load_scenario, operating_point_report
-from ..core.simulator import simulate
+from ..core.parameters import REQUIRED, SPECS, ConfigError, parse_override
+from ..core.runlog import (limited_commands, observer_message, recorded_trajectory,
+                           rerun_controller, series_from_log, write_simulation)
+from ..core.scenario import (available_scenarios, build_scenario, load_scenario,
+                             operating_point_report, scenario_path)
+from ..core.simulator import run_metrics, simulate
+from .launch import (NODES, DomainLock, Graph, graph_environment, log_tail,
+                     write_parameter_file)
 from .summary import format_comparison, format_metrics, format_poles
+
+# Imported where used: rclpy (only `replay` needs it) and matplotlib (seconds to import).
 
 COMPARE_METRIC = 'tip_error_rms_mm'
 
@@ -51,8 +60,8 @@ def cmd_scenarios(args) -> int:
 
 def cmd_parameters(args) -> int:
     for spec in SPECS:
-        default = 'required' if spec.default is not None and spec.default.__class__ is object \
-            else json.dumps(spec.default, ensure_ascii=False)
+        default = ('required' if spec.default is REQUIRED
+                   else json.dumps(spec.default, ensure_ascii=False))
         print(f'{spec.name:<34} {spec.kind.__name__:<5} {default:<12} {spec.description}')
     return 0
 
@@ -179,7 +188,6 @@ def _raise_interrupt(*_):
 
 
 def cmd_run(args) -> int:
-    from .launch import DomainLock, Graph, graph_environment, log_tail, write_parameter_file
     extra = {'controller.mode': args.mode} if args.mode else None
     scenario = _scenario(args, extra)
     out_dir = Path(args.output or f'runs/{scenario.name}')
@@ -193,7 +201,6 @@ def cmd_run(args) -> int:
         raise ConfigError(f'output folder {out_dir} cannot be written: {exc.strerror}') from None
     log_path = out_dir / f'{scenario.name}.mcap'
     parameter_file = out_dir / 'parameters.yaml'
-    from ..core.scenario import scenario_path
     write_parameter_file(parameter_file, str(scenario_path(args.scenario).resolve()),
                          scenario.params, {
                              'plant': {'use_sim_time': False,
@@ -254,9 +261,6 @@ def cmd_run(args) -> int:
     if not log_path.is_file():
         print('fwfr-takeoff: no log was written', file=sys.stderr)
         return 1
-    from ..core.mcap_log import read_log
-    from ..core.runlog import limited_commands, series_from_log
-    from ..core.simulator import run_metrics
     log = read_log(log_path)
     series = series_from_log(log, scenario.model.n)
     series['limited'] = limited_commands(series, scenario.torque_limits)
@@ -274,11 +278,9 @@ def cmd_run(args) -> int:
 
 
 def cmd_nodes(args) -> int:
-    import importlib
-    from .launch import NODES
-    print('executables (ros2 run fwfr_takeoff <name> on a ROS install; console scripts '
-          'fwfr-<name> here). Every node also takes the scenario parameters '
-          '(fwfr-takeoff parameters).')
+    print('executables: `ros2 run fwfr_takeoff <name>` on a ROS install, console script '
+          '<name> in .venv/bin here. Every node but replay also takes the scenario '
+          'parameters (fwfr-takeoff parameters).')
     for name in NODES:
         print(f'  {name}')
         for key, default, text, _ in getattr(importlib.import_module(NODES[name]),
@@ -288,8 +290,6 @@ def cmd_nodes(args) -> int:
 
 
 def _log_metrics(path):
-    from ..core.runlog import limited_commands
-    from ..core.simulator import run_metrics
     from .plots import load_run
     log, scenario, series = load_run(path)
     series['limited'] = limited_commands(series, scenario.torque_limits)
@@ -324,10 +324,6 @@ def cmd_report(args) -> int:
 
 
 def cmd_rerun(args) -> int:
-    from ..core import cdr
-    from ..core.mcap_log import LogWriter
-    from ..core.runlog import observer_message, recorded_trajectory, rerun_controller
-    from ..core.scenario import build_scenario
     from .plots import load_run
     log, recorded_scenario, series = load_run(args.log)
     scenario = build_scenario(log.parameters, _overrides(args.set))
@@ -368,7 +364,6 @@ def cmd_rerun(args) -> int:
 
 
 def cmd_replay(args) -> int:
-    from ..core.mcap_log import read_log
     read_log(args.log)   # a bad file is a user mistake: report it before starting DDS
     ros_args = ['--ros-args', '-p', f'log:={Path(args.log).resolve()}', '-p',
                 f'rate:={float(args.rate)}', '-p', f'start_offset:={float(args.start)}',
@@ -499,6 +494,9 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         print('fwfr-takeoff: interrupted', file=sys.stderr)
         return 130
+    except BrokenPipeError:   # output piped into `head` and the like
+        sys.stdout = open(os.devnull, 'w')
+        return 0
 
 
 if __name__ == '__main__':

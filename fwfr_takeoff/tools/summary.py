@@ -3,8 +3,6 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
-
 
 def _fmt_list(values, digits=4):
     return ', '.join(f'{v:.{digits}f}' for v in values)
@@ -38,10 +36,8 @@ def format_poles(result) -> str:
     slow = result.slowest
     lines = [f'  {result.mode} ({kind}): {verdict}, slowest pole {slow.real:+.3f}'
              f'{slow.imag:+.3f}j rad/s']
-    shown = [f'{p.real:+.2f}{p.imag:+.2f}j' for p in poles if abs(p.imag) >= 0] \
-        if len(poles) <= 12 else []
-    if shown:
-        lines.append('    poles: ' + ', '.join(shown))
+    if len(poles) <= 12:
+        lines.append('    poles: ' + ', '.join(f'{p.real:+.2f}{p.imag:+.2f}j' for p in poles))
     return '\n'.join(lines)
 
 
@@ -60,7 +56,3 @@ def format_comparison(results: dict, metric: str, unit: str) -> str:
         upright = '' if m['upright'] else '  (fell)'
         lines.append(f'    {mode:<5} {value:10.3f}{upright}{margin}')
     return '\n'.join(lines)
-
-
-def degrees(values) -> str:
-    return _fmt_list(np.degrees(values), 4)
