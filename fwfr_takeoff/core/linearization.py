@@ -89,7 +89,8 @@ class LegLinearization:
 
     def flat_output(self, q) -> float:
         """Flat output y (kg·m²·rad) of a measured configuration q."""
-        return float(self.flat_output_gain @ (np.asarray(q, dtype=float)[:2] - self.q0[:2]))
+        (a11, a12), (q10, q20) = self.mass[0], self.q0[:2]
+        return float(a11 * (q[0] - q10) + a12 * (q[1] - q20))
 
     def leg_state(self, q, dq) -> np.ndarray:
         """Incremental leg state (θ1δ, θ2δ, θ̇1, θ̇2)."""

@@ -111,7 +111,11 @@ class ChainModel:
         dphi = dq @ self._selector.T
         diff = phi[..., :, None] - phi[..., None, :]
         m_abs = self._inertia_coeff * np.cos(diff)
-        coriolis_abs = ((self._inertia_coeff * np.sin(diff)) @ (dphi * dphi)[..., None])[..., 0]
+        sin_table = self._inertia_coeff * np.sin(diff)
+        if phi.ndim == 1:
+            coriolis_abs = sin_table @ (dphi * dphi)
+        else:
+            coriolis_abs = (sin_table @ (dphi * dphi)[..., None])[..., 0]
         return m_abs, coriolis_abs, self._gravity_coeff * np.cos(phi)
 
     # --- dynamics in joint coordinates ----------------------------------------------
@@ -162,8 +166,13 @@ class ChainModel:
         Solved in absolute angles: M_φ φ̈ = S⁻ᵀ U - C_φ φ̇ - G_φ, then q̈ = S⁻¹ φ̈
         (S⁻ᵀ U has entries U_j - U_{j+1}; S⁻¹ takes successive differences).
         """
+        return self._accelerations(q, dq, np.asarray(actuated_torque, dtype=float)
+                                   @ self._torque_map)
+
+    def _accelerations(self, q, dq, torque_abs):
+        """q̈ for S⁻ᵀU = torque_abs already mapped (the integrator maps it once per step)."""
         m_abs, coriolis_abs, gravity_abs = self._absolute_terms(q, dq)
-        rhs = actuated_torque @ self._torque_map - coriolis_abs - gravity_abs
+        rhs = torque_abs - coriolis_abs - gravity_abs
         if rhs.ndim == 1:
             # M_φ is SPD; LAPACK's Cholesky solve costs far less call overhead than
             # np.linalg.solve for one small system, and this runs 2000 times per second.
@@ -196,15 +205,16 @@ def rk4_step(model: ChainModel, q, dq, actuated_torque, dt: float, substeps: int
     """Advance (q, q̇) by dt (s) with the torques held, using `substeps` classical RK4 steps."""
     h = dt / substeps
     half, sixth = 0.5 * h, h / 6.0
-    accel = model.forward_dynamics
+    accel = model._accelerations
+    torque = np.asarray(actuated_torque, dtype=float) @ model._torque_map
     for _ in range(substeps):
-        a1 = accel(q, dq, actuated_torque)
+        a1 = accel(q, dq, torque)
         v2 = dq + half * a1
-        a2 = accel(q + half * dq, v2, actuated_torque)
+        a2 = accel(q + half * dq, v2, torque)
         v3 = dq + half * a2
-        a3 = accel(q + half * v2, v3, actuated_torque)
+        a3 = accel(q + half * v2, v3, torque)
         v4 = dq + h * a3
-        a4 = accel(q + h * v3, v4, actuated_torque)
+        a4 = accel(q + h * v3, v4, torque)
         q = q + sixth * (dq + 2.0 * (v2 + v3) + v4)
         dq = dq + sixth * (a1 + 2.0 * (a2 + a3) + a4)
     return q, dq
