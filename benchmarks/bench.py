@@ -75,7 +75,7 @@ def main():
               f'{loop / (duration / 0.002) * 1e3:.3f} ms per sample')
 
     seconds = 10.0 if args.quick else 30.0
-    loop = graph_loop(tmp / 'realtime', 'events', 'paper_experiment', '--realtime', '--mode',
+    loop = graph_loop(tmp / 'realtime', 'single', 'paper_experiment', '--realtime', '--mode',
                       'lqr', '--set', f'timing.duration={seconds}')
     log = read_log(tmp / 'realtime' / 'paper_experiment.mcap')
     values = dict(cdr.decode_diagnostic_array(log.messages['/diagnostics'][-1][1])[2][0][4])

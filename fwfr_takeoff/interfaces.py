@@ -33,6 +33,10 @@ OBSERVER = '/fwfr/observer'
 TRAJECTORY = '/fwfr/trajectory'
 REFERENCE = '/fwfr/reference'
 DIAGNOSTICS = '/diagnostics'
+# offered by the recorder once it has discovered a publisher on every topic of TYPES (its
+# own view of discovery: another node seeing the recorder does not mean the recorder sees
+# it); a plant with wait_for_recorder starts only then
+RECORDER_READY = '/fwfr/recorder/ready'
 # written by `fwfr-takeoff rerun` beside the recorded topics
 RERUN_COMMANDS = '/fwfr/rerun/joint_commands'
 RERUN_OBSERVER = '/fwfr/rerun/observer'
@@ -47,21 +51,25 @@ TYPES = {
     DIAGNOSTICS: 'diagnostic_msgs/msg/DiagnosticArray',
 }
 
-# (depth, reliable, transient_local) per topic. Control topics are reliable: in lockstep a
-# lost sample would stall the loop. The depth is large because a reliable keep-last writer
-# drops samples a slow reader (the recorder) has not acknowledged once its history is
-# full; the loop itself never has more than one sample in flight. The trajectory is
-# latched for late joiners.
+# Writers' QoS per topic: (depth, reliable, transient_local). Control topics are reliable:
+# in lockstep a lost sample would stall the loop. Writers keep a deep transient-local
+# history: a reliable keep-last writer drops what a slow reader (the recorder) has not
+# acknowledged once its history is full, and discovery can match the recorder only after
+# the loop has started (seen with two graphs on two cores); a transient-local reader then
+# still receives the history. Control-loop readers stay volatile (see READER_VOLATILE):
+# the loop never has more than one sample in flight, and an old sample is of no use to it.
+# The trajectory is latched for every reader.
 DEPTH = 2000
 QOS = {
-    CLOCK: (DEPTH, True, False),
-    JOINT_STATES: (DEPTH, True, False),
-    JOINT_COMMANDS: (DEPTH, True, False),
-    OBSERVER: (DEPTH, True, False),
+    CLOCK: (DEPTH, True, True),
+    JOINT_STATES: (DEPTH, True, True),
+    JOINT_COMMANDS: (DEPTH, True, True),
+    OBSERVER: (DEPTH, True, True),
     TRAJECTORY: (1, True, True),
-    REFERENCE: (DEPTH, True, False),
-    DIAGNOSTICS: (100, True, False),
+    REFERENCE: (DEPTH, True, True),
+    DIAGNOSTICS: (100, True, True),
 }
+READER_VOLATILE = frozenset(t for t in QOS if t != TRAJECTORY)
 # The plant's last /diagnostics message of a run has one of these as its message.
 FINAL_DIAGNOSTICS = ('completed', 'FELL', 'stalled')
 

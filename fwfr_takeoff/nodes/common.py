@@ -43,8 +43,11 @@ class NodeStartError(RuntimeError):
     """A node cannot start (bad parameters, bad scenario); the message says why."""
 
 
-def qos(topic: str) -> QoSProfile:
+def qos(topic: str, reader: bool = False) -> QoSProfile:
+    """Return the QoS of a writer, or (reader=True) of a control-loop reader, on a topic."""
     depth, reliable, latched = ifc.QOS[topic]
+    if reader and topic in ifc.READER_VOLATILE:
+        latched = False
     return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
                       reliability=ReliabilityPolicy.RELIABLE if reliable
                       else ReliabilityPolicy.BEST_EFFORT,
@@ -149,11 +152,12 @@ def run(node_class, args=None) -> int:
     """
     Start a node, spin until shutdown; exit 0 on a clean stop, 2 on a start-up error.
 
-    Nodes spin on rclpy's EventsExecutor (C++ event queue): its per-callback cost is a
-    fraction of the wait-set executor's, and every hop of the control loop pays it
-    (the benchmark measures both; FWFR_EXECUTOR=single selects the classic one). It is
-    driven by spin_once: its spin() does not return to Python, so signals would never
-    be handled and shutdown would hang.
+    Nodes spin on rclpy's SingleThreadedExecutor. FWFR_EXECUTOR=events selects the
+    EventsExecutor (experimental in Jazzy): a lockstep sample costs 1.8 ms instead of
+    2.8 ms with it, but its spin() never returns to Python, so signals are never handled,
+    and even driven by spin_once a node sometimes failed to stop on SIGINT or SIGTERM
+    (about one run in ten with two graphs in parallel). A node that cannot be stopped
+    loses its log, so the classic executor is the default.
     """
     rclpy.init(args=sys.argv if args is None else args)
     signal.signal(signal.SIGTERM, lambda *_: rclpy.try_shutdown())
@@ -161,13 +165,15 @@ def run(node_class, args=None) -> int:
     code = 0
     try:
         node = node_class()
-        if os.environ.get('FWFR_EXECUTOR', 'events') == 'single':
-            executor = rclpy.executors.SingleThreadedExecutor()
-        else:
+        if os.environ.get('FWFR_EXECUTOR', 'single') == 'events':
             executor = EventsExecutor()
-        executor.add_node(node)
-        while rclpy.ok():
-            executor.spin_once(timeout_sec=0.1)
+            executor.add_node(node)
+            while rclpy.ok():
+                executor.spin_once(timeout_sec=0.1)
+        else:
+            executor = rclpy.executors.SingleThreadedExecutor()
+            executor.add_node(node)
+            executor.spin()
         code = getattr(node, 'exit_code', 0)
     except NodeStartError as exc:
         print(f'[ERROR] {exc}', file=sys.stderr)

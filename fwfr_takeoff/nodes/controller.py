@@ -35,12 +35,12 @@ class ControllerNode(FwfrNode):
         self.command_pub = None
         self.reference_pub = self.create_publisher(JointState, ifc.REFERENCE, qos(ifc.REFERENCE))
         self.create_subscription(JointState, ifc.JOINT_STATES, self.on_joint_states,
-                                 qos(ifc.JOINT_STATES))
+                                 qos(ifc.JOINT_STATES, reader=True))
         self.create_subscription(Float64MultiArray, ifc.TRAJECTORY, self.on_trajectory,
-                                 qos(ifc.TRAJECTORY))
+                                 qos(ifc.TRAJECTORY, reader=True))
         if self.stage.needs_observer:
             self.create_subscription(Float64MultiArray, ifc.OBSERVER, self.on_observer,
-                                     qos(ifc.OBSERVER))
+                                     qos(ifc.OBSERVER, reader=True))
         self.ready_timer = self.create_timer(0.05, self.offer_commands,
                                              clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info(f'mode {self.mode}: waiting for {ifc.TRAJECTORY}'

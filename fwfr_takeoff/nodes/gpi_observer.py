@@ -24,7 +24,7 @@ class GpiObserverNode(FwfrNode):
         self.stage = ObserverStage(self.scenario)
         self.publisher = self.create_publisher(Float64MultiArray, ifc.OBSERVER, qos(ifc.OBSERVER))
         self.create_subscription(JointState, ifc.JOINT_STATES, self.on_joint_states,
-                                 qos(ifc.JOINT_STATES))
+                                 qos(ifc.JOINT_STATES, reader=True))
         self.last_stamp = -1
         self.last_message = None
         self.get_logger().info(f'waiting for {ifc.JOINT_STATES} ({self.scenario.name}, '

@@ -60,6 +60,10 @@ PARAMETERS = [
     ('lockstep_retries', 3, 'lockstep: resends before giving up', _count),
     ('wait_for_subscribers', 2, 'subscribers of /joint_states to wait for before the '
      'first sample (observer, controller, recorder...)', _count),
+    ('wait_for_recorder', False, 'also wait until the recorder has discovered a publisher on '
+     'every topic (set by fwfr-takeoff run)', _boolean),
+    ('start_settle', 1.0, 'once the graph is complete, wait this long for discovery to '
+     'match every endpoint before the first sample (s)', _positive),
     ('progress', False, 'print "progress k N" lines on stdout (used by fwfr-takeoff run)',
      _boolean),
 ]
@@ -100,9 +104,10 @@ class PlantNode(FwfrNode):
         self.diag_pub = self.create_publisher(DiagnosticArray, ifc.DIAGNOSTICS,
                                               qos(ifc.DIAGNOSTICS))
         self.create_subscription(JointState, ifc.JOINT_COMMANDS, self.on_command,
-                                 qos(ifc.JOINT_COMMANDS))
+                                 qos(ifc.JOINT_COMMANDS, reader=True))
         self.startup_timer = self.create_timer(0.05, self.try_start, clock=self.steady)
         self.last_wait_report = 0.0
+        self.complete_since = None
         self.published_at = None
 
     # --- start --------------------------------------------------------------------
@@ -118,15 +123,23 @@ class PlantNode(FwfrNode):
         wanted = self.node_parameters['wait_for_subscribers']
         if subscribers < wanted:
             missing.append(f'{subscribers} of {wanted} subscribers on {ifc.JOINT_STATES}')
+        if self.node_parameters['wait_for_recorder'] and \
+                self.count_publishers(ifc.RECORDER_READY) < 1:
+            missing.append('the recorder has not yet discovered every publisher')
         return missing
 
     def try_start(self):
         missing = self.missing_nodes()
         now = time.monotonic()
         if missing:
+            self.complete_since = None
             if now - self.last_wait_report > 2.0:
                 self.last_wait_report = now
                 self.get_logger().info('waiting: ' + '; '.join(missing))
+            return
+        if self.complete_since is None:
+            self.complete_since = now
+        if now - self.complete_since < self.node_parameters['start_settle']:
             return
         self.startup_timer.cancel()
         self.started = True

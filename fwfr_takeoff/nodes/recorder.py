@@ -7,10 +7,13 @@ with the node's clock as log time (sim time when `use_sim_time` is set, as in ev
 the file is readable up to its last complete chunk; SIGINT / SIGTERM close it properly
 (summary, statistics, indexes).
 
-When the plant's final /diagnostics arrives, the recorder keeps listening until the graph
-has been quiet for `drain_quiet` seconds (the last command and reference are still in
-flight), closes the file and exits 0: `fwfr-takeoff run` waits for that, so nothing the
-graph published is lost to a stop signal.
+When the plant's final /diagnostics arrives (it carries the last sample index k), the
+recorder keeps listening until it holds the k+1 samples of /clock and /joint_states and
+their k+1 commands and references; where commands are missing (real time), until nothing
+came for `drain_quiet` seconds. It then closes the file and exits 0: `fwfr-takeoff run`
+waits for that, so nothing the graph published is lost to a stop signal. (A wall-clock
+quiet period alone is not enough: a starved process can wake up and see its timer before
+the messages that queued meanwhile.)
 """
 from __future__ import annotations
 
@@ -58,6 +61,8 @@ class RecorderNode(FwfrNode):
         except OSError as exc:
             raise NodeStartError(f'recorder: cannot write {path}: {exc.strerror}') from None
         self.count = 0
+        self.per_topic = dict.fromkeys(ifc.TYPES, 0)
+        self.expected_samples = None
         self.last_message = time.monotonic()
         self.draining = False
         for topic, msgtype in ifc.TYPES.items():
@@ -65,20 +70,35 @@ class RecorderNode(FwfrNode):
             self.create_subscription(MESSAGE_CLASSES[msgtype], topic,
                                      lambda data, topic=topic: self.on_message(topic, data),
                                      qos(topic), raw=True)
+        self.ready_timer = self.create_timer(0.05, self.announce_when_ready,
+                                             clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info(f'recording {len(ifc.TYPES)} topics to {path}')
+
+    def announce_when_ready(self):
+        if all(self.count_publishers(topic) >= 1 for topic in ifc.TYPES):
+            self.ready_pub = self.create_publisher(ClockMsg, ifc.RECORDER_READY, 1)
+            self.ready_timer.cancel()
+            self.get_logger().info('every topic has a publisher: ready')
 
     def on_message(self, topic: str, data: bytes):
         self.log.write(topic, self.get_clock().now().nanoseconds, data)
         self.count += 1
+        self.per_topic[topic] += 1
         self.last_message = time.monotonic()
         if topic == ifc.DIAGNOSTICS and not self.draining:
-            statuses = cdr.decode_diagnostic_array(data)[2]
-            if any(status[2] in ifc.FINAL_DIAGNOSTICS for status in statuses):
-                self.draining = True
-                self.create_timer(0.05, self.drain, clock=Clock(clock_type=ClockType.STEADY_TIME))
+            for _, _, message, _, values in cdr.decode_diagnostic_array(data)[2]:
+                if message in ifc.FINAL_DIAGNOSTICS:
+                    self.draining = True
+                    self.expected_samples = int(dict(values).get('sample', -1)) + 1
+                    self.create_timer(0.05, self.drain,
+                                      clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     def drain(self):
-        if time.monotonic() - self.last_message >= self.node_parameters['drain_quiet']:
+        count, wanted = self.per_topic, self.expected_samples
+        states_in = count[ifc.JOINT_STATES] >= wanted and count[ifc.CLOCK] >= wanted
+        answers_in = count[ifc.JOINT_COMMANDS] >= wanted and count[ifc.REFERENCE] >= wanted
+        quiet = time.monotonic() - self.last_message >= self.node_parameters['drain_quiet']
+        if states_in and (answers_in or quiet):
             rclpy.try_shutdown()
 
     def shutdown_hook(self):

@@ -97,11 +97,14 @@ class ReplayNode(Node):
             f'at rate {self.rate}' + (' (truncated log: up to its end)' if log.truncated else ''))
 
     def wait(self):
+        if self.wait_subscribers <= 0:
+            return
         deadline = time.monotonic() + 30
         while rclpy.ok() and time.monotonic() < deadline and max(
                 p.get_subscription_count() for p in self.publishers_.values()) \
                 < self.wait_subscribers:
             time.sleep(0.01)
+        time.sleep(0.5)   # a writer can see a reader before the reader has matched it
 
     def play(self) -> int:
         self.wait()

@@ -206,6 +206,7 @@ def cmd_run(args) -> int:
                              'plant': {'use_sim_time': False,
                                        'realtime': bool(args.realtime), 'progress': True,
                                        'wait_for_subscribers': 3,
+                                       'wait_for_recorder': True,
                                        'lockstep_timeout': 5.0},
                              'recorder': {'output': str(log_path.resolve())}})
     domain = DomainLock()
@@ -248,10 +249,18 @@ def cmd_run(args) -> int:
         signal.signal(signal.SIGTERM, previous)
     plant_code = codes.get('plant')
     for name, code in codes.items():
-        if name != 'plant' and code not in (0, -2, 130) and failure is None:
+        if name in ('plant', 'recorder') or code in (0, -2, 130):
+            continue
+        if code == -signal.SIGKILL:   # stateless; only its exit hung after the run
+            print(f'fwfr-takeoff: warning: node {name} did not stop on SIGINT/SIGTERM and was '
+                  'killed', file=sys.stderr)
+        elif failure is None:
             failure = f'node {name} failed (exit {code})'
     if plant_code not in (0, 1) and failure is None:
         failure = f'node plant failed (exit {plant_code})'
+    if codes.get('recorder') not in (0, -2, 130) and failure is None:
+        failure = (f"node recorder failed (exit {codes.get('recorder')}): "
+                   'the log may be incomplete')
     if failure:
         print(f'fwfr-takeoff: {failure}', file=sys.stderr)
         for name, proc in graph.processes.items():

@@ -117,8 +117,13 @@ class Graph:
         return [p for name, p in self.processes.items()
                 if name != 'plant' and p.process.poll() is not None]
 
-    def stop(self, timeout: float = 10.0) -> dict:
-        """SIGINT every node still running, escalate to SIGTERM then SIGKILL; exit codes."""
+    def stop(self, timeout: float = 5.0) -> dict:
+        """
+        SIGINT every node still running, escalate to SIGTERM then SIGKILL; exit codes.
+
+        A node killed by the last step exits with -9 (seen now and then with two graphs
+        on two cores: a node that did not return from DDS shutdown).
+        """
         for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
             alive = [p for p in self.processes.values() if p.process.poll() is None]
             if not alive:
