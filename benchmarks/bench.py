@@ -49,11 +49,12 @@ def graph_loop(folder: Path, executor: str, *extra):
     env = dict(os.environ, FWFR_EXECUTOR=executor)
     out = subprocess.run(CLI + ['run', *extra, '--no-plots', '-o', str(folder)],
                          capture_output=True, text=True, env=env, timeout=900)
-    if out.returncode != 0:
-        raise SystemExit(f'run failed ({executor}):\n{out.stdout}\n{out.stderr}')
     stamps = dict((kind, float(t)) for t, kind in
                   STAMP.findall((folder / 'nodes' / 'plant.log').read_text()))
-    return stamps['completed'] - stamps['starting']
+    end = stamps.get('completed', stamps.get('FELL'))
+    if 'starting' not in stamps or end is None:
+        raise SystemExit(f'run failed ({executor}):\n{out.stdout}\n{out.stderr}')
+    return end - stamps['starting']
 
 
 def main():
@@ -75,18 +76,25 @@ def main():
               f'{loop / (duration / 0.002) * 1e3:.3f} ms per sample')
 
     seconds = 10.0 if args.quick else 30.0
-    loop = graph_loop(tmp / 'realtime', 'single', 'paper_experiment', '--realtime', '--mode',
+    for executor in ('single', 'events'):
+        realtime(tmp / f'realtime-{executor}', executor, seconds)
+    print(f'(machine: {os.cpu_count()} cores; logs in {tmp})')
+
+
+def realtime(folder, executor, seconds):
+    loop = graph_loop(folder, executor, 'paper_experiment', '--realtime', '--mode',
                       'lqr', '--set', f'timing.duration={seconds}')
-    log = read_log(tmp / 'realtime' / 'paper_experiment.mcap')
+    log = read_log(folder / 'paper_experiment.mcap')
     values = dict(cdr.decode_diagnostic_array(log.messages['/diagnostics'][-1][1])[2][0][4])
     samples = int(values['sample'])
     late = int(values['late_commands'])
-    print(f'real time at 500 Hz, {seconds:.0f} s: {samples} samples took {loop:.2f} s wall '
+    status = cdr.decode_diagnostic_array(log.messages['/diagnostics'][-1][1])[2][0][2]
+    print(f'real time at 500 Hz, {seconds:.0f} s ({status}): {samples} samples took '
+          f'{loop:.2f} s wall '
           f'({samples / loop:.0f} Hz achieved); latency p50 {values["latency_p50_ms"]} ms, '
           f'p99 {values["latency_p99_ms"]} ms (goal <= 1 ms), max {values["latency_max_ms"]} ms; '
           f'late commands {late} = {100 * late / samples:.1f} % (goal <= 0.1 %), '
-          f'zeroed samples {values["zeroed_samples"]}')
-    print(f'(machine: {os.cpu_count()} cores; logs in {tmp})')
+          f'zeroed samples {values["zeroed_samples"]} [{executor} executor]')
 
 
 if __name__ == '__main__':
