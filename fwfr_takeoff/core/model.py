@@ -148,17 +148,6 @@ class ChainModel:
         return (self._selector.T @ m_abs @ self._selector,
                 self._outboard_sum(coriolis_abs + gravity_abs))
 
-    def bias_forces(self, q, dq):
-        """C(q, q̇) q̇ + G(q) (N·m)."""
-        _, coriolis_abs, gravity_abs = self._absolute_terms(q, dq)
-        return self._outboard_sum(coriolis_abs + gravity_abs)
-
-    def full_torque(self, actuated_torque):
-        """U = (0, Γ2, ..., Γn) from the actuated torques (..., n-1)."""
-        actuated_torque = np.asarray(actuated_torque, dtype=float)
-        zero = np.zeros(actuated_torque.shape[:-1] + (1,))
-        return np.concatenate((zero, actuated_torque), axis=-1)
-
     def forward_dynamics(self, q, dq, actuated_torque):
         """
         Joint accelerations q̈ (rad/s²) under the actuated torques Γ2..Γn (N·m).

@@ -144,3 +144,35 @@ def rerun_controller(scenario, series: dict, trajectory=None) -> dict:
         estimates.append(estimate)
         commands.append(commanded)
     return {'observer': np.array(estimates), 'commanded': np.array(commands)}
+
+
+def write_rerun_log(path, log, scenario, series: dict, result: dict, source: str) -> None:
+    """
+    Write a log's messages plus the re-run's estimates and commands (rerun_controller).
+
+    The new messages go on /fwfr/rerun/observer and /fwfr/rerun/joint_commands at the log
+    time of the /joint_states sample they answer; the metadata names the re-run's
+    parameters.
+    """
+    names = ifc.actuated_joint_names(scenario.model.n)
+    metadata = dict(log.metadata, source=source, parameters=scenario.params,
+                    mode=scenario.params['controller.mode'])
+    with LogWriter(path, metadata) as out:
+        merged = []
+        for topic, messages in log.messages.items():
+            out.add_topic(topic, log.types[topic], log.qos.get(topic) or None)
+            merged += [(t, topic, data) for t, data in messages]
+        out.add_topic(ifc.RERUN_COMMANDS, ifc.TYPES[ifc.JOINT_COMMANDS],
+                      ifc.qos_yaml(ifc.JOINT_COMMANDS))
+        out.add_topic(ifc.RERUN_OBSERVER, ifc.TYPES[ifc.OBSERVER], ifc.qos_yaml(ifc.OBSERVER))
+        log_times = {cdr.decode_joint_state(data)[0]: t
+                     for t, data in log.messages[ifc.JOINT_STATES]}
+        for stamp, estimate, command in zip(series['stamps_ns'], result['observer'],
+                                            result['commanded']):
+            stamp = int(stamp)
+            t = log_times.get(stamp, stamp)
+            merged.append((t, ifc.RERUN_OBSERVER, observer_message(stamp, estimate)))
+            merged.append((t, ifc.RERUN_COMMANDS,
+                           cdr.encode_joint_state(stamp, names, effort=command)))
+        for t, topic, data in sorted(merged, key=lambda item: item[0]):
+            out.write(topic, t, data)

@@ -37,9 +37,6 @@ class RunRecord:
     def arrays(self) -> dict:
         return {name: np.array(value) for name, value in self.__dict__.items()}
 
-    def __len__(self):
-        return len(self.stamps_ns)
-
 
 @dataclass
 class SimulationResult:

@@ -20,14 +20,13 @@ from pathlib import Path
 import numpy as np
 
 from .. import interfaces as ifc
-from ..core import cdr
 from ..core.analysis import closed_loop_poles
 from ..core.controllers import MODES, LqrBalancer
-from ..core.mcap_log import LogError, LogWriter, read_log
+from ..core.mcap_log import LogError, read_log
 from ..core.observer import controller_gains, observer_gains
 from ..core.parameters import REQUIRED, SPECS, ConfigError, parse_override
-from ..core.runlog import (limited_commands, observer_message, recorded_trajectory,
-                           rerun_controller, series_from_log, write_simulation)
+from ..core.runlog import (limited_commands, recorded_trajectory, rerun_controller,
+                           series_from_log, write_rerun_log, write_simulation)
 from ..core.scenario import (available_scenarios, build_scenario, load_scenario,
                              operating_point_report, scenario_path)
 from ..core.simulator import run_metrics, simulate
@@ -349,25 +348,7 @@ def cmd_rerun(args) -> int:
         f'{n} {d:.3e}' for n, d in zip(names, difference.max(axis=0))))
     output = Path(args.output or Path(args.log).with_name(Path(args.log).stem + '_rerun.mcap'))
     _check_output(output)
-    metadata = dict(log.metadata, source=f'rerun of {Path(args.log).name}',
-                    parameters=scenario.params, mode=scenario.params['controller.mode'])
-    with LogWriter(output, metadata) as out:
-        merged = []
-        for topic, messages in log.messages.items():
-            out.add_topic(topic, log.types[topic], log.qos.get(topic) or None)
-            merged += [(t, topic, data) for t, data in messages]
-        out.add_topic(ifc.RERUN_COMMANDS, ifc.TYPES[ifc.JOINT_COMMANDS],
-                      ifc.qos_yaml(ifc.JOINT_COMMANDS))
-        out.add_topic(ifc.RERUN_OBSERVER, ifc.TYPES[ifc.OBSERVER], ifc.qos_yaml(ifc.OBSERVER))
-        by_stamp = {cdr.decode_joint_state(d)[0]: t for t, d in log.messages[ifc.JOINT_STATES]}
-        for stamp, estimate, command in zip(series['stamps_ns'], result['observer'],
-                                            result['commanded']):
-            t = by_stamp.get(int(stamp), int(stamp))
-            merged.append((t, ifc.RERUN_OBSERVER, observer_message(int(stamp), estimate)))
-            merged.append((t, ifc.RERUN_COMMANDS, cdr.encode_joint_state(
-                int(stamp), names, effort=command)))
-        for t, topic, data in sorted(merged, key=lambda item: item[0]):
-            out.write(topic, t, data)
+    write_rerun_log(output, log, scenario, series, result, f'rerun of {Path(args.log).name}')
     print(f'  log with recorded and recomputed commands: {output}')
     return 0
 
