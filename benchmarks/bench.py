@@ -24,10 +24,10 @@ from pathlib import Path
 os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
 os.environ.setdefault('ROS_LOCALHOST_ONLY', '1')
 
-from fwfr_takeoff.core import cdr  # noqa: E402
-from fwfr_takeoff.core.mcap_log import read_log  # noqa: E402
-from fwfr_takeoff.core.scenario import load_scenario  # noqa: E402
-from fwfr_takeoff.core.simulator import simulate  # noqa: E402
+from fwfr_takeoff.core.logs import cdr  # noqa: E402
+from fwfr_takeoff.core.logs.mcap_log import read_log  # noqa: E402
+from fwfr_takeoff.core.sim.scenario import load_scenario  # noqa: E402
+from fwfr_takeoff.core.sim.simulator import simulate  # noqa: E402
 
 CLI = [sys.executable, '-m', 'fwfr_takeoff.tools.cli']
 STAMP = re.compile(r'\[(\d+\.\d+)\] \[plant\]: (starting|completed|FELL)')

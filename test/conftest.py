@@ -13,7 +13,7 @@ os.environ.setdefault('ROS_DOMAIN_ID', str(100 + os.getpid() % 100))
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
-from fwfr_takeoff.core.model import ChainModel  # noqa: E402
+from fwfr_takeoff.core.dynamics.model import ChainModel  # noqa: E402
 
 PROTOTYPE = ([0.158, 0.025, 0.0285], [0.075, 0.125, 0.158])
 BIRD = ([0.158, 0.025, 0.0285, 0.012, 0.008], [0.075, 0.125, 0.158, 0.06, 0.05])

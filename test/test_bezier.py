@@ -4,9 +4,9 @@ import math
 import numpy as np
 import pytest
 
-from fwfr_takeoff.core.bezier import (BezierSegment, PiecewiseBezier, TrajectoryError,
-                                      blend_to_goal, quintic_hermite, rest_to_rest, sinusoid,
-                                      waypoint_moves)
+from fwfr_takeoff.core.control.bezier import (BezierSegment, PiecewiseBezier, TrajectoryError,
+                                              blend_to_goal, quintic_hermite, rest_to_rest,
+                                              sinusoid, waypoint_moves)
 
 
 @pytest.mark.parametrize('degree', [1, 3, 5, 7, 9, 12])

@@ -9,12 +9,12 @@ import pytest
 import rclpy
 from sensor_msgs.msg import JointState
 
-from fwfr_takeoff import interfaces as ifc
-from fwfr_takeoff.core.mcap_log import read_log
-from fwfr_takeoff.core.runlog import series_from_log
-from fwfr_takeoff.core.scenario import load_scenario
-from fwfr_takeoff.core.simulator import simulate
-from fwfr_takeoff.core.verification import JacobianChain, one_step_errors
+from fwfr_takeoff.core import contract as ifc
+from fwfr_takeoff.core.logs.mcap_log import read_log
+from fwfr_takeoff.core.logs.runlog import series_from_log
+from fwfr_takeoff.core.sim.scenario import load_scenario
+from fwfr_takeoff.core.sim.simulator import simulate
+from fwfr_takeoff.core.dynamics.verification import JacobianChain, one_step_errors
 from fwfr_takeoff.nodes.common import qos
 from graph_helpers import NodeProcesses
 
@@ -72,7 +72,7 @@ def test_realtime_run_stays_upright(tmp_path):
     assert 'stayed upright                     yes' in result.stdout
     log = read_log(tmp_path / 'paper_experiment.mcap')
     final = log.messages['/diagnostics'][-1][1]
-    from fwfr_takeoff.core import cdr
+    from fwfr_takeoff.core.logs import cdr
     status = cdr.decode_diagnostic_array(final)[2][0]
     values = dict(status[4])
     assert status[2] == 'completed' and values['sample'] == '600'

@@ -4,9 +4,10 @@ import math
 import numpy as np
 import pytest
 
-from fwfr_takeoff.core.linearization import (EquilibriumError, linearize_leg,
-                                             passive_joint_residual, solve_knee_equilibrium)
-from fwfr_takeoff.core.observer import controller_gains, observer_gains
+from fwfr_takeoff.core.dynamics.linearization import (EquilibriumError, linearize_leg,
+                                                      passive_joint_residual,
+                                                      solve_knee_equilibrium)
+from fwfr_takeoff.core.control.observer import controller_gains, observer_gains
 
 PAPER_POINT = np.radians([110.0, -32.5, -37.8])
 HANGING = np.radians([-90.0, 0.0, 0.0])

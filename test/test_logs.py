@@ -6,11 +6,11 @@ import pytest
 from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
 
-from fwfr_takeoff.core import cdr
-from fwfr_takeoff.core.mcap_log import LogError, read_log
-from fwfr_takeoff.core.runlog import series_from_log, write_simulation
-from fwfr_takeoff.core.scenario import load_scenario
-from fwfr_takeoff.core.simulator import simulate
+from fwfr_takeoff.core.logs import cdr
+from fwfr_takeoff.core.logs.mcap_log import LogError, read_log
+from fwfr_takeoff.core.logs.runlog import series_from_log, write_simulation
+from fwfr_takeoff.core.sim.scenario import load_scenario
+from fwfr_takeoff.core.sim.simulator import simulate
 
 
 @pytest.fixture(scope='module')

@@ -2,8 +2,8 @@
 import numpy as np
 import pytest
 
-from fwfr_takeoff.core.model import ChainModel, ModelError, rk4_step
-from fwfr_takeoff.core.verification import JacobianChain
+from fwfr_takeoff.core.dynamics.model import ChainModel, ModelError, rk4_step
+from fwfr_takeoff.core.dynamics.verification import JacobianChain
 
 
 def test_mass_matrix_symmetric_positive_definite(chain, rng):

@@ -8,9 +8,9 @@ from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
-from fwfr_takeoff import interfaces as ifc
-from fwfr_takeoff.core.loop import ControllerStage, ObserverStage
-from fwfr_takeoff.core.scenario import load_scenario
+from fwfr_takeoff.core import contract as ifc
+from fwfr_takeoff.core.sim.loop import ControllerStage, ObserverStage
+from fwfr_takeoff.core.sim.scenario import load_scenario
 from fwfr_takeoff.nodes.common import NodeStartError
 from fwfr_takeoff.nodes.controller import ControllerNode
 from fwfr_takeoff.nodes.gpi_observer import GpiObserverNode

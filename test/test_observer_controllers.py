@@ -4,11 +4,11 @@ import math
 import numpy as np
 import pytest
 
-from fwfr_takeoff.core.analysis import closed_loop_poles
-from fwfr_takeoff.core.controllers import (AdrcBalancer, LqrBalancer, PartialFeedbackLinearization,
-                                           zoh_discretize)
-from fwfr_takeoff.core.linearization import linearize_leg
-from fwfr_takeoff.core.observer import GainError, GpiObserver, integrator_chain
+from fwfr_takeoff.core.control.analysis import closed_loop_poles
+from fwfr_takeoff.core.control.controllers import (AdrcBalancer, LqrBalancer,
+                                                   PartialFeedbackLinearization, zoh_discretize)
+from fwfr_takeoff.core.dynamics.linearization import linearize_leg
+from fwfr_takeoff.core.control.observer import GainError, GpiObserver, integrator_chain
 
 H = 0.002
 HANGING = np.radians([-90.0, 0.0, 0.0])
@@ -110,8 +110,8 @@ def test_paper_notes_stability_findings(prototype):
 
 def test_sampled_analysis_matches_simulated_decay(prototype):
     """The sampled-data poles predict the nonlinear loop's small-signal decay rate."""
-    from fwfr_takeoff.core.scenario import load_scenario
-    from fwfr_takeoff.core.simulator import simulate
+    from fwfr_takeoff.core.sim.scenario import load_scenario
+    from fwfr_takeoff.core.sim.simulator import simulate
     s = load_scenario('paper_experiment', {
         'initial.offset_deg': [0.01, 0, 0], 'observer.omega': 120.0, 'observer.t_pole': 120.0,
         'controller.omega': 25.0, 'trajectory.amplitude_deg': [0.0]})

@@ -9,12 +9,12 @@ import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from sensor_msgs.msg import JointState
 
-from fwfr_takeoff import interfaces as ifc
-from fwfr_takeoff.core import cdr
-from fwfr_takeoff.core.mcap_log import read_log
-from fwfr_takeoff.core.runlog import write_simulation
-from fwfr_takeoff.core.scenario import load_scenario
-from fwfr_takeoff.core.simulator import simulate
+from fwfr_takeoff.core import contract as ifc
+from fwfr_takeoff.core.logs import cdr
+from fwfr_takeoff.core.logs.mcap_log import read_log
+from fwfr_takeoff.core.logs.runlog import write_simulation
+from fwfr_takeoff.core.sim.scenario import load_scenario
+from fwfr_takeoff.core.sim.simulator import simulate
 from fwfr_takeoff.nodes.replay import recorded_qos
 from graph_helpers import NodeProcesses
 

@@ -2,11 +2,11 @@
 import numpy as np
 import pytest
 
-from fwfr_takeoff.core.mcap_log import read_log
-from fwfr_takeoff.core.runlog import series_from_log, write_simulation
-from fwfr_takeoff.core.scenario import ScenarioError, load_scenario
-from fwfr_takeoff.core.simulator import simulate
-from fwfr_takeoff.core.verification import JacobianChain, one_step_errors
+from fwfr_takeoff.core.logs.mcap_log import read_log
+from fwfr_takeoff.core.logs.runlog import series_from_log, write_simulation
+from fwfr_takeoff.core.sim.scenario import ScenarioError, load_scenario
+from fwfr_takeoff.core.sim.simulator import simulate
+from fwfr_takeoff.core.dynamics.verification import JacobianChain, one_step_errors
 
 
 @pytest.fixture(scope='module')

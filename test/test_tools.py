@@ -6,9 +6,9 @@ import sys
 import matplotlib
 import pytest
 
-from fwfr_takeoff.core.runlog import write_simulation
-from fwfr_takeoff.core.scenario import load_scenario
-from fwfr_takeoff.core.simulator import simulate
+from fwfr_takeoff.core.logs.runlog import write_simulation
+from fwfr_takeoff.core.sim.scenario import load_scenario
+from fwfr_takeoff.core.sim.simulator import simulate
 from fwfr_takeoff.tools.plots import comparison_figure, load_run, run_figure
 
 matplotlib.use('Agg')
@@ -90,8 +90,8 @@ def test_bad_log_inputs(tmp_path, content, message):
 
 
 def test_logs_of_other_origin_or_without_topics(tmp_path):
-    from fwfr_takeoff.core import cdr
-    from fwfr_takeoff.core.mcap_log import LogWriter
+    from fwfr_takeoff.core.logs import cdr
+    from fwfr_takeoff.core.logs.mcap_log import LogWriter
     foreign = tmp_path / 'foreign.mcap'
     with LogWriter(foreign) as log:
         log.add_topic('/clock', 'rosgraph_msgs/msg/Clock')

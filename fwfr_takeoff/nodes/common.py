@@ -33,10 +33,10 @@ from rclpy.experimental import EventsExecutor  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
 
-from .. import interfaces as ifc  # noqa: E402
-from ..core import parameters as P  # noqa: E402
-from ..core.mcap_log import LogError  # noqa: E402
-from ..core.scenario import ScenarioError, build_scenario, scenario_path  # noqa: E402
+from ..core import contract as ifc  # noqa: E402
+from ..core.sim import parameters as P  # noqa: E402
+from ..core.logs.mcap_log import LogError  # noqa: E402
+from ..core.sim.scenario import ScenarioError, build_scenario, scenario_path  # noqa: E402
 
 
 class NodeStartError(RuntimeError):

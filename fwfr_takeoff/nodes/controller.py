@@ -17,9 +17,9 @@ from rclpy.clock import Clock, ClockType
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from .. import interfaces as ifc
-from ..core.bezier import PiecewiseBezier, TrajectoryError
-from ..core.loop import ControllerStage
+from ..core import contract as ifc
+from ..core.control.bezier import PiecewiseBezier, TrajectoryError
+from ..core.sim.loop import ControllerStage
 from .common import FwfrNode, qos, run, stamp_ns
 
 

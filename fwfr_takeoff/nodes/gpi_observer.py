@@ -13,8 +13,8 @@ import sys
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
-from .. import interfaces as ifc
-from ..core.loop import ObserverStage
+from ..core import contract as ifc
+from ..core.sim.loop import ObserverStage
 from .common import FwfrNode, qos, run, stamp_ns
 
 

@@ -29,8 +29,8 @@ from rclpy.clock import Clock, ClockType
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 
-from .. import interfaces as ifc
-from ..core.loop import PlantStage, SensorModel
+from ..core import contract as ifc
+from ..core.sim.loop import PlantStage, SensorModel
 from .common import FwfrNode, NodeStartError, qos, run, stamp_ns, to_time
 
 

@@ -29,9 +29,9 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from .. import interfaces as ifc
-from ..core import cdr
-from ..core.runlog import open_run_log
+from ..core import contract as ifc
+from ..core.logs import cdr
+from ..core.logs.runlog import open_run_log
 from .common import FwfrNode, NodeStartError, qos, run
 
 MESSAGE_CLASSES = {'rosgraph_msgs/msg/Clock': ClockMsg, 'sensor_msgs/msg/JointState': JointState,

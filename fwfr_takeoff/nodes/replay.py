@@ -22,8 +22,8 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock as ClockMsg
 
-from .. import interfaces as ifc
-from ..core.mcap_log import LogError, read_log
+from ..core import contract as ifc
+from ..core.logs.mcap_log import LogError, read_log
 from .common import NodeStartError, to_time
 from .recorder import MESSAGE_CLASSES
 

@@ -14,8 +14,8 @@ import sys
 import numpy as np
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
-from .. import interfaces as ifc
-from ..core.bezier import blend_to_goal
+from ..core import contract as ifc
+from ..core.control.bezier import blend_to_goal
 from .common import FwfrNode, qos, run
 
 

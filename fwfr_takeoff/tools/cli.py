@@ -19,19 +19,18 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import interfaces as ifc
-from ..core.analysis import closed_loop_poles
-from ..core.controllers import MODES, LqrBalancer
-from ..core.mcap_log import LogError, read_log
-from ..core.observer import controller_gains, observer_gains
-from ..core.parameters import REQUIRED, SPECS, ConfigError, parse_override
-from ..core.runlog import (limited_commands, recorded_trajectory, rerun_controller,
-                           series_from_log, write_rerun_log, write_simulation)
-from ..core.scenario import (available_scenarios, build_scenario, load_scenario,
-                             operating_point_report, scenario_path)
-from ..core.simulator import run_metrics, simulate
-from .launch import (NODES, DomainLock, Graph, graph_environment, log_tail,
-                     write_parameter_file)
+from ..core import contract as ifc
+from ..core.control.analysis import closed_loop_poles
+from ..core.control.controllers import MODES, LqrBalancer
+from ..core.logs.mcap_log import LogError, read_log
+from ..core.control.observer import controller_gains, observer_gains
+from ..core.sim.parameters import REQUIRED, SPECS, ConfigError, parse_override
+from ..core.logs.runlog import (limited_commands, recorded_trajectory, rerun_controller,
+                                series_from_log, write_rerun_log, write_simulation)
+from ..core.sim.scenario import (available_scenarios, build_scenario, load_scenario,
+                                 operating_point_report, scenario_path)
+from ..core.sim.simulator import run_metrics, simulate
+from .launch import (NODES, DomainLock, Graph, graph_environment, log_tail, write_parameter_file)
 from .summary import format_comparison, format_metrics, format_poles
 
 # Imported where used: rclpy (only `replay` needs it) and matplotlib (seconds to import).

@@ -17,10 +17,10 @@ matplotlib.use('Agg')
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from .. import interfaces as ifc  # noqa: E402
-from ..core.mcap_log import LogError, read_log  # noqa: E402
-from ..core.runlog import series_from_log  # noqa: E402
-from ..core.scenario import build_scenario  # noqa: E402
+from ..core import contract as ifc  # noqa: E402
+from ..core.logs.mcap_log import LogError, read_log  # noqa: E402
+from ..core.logs.runlog import series_from_log  # noqa: E402
+from ..core.sim.scenario import build_scenario  # noqa: E402
 
 GREEK = ['θ1', 'θ2', 'θ3', 'θ4', 'θ5', 'θ6', 'θ7', 'θ8']
 

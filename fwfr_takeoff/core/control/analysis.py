@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .controllers import AdrcBalancer, LqrBalancer, NoBalancer, zoh_discretize
-from .linearization import LegLinearization
+from ..dynamics.linearization import LegLinearization
 from .observer import ORDER, GpiObserver, observer_gains
 
 

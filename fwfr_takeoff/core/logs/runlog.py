@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .. import interfaces as ifc
+from .. import contract as ifc
 from . import cdr
 from .mcap_log import LogError, LogWriter
 
@@ -116,7 +116,7 @@ def limited_commands(series: dict, torque_limits) -> np.ndarray:
 
 def recorded_trajectory(log, scenario):
     """Return the trajectory the run used: the last /fwfr/trajectory, else the scenario's."""
-    from .bezier import PiecewiseBezier
+    from ..control.bezier import PiecewiseBezier
     messages = log.messages.get(ifc.TRAJECTORY) or []
     if not messages:
         return scenario.trajectory
@@ -133,7 +133,7 @@ def rerun_controller(scenario, series: dict, trajectory=None) -> dict:
     the answers show what the new tuning would have commanded in the same situations;
     nothing is fed back, so the states are still the recorded ones.
     """
-    from .loop import ControllerStage, ObserverStage
+    from ..sim.loop import ControllerStage, ObserverStage
     observer = ObserverStage(scenario)
     controller = ControllerStage(scenario, trajectory=trajectory)
     estimates, commands = [], []

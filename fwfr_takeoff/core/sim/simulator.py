@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..interfaces import seconds
+from ..contract import seconds
 from .loop import ControllerStage, ObserverStage, PlantStage, SensorModel
 from .scenario import Scenario
 

@@ -17,8 +17,8 @@ import math
 import numpy as np
 from scipy.linalg import expm, lapack, solve_continuous_are, solve_discrete_are
 
-from .linearization import LegLinearization
-from .model import ChainModel
+from ..dynamics.linearization import LegLinearization
+from ..dynamics.model import ChainModel
 from .observer import GainError, controller_gains
 
 MODES = ('adrc', 'lqr', 'none')

@@ -15,7 +15,7 @@ import math
 
 import numpy as np
 
-from .model import rk4_step
+from ..dynamics.model import rk4_step
 from .scenario import Scenario
 
 

@@ -16,12 +16,12 @@ from pathlib import Path
 import numpy as np
 
 from . import parameters as P
-from .bezier import PiecewiseBezier, TrajectoryError, sinusoid, waypoint_moves
-from .controllers import CascadeController, PartialFeedbackLinearization, make_balancer
-from .linearization import (EquilibriumError, LegLinearization, linearize_leg,
-                            passive_joint_residual, solve_knee_equilibrium)
-from .model import ChainModel, ModelError
-from .observer import GainError, GpiObserver
+from ..control.bezier import PiecewiseBezier, TrajectoryError, sinusoid, waypoint_moves
+from ..control.controllers import CascadeController, PartialFeedbackLinearization, make_balancer
+from ..dynamics.linearization import (EquilibriumError, LegLinearization, linearize_leg,
+                                      passive_joint_residual, solve_knee_equilibrium)
+from ..dynamics.model import ChainModel, ModelError
+from ..control.observer import GainError, GpiObserver
 
 PACKAGE = 'fwfr_takeoff'
 ScenarioError = P.ConfigError
@@ -34,7 +34,7 @@ def config_dirs() -> list:
         if prefix:
             dirs.append(Path(prefix) / 'share' / PACKAGE / 'config')
     dirs.append(Path(sys.prefix) / 'share' / PACKAGE / 'config')
-    dirs.append(Path(__file__).resolve().parents[2] / 'config')
+    dirs.append(Path(__file__).resolve().parents[3] / 'config')
     return [d for d in dirs if d.is_dir()]
 
 

@@ -6,8 +6,8 @@ imports rclpy (the nodes turn `QOS` entries into rclpy profiles).
 """
 from __future__ import annotations
 
-from .core.mcap_log import qos_profile_yaml
-from .core.observer import FIELDS as OBSERVER_FIELDS
+from .logs.mcap_log import qos_profile_yaml
+from .control.observer import FIELDS as OBSERVER_FIELDS
 
 _ROLE_NAMES = ('ankle', 'knee', 'hip', 'shoulder', 'elbow')
 
