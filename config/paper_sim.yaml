@@ -1,7 +1,8 @@
 # The paper's simulation (Section 4.2, Fig. 3): the prototype balanced at the inverted
 # point while the hip moves. θ2 is solved for the equilibrium (the paper's -32.5° is not
-# one: the passive joint would need -5.0 mN·m there). The observer gains differ from the
-# paper's ωo = To = 40, which make this loop unstable (see README, "Deviations").
+# one: the passive joint would need -5.0 mN·m there). The gains differ from the paper's
+# (ωo = To = 40, ωc = 25), which make this loop unstable: these are stable in the analysis
+# of the whole loop at every hip posture of the move (README, "Deviations").
 /**:
   ros__parameters:
     scenario:
@@ -23,12 +24,12 @@
       torque: [0.6, 0.2]
     observer:
       zeta: 1.0
-      omega: 80.0
-      t_pole: 80.0
+      omega: 130.0
+      t_pole: 120.0
     controller:
       mode: adrc
       zeta: 1.0
-      omega: 25.0
+      omega: 8.0
       fl_pole: 15.0
     trajectory:
       kind: moves

@@ -33,19 +33,23 @@ def test_simulate_exit_1_when_robot_falls():
 
 
 def test_analyze_reports_paper_gains_unstable():
-    out = run('analyze', 'paper_sim', '--set', 'observer.omega=40', '--set', 'observer.t_pole=40')
-    assert out.returncode == 1 and 'UNSTABLE' in out.stdout
+    out = run('analyze', 'paper_sim', '--set', 'observer.omega=40', '--set', 'observer.t_pole=40',
+              '--set', 'controller.omega=25')
+    assert out.returncode == 1 and "configured mode 'adrc': UNSTABLE" in out.stdout
     assert 'residual -0.005035' in out.stdout
     ok = run('analyze', 'paper_sim')
-    assert ok.returncode == 0 and "configured mode 'adrc' at h = 0.002 s: stable" in ok.stdout
+    assert ok.returncode == 0 and "configured mode 'adrc': stable" in ok.stdout
 
 
-def test_compare_prints_margins():
-    out = run('compare', 'paper_experiment')
+def test_compare_orders_by_the_metric_it_prints():
+    out = run('compare', 'paper_experiment', '--modes', 'none,lqr,adrc', '--set',
+              'timing.duration=2.5')
     assert out.returncode == 0
-    lines = out.stdout.split('tip_error_rms_mm (mm), best first:')[1].splitlines()
-    assert lines[1].split()[0] == 'adrc' and lines[2].split()[0] == 'lqr'
-    assert 'worse' in lines[1]
+    table = out.stdout.split('tip_error_rms_mm (mm), best first:')[1].splitlines()[1:4]
+    values = [float(line.split()[1]) for line in table]
+    assert values == sorted(values) and {line.split()[0] for line in table} == {
+        'none', 'lqr', 'adrc'}
+    assert 'worse' in table[0] and 'worse' not in table[2]
 
 
 @pytest.mark.parametrize('args, message', [

@@ -1,4 +1,5 @@
 """The real graph: nodes as separate processes over DDS (loopback, a domain per test)."""
+import re
 import signal
 import subprocess
 import sys
@@ -35,7 +36,7 @@ def lockstep_run(tmp_path_factory):
 def test_lockstep_run_reproduces_offline_simulator(lockstep_run):
     result, out = lockstep_run
     assert result.returncode == 0, result.stdout + result.stderr
-    assert 'stayed upright                     yes' in result.stdout
+    assert re.search(r'stayed upright\s+yes', result.stdout), result.stdout
     log = read_log(out / 'paper_sim.mcap')
     assert not log.truncated and log.metadata['source'] == 'graph'
     graph = series_from_log(log, 3)
@@ -69,7 +70,7 @@ def test_realtime_run_stays_upright(tmp_path):
                      '--set', 'timing.duration=3.0', '--set', 'timing.sample_period=0.005',
                      '--no-plots', '-o', str(tmp_path))
     assert result.returncode == 0, result.stdout + result.stderr
-    assert 'stayed upright                     yes' in result.stdout
+    assert re.search(r'stayed upright\s+yes', result.stdout), result.stdout
     log = read_log(tmp_path / 'paper_experiment.mcap')
     final = log.messages['/diagnostics'][-1][1]
     from fwfr_takeoff.core.logs import cdr

@@ -54,7 +54,8 @@ def test_mcap_summary_and_profile(log_path):
         header = reader.get_header()
         summary = reader.get_summary()
     assert header.profile == 'ros2'
-    assert summary.statistics.message_count == 5 * 501 + 2
+    # six topics per sample, the trajectory and the final diagnostics
+    assert summary.statistics.message_count == 6 * 501 + 2
     assert summary.chunk_indexes
     for channel in summary.channels.values():
         assert channel.message_encoding == 'cdr'

@@ -85,3 +85,64 @@ def test_kinematics(prototype):
 def test_bad_models_are_refused(masses, lengths, gravity, message):
     with pytest.raises(ModelError, match=message):
         ChainModel(masses, lengths, gravity)
+
+
+@pytest.fixture
+def rigid(rng):
+    """Return a 4-link chain with centres of mass off the tips and the axes, and inertias."""
+    lengths = np.array([0.075, 0.125, 0.158, 0.06])
+    return dict(masses=[0.158, 0.025, 0.0285, 0.012], lengths=lengths,
+                com_along=lengths * rng.uniform(0.3, 0.9, 4),
+                com_across=rng.uniform(-0.01, 0.01, 4),
+                inertia=rng.uniform(1e-6, 5e-5, 4))
+
+
+def test_rigid_links_match_independent_formulation(rigid, rng):
+    chain, other = ChainModel(**rigid), JacobianChain(**rigid)
+    for _ in range(20):
+        q, dq = rng.uniform(-np.pi, np.pi, chain.n), rng.normal(size=chain.n)
+        m, cdq, g = other.terms(q, dq)
+        assert np.allclose(chain.mass_matrix(q), m, rtol=0, atol=1e-14)
+        assert np.allclose(chain.coriolis_forces(q, dq), cdq, rtol=0, atol=1e-13)
+        assert np.allclose(chain.coriolis_matrix(q, dq) @ dq, cdq, rtol=0, atol=1e-13)
+        assert np.allclose(chain.gravity_vector(q), g, rtol=0, atol=1e-13)
+
+
+def test_rigid_links_invariants(rigid, rng):
+    chain = ChainModel(**rigid)
+    eps = 1e-6
+    q, dq = rng.uniform(-np.pi, np.pi, chain.n), rng.normal(size=chain.n)
+    m_dot = (chain.mass_matrix(q + eps * dq) - chain.mass_matrix(q - eps * dq)) / (2 * eps)
+    skew = m_dot - 2 * chain.coriolis_matrix(q, dq)
+    assert np.abs(skew + skew.T).max() < 1e-8
+    grad = [(chain.potential_energy(q + eps * e) - chain.potential_energy(q - eps * e)) / (2 * eps)
+            for e in np.eye(chain.n)]
+    assert np.allclose(chain.gravity_vector(q), grad, atol=1e-9)
+    dq = 0.3 * dq   # slow enough for RK4 at 0.25 ms to conserve energy to 1e-8
+    e0 = chain.total_energy(q, dq)
+    for _ in range(1000):
+        q, dq = rk4_step(chain, q, dq, np.zeros(chain.n - 1), 1e-3, 4)
+    assert abs(chain.total_energy(q, dq) - e0) <= 1e-8 * abs(e0)
+
+
+def test_point_masses_are_the_default_rigid_model(chain, rng):
+    explicit = ChainModel(chain.masses, chain.lengths, com_along=chain.lengths,
+                          com_across=np.zeros(chain.n), inertia=np.zeros(chain.n))
+    assert chain.point_masses and explicit.point_masses
+    q, dq = rng.uniform(-np.pi, np.pi, chain.n), rng.normal(size=chain.n)
+    tau = rng.normal(size=chain.n - 1)
+    assert np.array_equal(chain.forward_dynamics(q, dq, tau),
+                          explicit.forward_dynamics(q, dq, tau))
+
+
+def test_batched_parameters_give_one_chain_per_run(rng):
+    masses = np.array([[0.158, 0.025, 0.0285], [0.17, 0.02, 0.03]])
+    lengths = np.array([[0.075, 0.125, 0.158], [0.08, 0.12, 0.15]])
+    batch = ChainModel(masses, lengths)
+    q, dq = rng.normal(size=(2, 3)), rng.normal(size=(2, 3))
+    tau = rng.normal(size=(2, 2))
+    accelerations = batch.forward_dynamics(q, dq, tau)
+    for r in range(2):
+        single = ChainModel(masses[r], lengths[r])
+        assert np.allclose(accelerations[r], single.forward_dynamics(q[r], dq[r], tau[r]),
+                           rtol=1e-13, atol=1e-12)

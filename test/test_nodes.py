@@ -53,7 +53,7 @@ def test_observer_node_equals_core_stage_and_is_idempotent(context):
     for k in range(3):
         q = q0 + 0.001 * k
         node.on_joint_states(joint_states(k * 2_000_000, q, [0, 0, 0], [0, 0.05, 0.03]))
-        expected = stage.process(q, 0.05)
+        expected = stage.process(np.array([q]), np.array([0.05]))[0]
         assert sent[-1].data[:5].tolist() == expected.tolist()
         assert sent[-1].data[5:].tolist() == [0.0, float(k * 2_000_000)]
     node.on_joint_states(joint_states(4_000_000, q0, [0, 0, 0], [0, 0.05, 0.03]))
@@ -78,8 +78,9 @@ def test_controller_pairs_by_stamp_and_rejects_mismatched_joints(context, caplog
     estimate.data = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
     node.on_observer(estimate)
     stage = ControllerStage(load_scenario('paper_sim'))
-    expected, _, _ = stage.process(0.0, q, np.zeros(3), [0.0] * 5)
-    assert commands[-1].effort.tolist() == expected.tolist()
+    stage.reset(1)
+    expected, _, _ = stage.process(0.0, q[None], np.zeros((1, 3)), np.zeros(1), np.zeros((1, 5)))
+    assert commands[-1].effort.tolist() == expected[0].tolist()
     assert commands[-1].name == ['knee', 'hip'] and references[-1].name == ['hip']
     node.on_joint_states(joint_states(2_000_000, q, [0, 0, 0], [0, 0, 0],
                                       names=('a', 'b', 'c')))

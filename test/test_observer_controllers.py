@@ -1,14 +1,16 @@
-"""Observer error dynamics, ADRC/LQR/PFL defining properties, closed-loop analysis."""
+"""Observer error dynamics, ADRC/LQR/PFL defining properties, leg-only analysis."""
 import math
 
 import numpy as np
 import pytest
 
 from fwfr_takeoff.core.control.analysis import closed_loop_poles
-from fwfr_takeoff.core.control.controllers import (AdrcBalancer, LqrBalancer,
-                                                   PartialFeedbackLinearization, zoh_discretize)
+from fwfr_takeoff.core.control.balancers import AdrcBalancer, LqrBalancer, _with_integral
+from fwfr_takeoff.core.control.linear import zoh_discretize
+from fwfr_takeoff.core.control.observer import (GainError, GpiObserver, controller_gains,
+                                                integrator_chain)
+from fwfr_takeoff.core.control.pfl import PartialFeedbackLinearization
 from fwfr_takeoff.core.dynamics.linearization import linearize_leg
-from fwfr_takeoff.core.control.observer import GainError, GpiObserver, integrator_chain
 
 H = 0.002
 HANGING = np.radians([-90.0, 0.0, 0.0])
@@ -30,7 +32,7 @@ def test_observer_converges_at_design_rate_on_integrator_chain():
     x = np.array([0.01, 0.2, -1.0, 5.0, xi])   # true (y, y', y'', y''', ξ)
     errors, u_prev = [], 0.0
     for k in range(600):
-        est = obs.update(x[0], u_prev)
+        est = obs.update(np.array([x[0]]), np.array([u_prev]))[0]
         errors.append(np.abs(est - x))
         u_prev = 0.001 * math.sin(0.05 * k)
         x = phi @ x + gamma * (u_prev / k0)
@@ -43,7 +45,8 @@ def test_observer_converges_at_design_rate_on_integrator_chain():
 
 def test_observer_starts_at_measured_flat_output():
     obs = GpiObserver(H, 10.0, 1.0, 40.0, 40.0)
-    assert np.array_equal(obs.update(0.3, 123.0), [0.3, 0, 0, 0, 0])
+    assert np.array_equal(obs.update(np.array([0.3, -0.1]), np.array([123.0, 5.0])),
+                          [[0.3, 0, 0, 0, 0], [-0.1, 0, 0, 0, 0]])
 
 
 @pytest.mark.parametrize('kwargs', [dict(zeta=0.0, omega=40, t_pole=40),
@@ -60,23 +63,40 @@ def test_feedback_linearization_gives_commanded_acceleration(chain, rng):
         q, dq = rng.uniform(-np.pi, np.pi, chain.n), rng.normal(size=chain.n)
         knee = rng.normal() * 0.3
         v = rng.normal(size=chain.n - 2) * 5
-        rest = pfl.torques(q, dq, knee, v)
+        rest = pfl.torques(q[None], dq[None], np.array([knee]), v[None])[0]
         ddq = chain.forward_dynamics(q, dq, np.concatenate(([knee], rest)))
         assert np.allclose(ddq[2:], v, rtol=0, atol=1e-9)
 
 
-def test_adrc_law_is_the_paper_law(prototype):
+def test_adrc_law_imposes_the_designed_tracking_error_dynamics(prototype, rng):
+    """
+    Check the defining property of the law (eq. 9).
+
+    With exact estimates, y(4) = Γ2δ/K0 + ξ under the law gives e(4) = -Σ γ_i e(i): the
+    error's characteristic polynomial is p_c(s) = (s² + 2ζω s + ω²)².
+    """
     lin = linearize_leg(prototype, HANGING)
-    adrc = AdrcBalancer(lin, 1.0, 25.0)
-    state = np.array([1e-3, 2e-3, -3e-3, 4e-2, 0.5])
-    g3, g2, g1, g0 = 100, 3750, 62500, 390625
-    expected = lin.k0 * (-g3 * 4e-2 - g2 * -3e-3 - g1 * 2e-3 - g0 * 1e-3 - 0.5)
-    assert adrc.knee_torque_delta(None, None, state) == pytest.approx(expected, rel=1e-12)
+    zeta, omega = 0.7, 12.0
+    adrc = AdrcBalancer(lin, zeta, omega)
+    gains = controller_gains(zeta, omega)[::-1]       # γ0..γ3
+    for _ in range(5):
+        truth = rng.normal(size=5) * [1e-3, 1e-2, 1e-1, 1.0, 10.0]   # y and 3 rates, ξ
+        reference = rng.normal(size=5) * [1e-3, 1e-2, 1e-1, 1.0, 10.0]
+        torque = adrc.knee_torque_delta(truth[None], reference)[0]
+        y4 = torque / lin.k0 + truth[4]
+        error = truth[:4] - reference[:4]
+        assert y4 - reference[4] == pytest.approx(-gains @ error, rel=1e-9, abs=1e-12)
+    companion = np.zeros((4, 4))
+    companion[:3, 1:] = np.eye(3)
+    companion[3] = -gains
+    assert np.allclose(np.poly(np.linalg.eigvals(companion)),
+                       np.convolve([1, 2 * zeta * omega, omega ** 2],
+                                   [1, 2 * zeta * omega, omega ** 2]), rtol=1e-8)
 
 
 def test_lqr_is_stabilizing_discrete_riccati_gain(prototype):
     lin = linearize_leg(prototype, HANGING)
-    lqr = LqrBalancer(lin, 0.5, 5.0, H)
+    lqr = LqrBalancer(lin, 0.5, 5.0, H, integral_weight=0.0)
     ad, bd = zoh_discretize(lin.a, lin.b, H)
     assert np.abs(np.linalg.eigvals(ad - bd @ lqr.gain[None, :])).max() < 1
 
@@ -108,18 +128,15 @@ def test_paper_notes_stability_findings(prototype):
     assert barely.stable and barely.slowest.real == pytest.approx(-0.26, abs=0.01)
 
 
-def test_sampled_analysis_matches_simulated_decay(prototype):
-    """The sampled-data poles predict the nonlinear loop's small-signal decay rate."""
-    from fwfr_takeoff.core.sim.scenario import load_scenario
-    from fwfr_takeoff.core.sim.simulator import simulate
-    s = load_scenario('paper_experiment', {
-        'initial.offset_deg': [0.01, 0, 0], 'observer.omega': 120.0, 'observer.t_pole': 120.0,
-        'controller.omega': 25.0, 'trajectory.amplitude_deg': [0.0]})
-    poles = closed_loop_poles(s.linearization, s.make_controller('adrc').balancer,
-                              s.sample_period, s.observer_params)
-    series = simulate(s, 'adrc').record.arrays()
-    err = np.abs(series['q'][:, :2] - s.q0[:2]).max(axis=1)
-    t = series['stamps_ns'] / 1e9
-    window = (t > 1.0) & (t < 2.0)
-    rate = np.polyfit(t[window], np.log(np.maximum.accumulate(err[window][::-1])[::-1]), 1)[0]
-    assert rate == pytest.approx(poles.slowest.real, rel=0.25)
+def test_lqr_with_integral_action_is_the_augmented_optimum(prototype):
+    lin = linearize_leg(prototype, np.radians([110.0, -35.67415135, -37.8]))
+    lqr = LqrBalancer(lin, 0.5, 5.0, H, integral_weight=0.5)
+    ai, bi = _with_integral(*zoh_discretize(lin.a, lin.b, H), H)
+    gain = np.append(lqr.gain, lqr.integral_gain)
+    assert np.abs(np.linalg.eigvals(ai - bi @ gain[None, :])).max() < 1
+    q = np.diag([0.5] * 5)
+    p = np.eye(5)
+    for _ in range(20000):   # value iteration of the Riccati recursion converges to the DARE
+        p = q + ai.T @ p @ ai - ai.T @ p @ bi @ np.linalg.solve(
+            5.0 + bi.T @ p @ bi, bi.T @ p @ ai)
+    assert np.allclose(gain, np.linalg.solve(5.0 + bi.T @ p @ bi, bi.T @ p @ ai)[0], rtol=1e-6)

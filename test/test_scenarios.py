@@ -27,12 +27,14 @@ def test_paper_sim_outcome(paper_sim):
     assert paper_sim.scenario.params['timing.duration'] >= 4
 
 
-def test_paper_experiment_orders_adrc_lqr_none():
+def test_paper_experiment_every_leg_controller_beats_none():
+    """The paper's ordering ADRC < LQR does not hold against a fair LQR (README, point 6)."""
     scenario = load_scenario('paper_experiment')
-    errors = {mode: simulate(scenario, mode).metrics() for mode in ('none', 'lqr', 'adrc')}
+    errors = {mode: simulate(scenario, mode).metrics() for mode in ('none', 'lqr', 'lqg',
+                                                                    'adrc')}
     tip = {mode: m['tip_error_rms_mm'] for mode, m in errors.items()}
     assert all(m['upright'] for m in errors.values())
-    assert tip['adrc'] < 0.8 * tip['lqr'] and tip['lqr'] < tip['none']
+    assert max(tip['adrc'], tip['lqr'], tip['lqg']) < 0.6 * tip['none']
 
 
 def test_bird5_balances():

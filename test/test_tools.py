@@ -51,7 +51,8 @@ def test_fig3_contents(logs):
     log, scenario, series = load_run(paths[2])
     fig = run_figure(scenario, series, 'title')
     axes = fig.axes
-    assert axes[0].get_ylabel() == 'angle (deg)' and axes[1].get_ylabel() == 'torque (N·m)'
+    assert axes[0].get_ylabel() == 'angle (deg)'
+    assert axes[1].get_ylabel() == 'torque that acted (N·m)'
     labels = [line.get_label() for line in axes[0].get_lines()]
     assert 'θ3* reference' in labels and 'θ1 equilibrium' in labels
     assert any('ẑ' in line.get_label() for line in axes[2].get_lines())

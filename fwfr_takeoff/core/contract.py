@@ -6,8 +6,14 @@ imports rclpy (the nodes turn `QOS` entries into rclpy profiles).
 """
 from __future__ import annotations
 
-from .logs.mcap_log import qos_profile_yaml
+from .control.bezier import PiecewiseBezier, TrajectoryError
 from .control.observer import FIELDS as OBSERVER_FIELDS
+from .logs.mcap_log import qos_profile_yaml
+
+
+class ContractError(ValueError):
+    """A message that does not follow the contract (layout, size, joints); says what is wrong."""
+
 
 _ROLE_NAMES = ('ankle', 'knee', 'hip', 'shoulder', 'elbow')
 
@@ -33,6 +39,10 @@ OBSERVER = '/fwfr/observer'
 TRAJECTORY = '/fwfr/trajectory'
 REFERENCE = '/fwfr/reference'
 DIAGNOSTICS = '/diagnostics'
+# the simulated plant's true state (sensor_msgs/JointState: position, velocity and the
+# torque that acted over the previous period): what the sensors could not see, for logs,
+# metrics and the physical check; a hardware backend has no such topic
+TRUE_STATE = '/fwfr/plant/true_state'
 # offered by the recorder once it has discovered a publisher on every topic of TYPES (its
 # own view of discovery: another node seeing the recorder does not mean the recorder sees
 # it); a plant with wait_for_recorder starts only then
@@ -49,6 +59,7 @@ TYPES = {
     TRAJECTORY: 'std_msgs/msg/Float64MultiArray',
     REFERENCE: 'sensor_msgs/msg/JointState',
     DIAGNOSTICS: 'diagnostic_msgs/msg/DiagnosticArray',
+    TRUE_STATE: 'sensor_msgs/msg/JointState',
 }
 
 # Writers' QoS per topic: (depth, reliable, transient_local). Control topics are reliable:
@@ -68,6 +79,7 @@ QOS = {
     TRAJECTORY: (1, True, True),
     REFERENCE: (DEPTH, True, True),
     DIAGNOSTICS: (100, True, True),
+    TRUE_STATE: (DEPTH, True, True),
 }
 READER_VOLATILE = frozenset(t for t in QOS if t != TRAJECTORY)
 # The plant's last /diagnostics message of a run has one of these as its message.
@@ -89,6 +101,40 @@ TRAJECTORY_LABEL_PREFIX = 'piecewise_bezier:joints,segments,[start,duration,degr
 
 def trajectory_label(n: int) -> str:
     return TRAJECTORY_LABEL_PREFIX + ','.join(reference_joint_names(n))
+
+
+def pack_observer(stamp_ns: int, estimate) -> tuple:
+    """(label, data) of /fwfr/observer for the estimate (5 values) of the sample stamp_ns."""
+    return OBSERVER_LABEL, [float(x) for x in estimate] + [float(x) for x in
+                                                           split_stamp(stamp_ns)]
+
+
+def unpack_observer(label: str, data) -> tuple:
+    """(stamp_ns, estimate) of a /fwfr/observer message; ContractError if it does not fit."""
+    data = list(data)
+    if label != OBSERVER_LABEL or len(data) != len(OBSERVER_LAYOUT):
+        raise ContractError(f'{OBSERVER}: layout "{label}" with {len(data)} values does not '
+                            f'match "{OBSERVER_LABEL}"')
+    return int(data[5]) * 1_000_000_000 + int(data[6]), data[:5]
+
+
+def pack_trajectory(trajectory: PiecewiseBezier, n: int) -> tuple:
+    """(label, data) of /fwfr/trajectory for the reference of joints 3..n."""
+    return trajectory_label(n), trajectory.to_flat()
+
+
+def unpack_trajectory(label: str, data, n: int) -> PiecewiseBezier:
+    """Return the trajectory of a /fwfr/trajectory message; ContractError if it does not fit."""
+    if label != trajectory_label(n):
+        raise ContractError(f'{TRAJECTORY}: layout "{label}" does not match '
+                            f'"{trajectory_label(n)}"')
+    try:
+        trajectory = PiecewiseBezier.from_flat(data)
+    except TrajectoryError as exc:
+        raise ContractError(f'{TRAJECTORY}: {exc}') from None
+    if trajectory.joints != n - 2:
+        raise ContractError(f'{TRAJECTORY}: {trajectory.joints} joints, the chain drives {n - 2}')
+    return trajectory
 
 
 def split_stamp(stamp_ns: int):

@@ -18,7 +18,6 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from ..core import contract as ifc
-from ..core.control.bezier import PiecewiseBezier, TrajectoryError
 from ..core.sim.loop import ControllerStage
 from .common import FwfrNode, qos, run, stamp_ns
 
@@ -27,6 +26,7 @@ class ControllerNode(FwfrNode):
     def __init__(self, **node_options):
         super().__init__('controller', **node_options)
         self.stage = ControllerStage(self.scenario)
+        self.stage.reset(1)
         self.mode = self.stage.controller.mode
         self.actuated = ifc.actuated_joint_names(self.n)
         self.referenced = ifc.reference_joint_names(self.n)
@@ -58,32 +58,21 @@ class ControllerNode(FwfrNode):
 
     def on_trajectory(self, msg: Float64MultiArray):
         label = msg.layout.dim[0].label if msg.layout.dim else ''
-        expected = ifc.trajectory_label(self.n)
-        if label != expected:
-            self.get_logger().error(f'{ifc.TRAJECTORY}: layout "{label}" does not match this '
-                                    f'controller\'s "{expected}"; ignored')
-            return
         try:
-            trajectory = PiecewiseBezier.from_flat(msg.data)
-        except TrajectoryError as exc:
-            self.get_logger().error(f'{ifc.TRAJECTORY}: {exc}; ignored')
+            self.stage.trajectory = ifc.unpack_trajectory(label, msg.data, self.n)
+        except ifc.ContractError as exc:
+            self.get_logger().error(f'{exc}; ignored')
             return
-        if trajectory.joints != self.n - 2:
-            self.get_logger().error(f'{ifc.TRAJECTORY}: {trajectory.joints} joints, this '
-                                    f'controller drives {self.n - 2}; ignored')
-            return
-        self.stage.trajectory = trajectory
         self.trajectory_received = True
 
     def on_observer(self, msg: Float64MultiArray):
-        data = list(msg.data)
         label = msg.layout.dim[0].label if msg.layout.dim else ''
-        if label != ifc.OBSERVER_LABEL or len(data) != len(ifc.OBSERVER_LAYOUT):
-            self.get_logger().error(f'{ifc.OBSERVER}: layout "{label}" with {len(data)} values '
-                                    f'does not match "{ifc.OBSERVER_LABEL}"; ignored')
+        try:
+            stamp, estimate = ifc.unpack_observer(label, msg.data)
+        except ifc.ContractError as exc:
+            self.get_logger().error(f'{exc}; ignored')
             return
-        stamp = int(data[5]) * 1_000_000_000 + int(data[6])
-        self.estimates[stamp] = data[:5]
+        self.estimates[stamp] = estimate
         self.try_answer(stamp)
 
     def on_joint_states(self, msg: JointState):
@@ -94,7 +83,10 @@ class ControllerNode(FwfrNode):
                                     f'velocities; ignored')
             return
         stamp = stamp_ns(msg.header.stamp)
-        self.states[stamp] = (list(msg.position), list(msg.velocity))
+        if len(msg.effort) != self.n:
+            self.get_logger().error(f'{ifc.JOINT_STATES}: needs {self.n} efforts; ignored')
+            return
+        self.states[stamp] = (list(msg.position), list(msg.velocity), msg.effort[1])
         self.try_answer(stamp)
 
     def try_answer(self, stamp: int):
@@ -105,14 +97,16 @@ class ControllerNode(FwfrNode):
             return
         if self.stage.needs_observer and stamp not in self.estimates:
             return
-        q, dq = self.states[stamp]
-        commanded, _, (q_ref, dq_ref, _) = self.stage.process(
-            ifc.seconds(stamp), np.array(q), np.array(dq), self.estimates.get(stamp))
-        self.answers = {stamp: (commanded, q_ref, dq_ref)}
+        q, dq, effort_knee = self.states[stamp]
+        estimate = self.estimates.get(stamp)
+        commanded, _, derivatives = self.stage.process(
+            ifc.seconds(stamp), np.array([q]), np.array([dq]), np.array([effort_knee]),
+            None if estimate is None else np.array([estimate]))
+        self.answers = {stamp: (commanded[0], derivatives[0], derivatives[1])}
         for table in (self.states, self.estimates):
             for old in [s for s in table if s < stamp]:
                 del table[old]
-        self.publish(stamp, commanded, q_ref, dq_ref)
+        self.publish(stamp, *self.answers[stamp])
 
     def publish(self, stamp, commanded, q_ref, dq_ref):
         cmd = JointState()

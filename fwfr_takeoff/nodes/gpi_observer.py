@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import sys
 
+import numpy as np
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
@@ -43,12 +44,11 @@ class GpiObserverNode(FwfrNode):
             self.get_logger().error(f'{ifc.JOINT_STATES}: {len(msg.position)} positions and '
                                     f'{len(msg.effort)} efforts for {self.n} joints; ignored')
             return
-        state = self.stage.process(list(msg.position), msg.effort[1])
+        state = self.stage.process(np.array([msg.position]), np.array([msg.effort[1]]))[0]
+        label, data = ifc.pack_observer(stamp, state)
         out = Float64MultiArray()
-        out.layout.dim = [MultiArrayDimension(label=ifc.OBSERVER_LABEL,
-                                              size=len(ifc.OBSERVER_LAYOUT), stride=1)]
-        out.data = [float(x) for x in state] + [float(msg.header.stamp.sec),
-                                                float(msg.header.stamp.nanosec)]
+        out.layout.dim = [MultiArrayDimension(label=label, size=len(data), stride=1)]
+        out.data = data
         self.last_stamp, self.last_message = stamp, out
         self.publisher.publish(out)
 

@@ -30,7 +30,8 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 
 from ..core import contract as ifc
-from ..core.sim.loop import PlantStage, SensorModel
+from ..core.sim.loop import PlantStage
+from ..core.sim.metrics import fallen
 from .common import FwfrNode, NodeStartError, qos, run, stamp_ns, to_time
 
 
@@ -81,14 +82,14 @@ class PlantNode(FwfrNode):
                                  'with use_sim_time:=true')
         self.steady = Clock(clock_type=ClockType.STEADY_TIME)
         scenario = self.scenario
-        self.stage = PlantStage(scenario)
-        self.sensor = SensorModel(scenario)
+        self.stage = PlantStage(scenario.plant_model, scenario.sample_period,
+                                scenario.params['timing.substeps'], [scenario.initial_q])
+        self.sensors = scenario.make_sensors()
+        self.actuators = scenario.make_actuators()
         self.period_ns = scenario.sample_period_ns
         self.steps = scenario.steps
-        self.threshold = math.radians(scenario.params['metrics.fall_threshold_deg'])
         self.actuated = ifc.actuated_joint_names(self.n)
         self.k = 0
-        self.effort = np.zeros(self.n)
         self.waiting_since = None
         self.started = False
         self.finished = False
@@ -101,6 +102,8 @@ class PlantNode(FwfrNode):
         self.clock_pub = self.create_publisher(ClockMsg, ifc.CLOCK, qos(ifc.CLOCK))
         self.state_pub = self.create_publisher(JointState, ifc.JOINT_STATES,
                                                qos(ifc.JOINT_STATES))
+        self.true_state_pub = self.create_publisher(JointState, ifc.TRUE_STATE,
+                                                    qos(ifc.TRUE_STATE))
         self.diag_pub = self.create_publisher(DiagnosticArray, ifc.DIAGNOSTICS,
                                               qos(ifc.DIAGNOSTICS))
         self.create_subscription(JointState, ifc.JOINT_COMMANDS, self.on_command,
@@ -116,9 +119,6 @@ class PlantNode(FwfrNode):
         if self.count_publishers(ifc.JOINT_COMMANDS) < 1:
             missing.append(f'no publisher on {ifc.JOINT_COMMANDS} (controller not running or '
                            f'not ready)')
-        if self.scenario.params['controller.mode'] == 'adrc' and \
-                self.count_publishers(ifc.OBSERVER) < 1:
-            missing.append(f'no publisher on {ifc.OBSERVER} (gpi_observer not running)')
         subscribers = self.count_subscribers(ifc.JOINT_STATES)
         wanted = self.node_parameters['wait_for_subscribers']
         if subscribers < wanted:
@@ -153,22 +153,29 @@ class PlantNode(FwfrNode):
             self.create_timer(0.25, self.lockstep_watchdog, clock=self.steady)
 
     # --- samples ------------------------------------------------------------------
-    def publish_sample(self):
-        stamp = self.k * self.period_ns
-        self.current_stamp = stamp
-        q_m, dq_m = self.sensor.measure(self.stage.q, self.stage.dq)
-        self.clock_pub.publish(ClockMsg(clock=to_time(stamp)))
+    def joint_state(self, stamp, q, dq, effort) -> JointState:
         msg = JointState()
         msg.header.stamp = to_time(stamp)
         msg.name = self.joint_names
-        msg.position = [float(x) for x in q_m]
-        msg.velocity = [float(x) for x in dq_m]
-        msg.effort = [float(x) for x in self.effort]
+        msg.position = [float(x) for x in q]
+        msg.velocity = [float(x) for x in dq]
+        msg.effort = [float(x) for x in effort]
+        return msg
+
+    def publish_sample(self):
+        stamp = self.k * self.period_ns
+        self.current_stamp = stamp
+        stage = self.stage
+        q_m, dq_m, effort_m = self.sensors.measure(stage.q, stage.dq, stage.effort)
+        self.clock_pub.publish(ClockMsg(clock=to_time(stamp)))
+        self.true_state_pub.publish(self.joint_state(stamp, stage.q[0], stage.dq[0],
+                                                     stage.effort[0]))
+        msg = self.joint_state(stamp, q_m[0], dq_m[0], effort_m[0])
         self.current_message = msg
         self.state_pub.publish(msg)
         self.published_at = self.steady.now().nanoseconds
         self.waiting_since = time.monotonic()
-        if not abs(self.stage.q[0] - self.scenario.q0[0]) <= self.threshold:
+        if fallen(stage.q, self.scenario.q0, self.scenario.fall_threshold)[0]:
             self.fell = True
         if self.node_parameters['progress'] and self.k % 100 == 0:
             print(f'progress {self.k} {self.steps}', flush=True)
@@ -176,12 +183,12 @@ class PlantNode(FwfrNode):
             self.publish_diagnostics('running')
 
     def advance(self, command):
-        applied = self.stage.advance(command)
-        if self.stage.refused_commands > self.counts['refused_commands']:
-            self.counts['refused_commands'] = self.stage.refused_commands
+        refused = int(self.actuators.refused[0])
+        self.stage.advance(self.actuators.apply(self.k, np.array([command], dtype=float)))
+        if self.actuators.refused[0] > refused:
+            self.counts['refused_commands'] = int(self.actuators.refused[0])
             self.get_logger().warning(f'sample {self.k}: command {list(command)} refused '
-                                      f'(not finite or wrong size): zero torque applied')
-        self.effort = np.concatenate(([0.0], applied))
+                                      f'(not finite): zero torque applied')
         self.k += 1
 
     def end_after_this_sample(self) -> bool:

@@ -43,9 +43,8 @@ class TrajectoryNode(FwfrNode):
 
     def publish_trajectory(self):
         msg = Float64MultiArray()
-        flat = self.trajectory.to_flat()
-        msg.layout.dim = [MultiArrayDimension(label=ifc.trajectory_label(self.n), size=len(flat),
-                                              stride=1)]
+        label, flat = ifc.pack_trajectory(self.trajectory, self.n)
+        msg.layout.dim = [MultiArrayDimension(label=label, size=len(flat), stride=1)]
         msg.data = flat
         self.publisher.publish(msg)
 

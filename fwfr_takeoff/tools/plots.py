@@ -18,27 +18,15 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from ..core import contract as ifc  # noqa: E402
-from ..core.logs.mcap_log import LogError, read_log  # noqa: E402
-from ..core.logs.runlog import series_from_log  # noqa: E402
-from ..core.sim.scenario import build_scenario  # noqa: E402
+from ..core.logs.mcap_log import LogError  # noqa: E402
+from ..core.sim.metrics import tip_error  # noqa: E402
+from .logfiles import load_run  # noqa: E402
 
 GREEK = ['θ1', 'θ2', 'θ3', 'θ4', 'θ5', 'θ6', 'θ7', 'θ8']
 
 
-def load_run(path):
-    """(log, scenario, series) of a log written by this package."""
-    log = read_log(path)
-    if not log.parameters:
-        raise LogError(f'{path}: no fwfr_takeoff metadata (not a log of this package)')
-    scenario = build_scenario(log.parameters)
-    return log, scenario, series_from_log(log, scenario.model.n)
-
-
 def _tip_error_mm(scenario, series):
-    q = series['q']
-    desired = np.column_stack((np.tile(scenario.q0[:2], (len(q), 1)), series['reference']))
-    model = scenario.model
-    return 1e3 * np.linalg.norm(model.tip_position(q) - model.tip_position(desired), axis=-1)
+    return 1e3 * tip_error(scenario, series['q'], series['reference'])
 
 
 def run_figure(scenario, series, title: str):
@@ -66,7 +54,7 @@ def run_figure(scenario, series, title: str):
         line, = ax.plot(t, series['effort'][:, j + 1], label=f'Γ{j + 2} applied ({names[j + 1]})')
         ax.axhline(limits[j], color=line.get_color(), ls=':', lw=1)
         ax.axhline(-limits[j], color=line.get_color(), ls=':', lw=1)
-    ax.set_ylabel('torque (N·m)')
+    ax.set_ylabel('torque that acted (N·m)')
     ax.legend(fontsize=8, loc='best', title='dotted: limits', title_fontsize=8)
     ax = axes[2]
     z = series['observer'][:, 4]
@@ -145,3 +133,62 @@ def plot_comparison(paths, out_path) -> Path:
     fig.savefig(out_path, dpi=110)
     plt.close(fig)
     return Path(out_path)
+
+
+def plot_study(per_mode: dict, uncertainty, max_excursion: float, out_dir, name: str) -> list:
+    """
+    Write the figures of a Monte-Carlo study and return their paths.
+
+    Distributions of the largest |θ1 - θ10|, of the tip error and of the peak knee torque
+    per controller, and the success rate against the largest relative model error of each
+    run.
+    """
+    out_dir = Path(out_dir)
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4.5))
+    for mode, metrics in per_mode.items():
+        excursion = np.array([m['max_passive_excursion_deg'] for m in metrics])
+        upright = np.array([m['upright'] for m in metrics])
+        axes[0].hist(np.minimum(excursion, 45), bins=40, range=(0, 45), histtype='step', lw=1.5,
+                     label=f'{mode} ({100 * np.mean(upright & (excursion <= max_excursion)):.0f}%'
+                           ' succeed)')
+        tip = np.array([m['tip_error_rms_mm'] for m in metrics])[upright]
+        if tip.size:
+            axes[1].hist(tip, bins=40, histtype='step', lw=1.5, label=mode)
+        axes[2].hist([m['peak_torque_Nm'][0] for m in metrics], bins=40, histtype='step',
+                     lw=1.5, label=mode)
+    axes[0].axvline(max_excursion, color='k', ls=':', lw=1)
+    axes[0].set_xlabel('max |θ1 - θ10| (deg, clipped at 45)')
+    axes[1].set_xlabel('tip error RMS of upright runs (mm)')
+    axes[2].set_xlabel('peak knee torque (N·m)')
+    for a in axes:
+        a.set_ylabel('runs')
+        a.grid(alpha=0.3)
+        a.legend(fontsize=8)
+    fig.suptitle(f'{name}: Monte-Carlo distributions')
+    fig.tight_layout()
+    paths = [out_dir / f'{name}_montecarlo_distributions.png']
+    fig.savefig(paths[0], dpi=110)
+    plt.close(fig)
+    uncertainty = np.asarray(uncertainty) * 100
+    if np.ptp(uncertainty) > 0:
+        edges = np.linspace(0, uncertainty.max() + 1e-9, 9)
+        fig, ax = plt.subplots(figsize=(7, 4.5))
+        centers = 0.5 * (edges[:-1] + edges[1:])
+        for mode, metrics in per_mode.items():
+            ok = np.array([m['upright'] and m['max_passive_excursion_deg'] <= max_excursion
+                           for m in metrics])
+            rate = [np.mean(ok[(uncertainty >= a) & (uncertainty < b)]) * 100
+                    if np.any((uncertainty >= a) & (uncertainty < b)) else np.nan
+                    for a, b in zip(edges[:-1], edges[1:])]
+            ax.plot(centers, rate, 'o-', label=mode)
+        ax.set_xlabel('largest relative error of any mass or length (%)')
+        ax.set_ylabel('success rate (%)')
+        ax.set_ylim(-5, 105)
+        ax.grid(alpha=0.3)
+        ax.legend()
+        ax.set_title(f'{name}: success against model error')
+        fig.tight_layout()
+        paths.append(out_dir / f'{name}_montecarlo_success.png')
+        fig.savefig(paths[-1], dpi=110)
+        plt.close(fig)
+    return paths

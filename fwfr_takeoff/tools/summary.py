@@ -8,6 +8,15 @@ def _fmt_list(values, digits=4):
     return ', '.join(f'{v:.{digits}f}' for v in values)
 
 
+def _verdict(metrics: dict) -> str:
+    if metrics.get('fell'):
+        return 'NO (fell or diverged)'
+    if not metrics.get('complete', True):
+        return (f"so far (log ends at t = {metrics['duration_s']:.3f} s, truncated; judged on "
+                'what it holds)')
+    return 'yes'
+
+
 def format_metrics(metrics: dict, joint_names) -> str:
     """Summary of one run: what a control engineer checks first."""
     act = joint_names[1:]
@@ -15,10 +24,10 @@ def format_metrics(metrics: dict, joint_names) -> str:
     rows = [
         ('scenario / mode', f"{metrics['scenario']} / {metrics['mode']}"),
         ('duration (s), samples', f"{metrics['duration_s']:.3f}, {metrics['samples']}"),
-        ('stayed upright', 'yes' if metrics['upright'] else 'NO (fell or diverged)'),
+        ('stayed upright', _verdict(metrics)),
         ('max |θ1 - θ10| (deg)', f"{metrics['max_passive_excursion_deg']:.3f}"),
         ('max |θ2 - θ20| (deg)', f"{metrics['max_knee_excursion_deg']:.3f}"),
-        ('leg error RMS |q12 - q12_0| (deg)', f"{metrics['leg_error_rms_deg']:.3f}"),
+        ('leg error RMS from balance (deg)', f"{metrics['leg_error_rms_deg']:.3f}"),
         ('tip error RMS (mm)', f"{metrics['tip_error_rms_mm']:.3f}"),
         (f"tracking RMS {'/'.join(ref)} (deg)", _fmt_list(metrics['tracking_rms_deg'])),
         (f"peak torque {'/'.join(act)} (N·m)", _fmt_list(metrics['peak_torque_Nm'])),
@@ -55,4 +64,41 @@ def format_comparison(results: dict, metric: str, unit: str) -> str:
                       f'({ratio:.2f}x) worse')
         upright = '' if m['upright'] else '  (fell)'
         lines.append(f'    {mode:<5} {value:10.3f}{upright}{margin}')
+    return '\n'.join(lines)
+
+
+def format_loop_poles(mode: str, poles) -> str:
+    """One line per mode of the whole-loop analysis (sim.loop_analysis.LoopPoles)."""
+    slow = poles.slowest
+    verdict = 'STABLE' if poles.stable else 'UNSTABLE'
+    period = f', period {poles.period_samples} samples' if poles.period_samples > 1 else ''
+    return (f'  {mode:<5} {verdict:<8} slowest pole {slow.real:+.3f}{slow.imag:+.3f}j rad/s '
+            f'({len(poles.poles)} poles{period})')
+
+
+def format_study(report: dict) -> str:
+    """Table of a Monte-Carlo study: one row per controller."""
+    vary = ', '.join(f'{k} ±{v}' for k, v in report['vary'].items()) or 'nothing'
+    lines = [f"Monte Carlo: {report['scenario']}"
+             + (f" with profile {report['profile']}" if report['profile'] else '')
+             + f", {report['runs']} runs, seed {report['seed']}, varying {vary}"]
+    head = (f"  {'mode':<5} {'upright':>8} {'success':>8} {'saturated':>9} "
+            f"{'|θ1-θ10| max (deg) med/p95/max':>30} {'θ3.. RMS (deg) med/max':>23} "
+            f"{'tip RMS (mm) med':>17} {'knee peak (N·m) max':>20}")
+    lines.append(head)
+
+    def fmt(value, digits=2):
+        return '-' if value is None else f'{value:.{digits}f}'
+    for mode, s in report['modes'].items():
+        exc, trk = s['max_excursion_deg'], s['tracking_rms_deg']
+        lines.append(
+            f"  {mode:<5} {100 * s['upright_rate']:7.1f}% {100 * s['success_rate']:7.1f}% "
+            f"{100 * s['saturated_rate']:8.1f}% "
+            f"{fmt(exc['median']):>12}/{fmt(exc['p95'])}/{fmt(exc['max'])} "
+            f"{fmt(trk['median'], 3):>13}/{fmt(trk['max'], 3)} "
+            f"{fmt(s['tip_error_rms_mm']['median']):>17} "
+            f"{fmt(s['peak_knee_torque_Nm']['max'], 3):>20}")
+    threshold = next(iter(report['modes'].values()))['success_threshold_deg']
+    lines.append(f'  (success: upright to the end with |θ1 - θ10| <= {threshold:g} deg; '
+                 'saturated: the controller asked for more than a torque limit at least once)')
     return '\n'.join(lines)

@@ -1,8 +1,8 @@
 """
 Linear closed-loop analysis of the leg: plant linearization + GPI observer + ADRC (or LQR).
 
-Links 3..n are held still (perfect feedback linearization of a constant reference), so the
-leg's linearization (A, B) is the plant. Two views:
+The paper's view: links 3..n are held still (perfect feedback linearization of a constant
+reference), so the leg's linearization (A, B) is the plant. Two views:
 
 * continuous (sample_period = 0): the paper's design, ẋ = A x + B u, the continuous GPI
   observer and the ADRC law: one 9-state matrix (PAPER-NOTES.md);
@@ -19,7 +19,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .controllers import AdrcBalancer, LqrBalancer, NoBalancer, zoh_discretize
+from .balancers import AdrcBalancer, LqrBalancer, NoBalancer, _with_integral
+from .linear import zoh_discretize
 from ..dynamics.linearization import LegLinearization
 from .observer import ORDER, GpiObserver, observer_gains
 
@@ -92,6 +93,9 @@ def closed_loop_poles(lin: LegLinearization, balancer, sample_period: float,
             poles = np.linalg.eigvals(lin.a - lin.b @ gain[None, :])
         else:
             ad, bd = zoh_discretize(lin.a, lin.b, h)
+            if isinstance(balancer, LqrBalancer) and balancer.integral:
+                ad, bd = _with_integral(ad, bd, h)
+                gain = np.append(gain, balancer.integral_gain)
             poles = np.log(np.linalg.eigvals(ad - bd @ gain[None, :]) + 0j) / h
     else:
         raise TypeError(f'no linear analysis for {type(balancer).__name__}')

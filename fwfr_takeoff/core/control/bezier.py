@@ -88,12 +88,17 @@ class BezierSegment:
 
     def reference(self, t: float):
         """(q*, q̇*, q̈*) at t in one evaluation."""
+        values = self.derivatives(t)
+        return values[0], values[1], values[2]
+
+    def derivatives(self, t: float) -> np.ndarray:
+        """Evaluate every derivative of orders 0..MAX_ORDER at t: (MAX_ORDER + 1, joints)."""
         basis, outside = self._basis(t)
         if outside:
-            zero = np.zeros(self.control_points.shape[0])
-            return self._tables[0] @ basis, zero, zero
-        values = self._tables[:3] @ basis
-        return values[0], values[1], values[2]
+            values = np.zeros(self._tables.shape[:2])
+            values[0] = self._tables[0] @ basis
+            return values
+        return self._tables @ basis
 
 
 def rest_to_rest(start: float, duration: float, q_from, q_to, degree: int = 7) -> BezierSegment:
@@ -164,6 +169,10 @@ class PiecewiseBezier:
     def reference(self, t: float):
         """(q*, q̇*, q̈*) at t."""
         return self.segment_at(t).reference(t)
+
+    def derivatives(self, t: float) -> np.ndarray:
+        """Evaluate the derivatives of orders 0..MAX_ORDER at t: (MAX_ORDER + 1, joints)."""
+        return self.segment_at(t).derivatives(t)
 
     def to_flat(self) -> list:
         """[joints, segments, then per segment: start, duration, degree, points row-major]."""
@@ -249,6 +258,12 @@ def sinusoid(center, amplitude, frequency: float, duration: float,
     knots = np.linspace(0.0, duration, pieces + 1)
     return PiecewiseBezier([quintic_hermite(t0, t1 - t0, *state(t0), *state(t1))
                             for t0, t1 in zip(knots[:-1], knots[1:])])
+
+
+def hold(position) -> PiecewiseBezier:
+    """Return a reference that stays at `position` (rad) forever (for the linear analyses)."""
+    position = np.atleast_1d(np.asarray(position, dtype=float))
+    return PiecewiseBezier([BezierSegment(0.0, 1.0, position[:, None])])
 
 
 def blend_to_goal(trajectory: PiecewiseBezier, now: float, goal,

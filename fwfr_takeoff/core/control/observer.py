@@ -69,7 +69,12 @@ def integrator_chain(sample_period: float):
 
 
 class GpiObserver:
-    """Discrete GPI observer. sample_period in s; input_gain = 1/K0 (flat-output units per N·m)."""
+    """
+    Discrete GPI observer. sample_period in s; input_gain = 1/K0 (flat-output units per N·m).
+
+    It runs a batch of independent observers (one per run of a batch simulation; one in a
+    node): `update` takes arrays of shape (runs,) and the state has shape (runs, 5).
+    """
 
     def __init__(self, sample_period: float, input_gain: float, zeta: float, omega: float,
                  t_pole: float):
@@ -82,7 +87,9 @@ class GpiObserver:
         self.continuous_poles = observer_poles(zeta, omega, t_pole)
         self.phi, self.gamma = integrator_chain(sample_period)
         self.gain = self._discrete_gain()
-        self.state = np.zeros(ORDER)
+        self._phi_t = self.phi.T.copy()
+        self._input_row = self.gamma * self.input_gain
+        self.state = np.zeros((0, ORDER))
         self.initialized = False
 
     def _discrete_gain(self) -> np.ndarray:
@@ -103,21 +110,23 @@ class GpiObserver:
         c[0] = 1.0
         return (np.eye(ORDER) - np.outer(self.gain, c)) @ self.phi
 
-    def reset(self, y: float) -> np.ndarray:
-        """Start at the measured flat output with zero derivatives and zero disturbance."""
-        self.state = np.array([y, 0.0, 0.0, 0.0, 0.0])
+    def reset(self, y) -> np.ndarray:
+        """Start at the measured flat outputs y (runs,) with zero derivatives and disturbance."""
+        y = np.asarray(y, dtype=float)
+        self.state = np.zeros((y.shape[0], ORDER))
+        self.state[:, 0] = y
         self.initialized = True
         return self.state.copy()
 
-    def update(self, y: float, applied_input: float) -> np.ndarray:
+    def update(self, y, applied_input) -> np.ndarray:
         """
-        Process sample y_k given the input Γ2δ (N·m) applied over the previous period.
+        Process samples y_k (runs,) given the inputs Γ2δ (N·m, runs,) of the previous period.
 
-        The first call initializes the observer at y (its input is then ignored).
-        Returns (ŷ, ŷ', ŷ'', ŷ''', ẑ).
+        The first call initializes the observers at y (the inputs are then ignored).
+        Returns the estimates (y, y', y'', y''', z) per run, shape (runs, 5).
         """
         if not self.initialized:
             return self.reset(y)
-        predicted = self.phi @ self.state + self.gamma * (self.input_gain * applied_input)
-        self.state = predicted + self.gain * (y - predicted[0])
+        predicted = self.state @ self._phi_t + np.multiply.outer(applied_input, self._input_row)
+        self.state = predicted + np.multiply.outer(y - predicted[:, 0], self.gain)
         return self.state.copy()

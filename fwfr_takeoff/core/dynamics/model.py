@@ -1,27 +1,40 @@
 """
-Planar n-link chain with point masses at the link tips and a passive first joint.
+Planar n-link chain with a passive first joint: rigid links, point masses at the tips by default.
 
 Conventions (they fit the paper's numbers best, see PAPER-NOTES.md):
 
 * q = (θ1, θ2, ..., θn) in rad. θ1 is the absolute angle of link 1 from the +x axis
   (counter-clockwise positive); θ2..θn are relative joint angles.
 * The absolute link angles are φ = S q with S the lower-triangular matrix of ones.
-* Mass m_i (kg) sits at the tip of link i of length l_i (m); gravity g (m/s²) acts along -y.
+* Link i has length l_i (m), mass m_i (kg) with its centre of mass at a_i along the link
+  and b_i across it (m, counter-clockwise of the link axis), and inertia I_i about that
+  centre (kg·m²). The paper's model is the default: a_i = l_i, b_i = 0, I_i = 0 (a point
+  mass at the tip). Gravity g (m/s²) acts along -y.
 * Joint 1 is passive (the claw on the branch); joints 2..n carry the torques Γ2..Γn (N·m).
 
 The dynamics are M(q) q̈ + C(q, q̇) q̇ + G(q) = U with U = (0, Γ2, ..., Γn).
-They are written in absolute angles, where they are compact (M_φ[j,k] = a_jk cos(φj - φk),
-a_jk = l_j l_k Σ_{i ≥ max(j,k)} m_i), and mapped to q by the constant S:
-M = Sᵀ M_φ S, C = Sᵀ C_φ S, G = Sᵀ G_φ. C_φ is the matrix of Christoffel symbols of the
-first kind, C_φ[j,k] = a_jk sin(φj - φk) φ̇k, so Ṁ - 2C is skew-symmetric.
+They are written in absolute angles, where they are compact, and mapped to q by the
+constant S: M = Sᵀ M_φ S, C q̇ = Sᵀ C_φ φ̇, G = Sᵀ G_φ. With Δ_jk = φj - φk,
+
+    M_φ[j,k] = A_jk cos Δ_jk + B_jk sin Δ_jk,
+    (C_φ φ̇)_j = Σ_k (A_jk sin Δ_jk - B_jk cos Δ_jk) φ̇k²,
+    G_φ[j] = g (s_j cos φj - t_j sin φj),
+
+where s_k = m_k a_k + l_k Σ_{i>k} m_i and t_k = m_k b_k are the first moments of everything
+outboard of joint k, A_jk = l_j s_k and B_jk = l_j t_k for j < k (A symmetric, B
+antisymmetric), and A_kk = I_k + m_k (a_k² + b_k²) + l_k² Σ_{i>k} m_i. The Coriolis form
+follows from M_φ depending on angle differences only; Ṁ - 2C is skew-symmetric.
 
 Every function accepts a batch: arrays of shape (..., n) give results of shape (..., n) or
-(..., n, n), so that Monte-Carlo runs can integrate many chains at once.
+(..., n, n). The parameters may be batched too (masses of shape (runs, n), ...): then
+run r of a batch of states uses chain r, which is how a Monte-Carlo study integrates many
+different plants at once.
 """
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Optional
 
 import numpy as np
 from scipy.linalg import lapack
@@ -33,53 +46,100 @@ class ModelError(ValueError):
     """Raised for a physically meaningless chain description."""
 
 
+def _parameter(name: str, values, shape, positive: bool) -> np.ndarray:
+    array = np.asarray(values, dtype=float)
+    if array.shape[-1:] != shape[-1:]:
+        raise ModelError(f'{name} has {array.shape[-1] if array.ndim else 1} entries, '
+                         f'the chain has {shape[-1]} links')
+    bad = ~np.isfinite(array) | ((array <= 0.0) if positive else np.zeros(array.shape, bool))
+    if np.any(bad):
+        rule = 'finite and > 0' if positive else 'finite'
+        raise ModelError(f'{name} must be {rule}, got {array.tolist()}')
+    return array
+
+
 @dataclass(frozen=True)
 class ChainModel:
-    """Point-mass n-link chain. masses in kg, lengths in m, gravity in m/s² (positive)."""
+    """
+    Rigid n-link chain. masses (kg), lengths (m), gravity (m/s², positive).
+
+    com_along / com_across: centre of mass of each link along / across it (m); default the
+    tip (lengths) and 0. inertia: each link's inertia about its centre of mass (kg·m²),
+    default 0. Any parameter may carry a leading batch axis (one chain per run).
+    """
 
     masses: np.ndarray
     lengths: np.ndarray
     gravity: float = 9.81
-    _outboard_mass: np.ndarray = field(init=False, repr=False, compare=False)
-    _inertia_coeff: np.ndarray = field(init=False, repr=False, compare=False)
+    com_along: Optional[np.ndarray] = None
+    com_across: Optional[np.ndarray] = None
+    inertia: Optional[np.ndarray] = None
+    _cos_coeff: np.ndarray = field(init=False, repr=False, compare=False)
+    _sin_coeff: np.ndarray = field(init=False, repr=False, compare=False)
+    _moment_along: np.ndarray = field(init=False, repr=False, compare=False)
+    _moment_across: np.ndarray = field(init=False, repr=False, compare=False)
     _selector: np.ndarray = field(init=False, repr=False, compare=False)
-    _gravity_coeff: np.ndarray = field(init=False, repr=False, compare=False)
+    _off_axis: bool = field(init=False, repr=False, compare=False)
     _torque_map: np.ndarray = field(init=False, repr=False, compare=False)
     _differencer: np.ndarray = field(init=False, repr=False, compare=False)
 
     def __post_init__(self):
-        masses = np.asarray(self.masses, dtype=float).reshape(-1)
-        lengths = np.asarray(self.lengths, dtype=float).reshape(-1)
-        if masses.size != lengths.size:
-            raise ModelError(
-                f'model.masses has {masses.size} entries but model.lengths has {lengths.size}')
-        if masses.size < MIN_LINKS:
-            raise ModelError(f'the chain needs n >= {MIN_LINKS} links, got n = {masses.size}')
-        for name, values in (('model.masses', masses), ('model.lengths', lengths)):
-            if not np.all(np.isfinite(values)) or np.any(values <= 0.0):
-                raise ModelError(f'{name} must be finite and > 0, got {values.tolist()}')
+        masses = np.asarray(self.masses, dtype=float)
+        lengths = np.asarray(self.lengths, dtype=float)
+        if masses.shape[-1:] != lengths.shape[-1:]:
+            raise ModelError(f'model.masses has {masses.shape[-1]} entries but model.lengths '
+                             f'has {lengths.shape[-1]}')
+        n = masses.shape[-1] if masses.ndim else 1
+        if n < MIN_LINKS:
+            raise ModelError(f'the chain needs n >= {MIN_LINKS} links, got n = {n}')
+        masses = _parameter('model.masses', masses, (n,), True)
+        lengths = _parameter('model.lengths', lengths, (n,), True)
+        along = _parameter('model.com_along', lengths if self.com_along is None
+                           else self.com_along, (n,), False)
+        across = _parameter('model.com_across', np.zeros(n) if self.com_across is None
+                            else self.com_across, (n,), False)
+        inertia = _parameter('model.inertia', np.zeros(n) if self.inertia is None
+                             else self.inertia, (n,), False)
+        if np.any(inertia < 0.0):
+            raise ModelError(f'model.inertia must be >= 0, got {inertia.tolist()}')
         if not (math.isfinite(self.gravity) and self.gravity > 0.0):
             raise ModelError(f'model.gravity must be finite and > 0, got {self.gravity}')
-        outboard = np.cumsum(masses[::-1])[::-1]
-        n = masses.size
-        idx = np.arange(n)
-        outer = outboard[np.maximum.outer(idx, idx)]
-        object.__setattr__(self, 'masses', masses)
-        object.__setattr__(self, 'lengths', lengths)
-        object.__setattr__(self, 'gravity', float(self.gravity))
-        object.__setattr__(self, '_outboard_mass', outboard)
-        object.__setattr__(self, '_inertia_coeff', outer * np.outer(lengths, lengths))
-        object.__setattr__(self, '_selector', np.tril(np.ones((n, n))))
-        object.__setattr__(self, '_gravity_coeff', self.gravity * lengths * outboard)
+        masses, lengths, along, across, inertia = np.broadcast_arrays(
+            masses, lengths, along, across, inertia)
+        beyond = np.cumsum(masses[..., ::-1], axis=-1)[..., ::-1] - masses   # Σ_{i>k} m_i
+        moment_along = masses * along + lengths * beyond
+        moment_across = masses * across
+        upper = np.triu(np.ones((n, n)), 1)
+        cos_coeff = upper * lengths[..., :, None] * moment_along[..., None, :]
+        cos_coeff = cos_coeff + np.swapaxes(cos_coeff, -1, -2)
+        diagonal = inertia + masses * (along ** 2 + across ** 2) + lengths ** 2 * beyond
+        cos_coeff = cos_coeff + diagonal[..., :, None] * np.eye(n)
+        sin_coeff = upper * lengths[..., :, None] * moment_across[..., None, :]
+        sin_coeff = sin_coeff - np.swapaxes(sin_coeff, -1, -2)
+        selector = np.tril(np.ones((n, n)))
+        for name, value in (('masses', masses), ('lengths', lengths), ('com_along', along),
+                            ('com_across', across), ('inertia', inertia),
+                            ('gravity', float(self.gravity)), ('_cos_coeff', cos_coeff),
+                            ('_sin_coeff', sin_coeff),
+                            ('_moment_along', self.gravity * moment_along),
+                            ('_moment_across', self.gravity * moment_across),
+                            ('_selector', selector), ('_off_axis', bool(np.any(across)))):
+            object.__setattr__(self, name, value)
         # Row vector maps: (Γ2..Γn) -> S⁻ᵀ U, and φ̈ -> q̈ = S⁻¹ φ̈.
-        inverse = np.linalg.inv(self._selector)
+        inverse = np.linalg.inv(selector)
         object.__setattr__(self, '_torque_map', inverse[1:, :])
         object.__setattr__(self, '_differencer', inverse.T)
 
     @property
     def n(self) -> int:
         """Return the number of links (and joints)."""
-        return self.masses.size
+        return self.masses.shape[-1]
+
+    @property
+    def point_masses(self) -> bool:
+        """Tell whether every link is a point mass at its tip (the paper's model)."""
+        return bool(np.all(self.com_along == self.lengths) and not np.any(self.com_across)
+                    and not np.any(self.inertia))
 
     # --- kinematics -------------------------------------------------------------------
     def absolute_angles(self, q):
@@ -90,19 +150,26 @@ class ChainModel:
         """Sᵀ x: entry i is Σ_{j ≥ i} x_j (maps absolute-angle torques to joint torques)."""
         return x @ self._selector
 
-    def mass_positions(self, q):
-        """Positions of the point masses, shape (..., n, 2), in m, origin at the passive joint."""
+    def joint_positions(self, q):
+        """Positions of the link tips (joints 2..n and the tip), shape (..., n, 2), in m."""
         phi = self.absolute_angles(np.asarray(q, dtype=float))
-        steps = self.lengths * np.stack((np.cos(phi), np.sin(phi)), axis=-1).swapaxes(-1, -2)
-        return np.cumsum(steps, axis=-1).swapaxes(-1, -2)
+        steps = self.lengths[..., :, None] * np.stack((np.cos(phi), np.sin(phi)), axis=-1)
+        return np.cumsum(steps, axis=-2)
 
     def tip_position(self, q):
-        """Position of the last mass (the chain's tip), shape (..., 2), in m."""
-        return self.mass_positions(q)[..., -1, :]
+        """Position of the chain's tip (the end of the last link), shape (..., 2), in m."""
+        return self.joint_positions(q)[..., -1, :]
 
-    def center_of_mass(self, q):
-        """Centre of mass of the chain, shape (..., 2), in m."""
-        return np.einsum('i,...ij->...j', self.masses, self.mass_positions(q)) / self.masses.sum()
+    def com_positions(self, q):
+        """Centre of mass of every link, shape (..., n, 2), in m, origin at the passive joint."""
+        phi = self.absolute_angles(np.asarray(q, dtype=float))
+        joints = self.joint_positions(q)
+        base = np.concatenate((np.zeros(joints.shape[:-2] + (1, 2)), joints[..., :-1, :]),
+                              axis=-2)
+        along, across = self.com_along[..., :, None], self.com_across[..., :, None]
+        axis = np.stack((np.cos(phi), np.sin(phi)), axis=-1)
+        normal = np.stack((-np.sin(phi), np.cos(phi)), axis=-1)
+        return base + along * axis + across * normal
 
     # --- dynamics in absolute angles -------------------------------------------------
     def _absolute_terms(self, q, dq):
@@ -110,36 +177,51 @@ class ChainModel:
         phi = q @ self._selector.T
         dphi = dq @ self._selector.T
         diff = phi[..., :, None] - phi[..., None, :]
-        m_abs = self._inertia_coeff * np.cos(diff)
-        sin_table = self._inertia_coeff * np.sin(diff)
-        if phi.ndim == 1:
-            coriolis_abs = sin_table @ (dphi * dphi)
-        else:
-            coriolis_abs = (sin_table @ (dphi * dphi)[..., None])[..., 0]
-        return m_abs, coriolis_abs, self._gravity_coeff * np.cos(phi)
+        cos_diff, sin_diff = np.cos(diff), np.sin(diff)
+        m_abs = self._cos_coeff * cos_diff
+        velocity_table = self._cos_coeff * sin_diff
+        gravity_abs = self._moment_along * np.cos(phi)
+        if self._off_axis:   # centres of mass off the link axes (checked once, at init)
+            m_abs = m_abs + self._sin_coeff * sin_diff
+            velocity_table = velocity_table - self._sin_coeff * cos_diff
+            gravity_abs = gravity_abs - self._moment_across * np.sin(phi)
+        coriolis_abs = (velocity_table @ (dphi * dphi)[..., None])[..., 0]
+        return m_abs, coriolis_abs, gravity_abs
 
     # --- dynamics in joint coordinates ----------------------------------------------
     def mass_matrix(self, q):
         """Inertia matrix M(q) (kg·m²), symmetric positive definite."""
-        phi = self.absolute_angles(q)
-        m_abs = self._inertia_coeff * np.cos(phi[..., :, None] - phi[..., None, :])
+        m_abs, _, _ = self._absolute_terms(np.asarray(q, dtype=float), np.zeros(self.n))
         return self._selector.T @ m_abs @ self._selector
 
+    def coriolis_forces(self, q, dq):
+        """Coriolis and centrifugal torques C(q, q̇) q̇ (N·m)."""
+        _, coriolis_abs, _ = self._absolute_terms(np.asarray(q, dtype=float),
+                                                  np.asarray(dq, dtype=float))
+        return self._outboard_sum(coriolis_abs)
+
     def coriolis_matrix(self, q, dq):
-        """Coriolis/centrifugal matrix C(q, q̇) (kg·m²/s) built from the Christoffel symbols."""
+        """
+        Return a Coriolis matrix C(q, q̇) (kg·m²/s): C q̇ = coriolis_forces, Ṁ - 2C skew.
+
+        In absolute angles C_φ[j,k] = (A_jk sin Δ_jk - B_jk cos Δ_jk) φ̇k (Christoffel
+        symbols of the first kind); C = Sᵀ C_φ S.
+        """
         phi = self.absolute_angles(q)
         dphi = self.absolute_angles(dq)
-        sin_diff = np.sin(phi[..., :, None] - phi[..., None, :])
-        c_abs = self._inertia_coeff * sin_diff * dphi[..., None, :]
-        return self._selector.T @ c_abs @ self._selector
+        diff = phi[..., :, None] - phi[..., None, :]
+        table = self._cos_coeff * np.sin(diff) - self._sin_coeff * np.cos(diff)
+        return self._selector.T @ (table * dphi[..., None, :]) @ self._selector
 
     def gravity_vector(self, q):
         """Gravity torques G(q) = ∂V/∂q (N·m): the torques that hold the chain still at q."""
-        return self._outboard_sum(self._gravity_coeff * np.cos(self.absolute_angles(q)))
+        _, _, gravity_abs = self._absolute_terms(np.asarray(q, dtype=float), np.zeros(self.n))
+        return self._outboard_sum(gravity_abs)
 
     def gravity_jacobian(self, q):
         """∂G/∂q (N·m/rad): the linearized gravity stiffness."""
-        diag = -self._gravity_coeff * np.sin(self.absolute_angles(q))
+        phi = self.absolute_angles(q)
+        diag = -self._moment_along * np.sin(phi) - self._moment_across * np.cos(phi)
         return self._selector.T @ (diag[..., :, None] * self._selector)
 
     def mass_matrix_and_bias(self, q, dq):
@@ -155,8 +237,8 @@ class ChainModel:
         Solved in absolute angles: M_φ φ̈ = S⁻ᵀ U - C_φ φ̇ - G_φ, then q̈ = S⁻¹ φ̈
         (S⁻ᵀ U has entries U_j - U_{j+1}; S⁻¹ takes successive differences).
         """
-        return self._accelerations(q, dq, np.asarray(actuated_torque, dtype=float)
-                                   @ self._torque_map)
+        return self._accelerations(np.asarray(q, dtype=float), np.asarray(dq, dtype=float),
+                                   np.asarray(actuated_torque, dtype=float) @ self._torque_map)
 
     def _accelerations(self, q, dq, torque_abs):
         """q̈ for S⁻ᵀU = torque_abs already mapped (the integrator maps it once per step)."""
@@ -182,8 +264,8 @@ class ChainModel:
 
     def potential_energy(self, q):
         """Gravitational potential energy Σ m_i g y_i (J), zero at the passive joint's height."""
-        heights = self.mass_positions(q)[..., 1]
-        return self.gravity * np.einsum('i,...i->...', self.masses, heights)
+        heights = self.com_positions(q)[..., 1]
+        return self.gravity * np.sum(self.masses * heights, axis=-1)
 
     def total_energy(self, q, dq):
         """Kinetic plus potential energy (J)."""

@@ -2,9 +2,11 @@
 An independent formulation of the chain's dynamics, and the physical check of a log.
 
 The model in `model.py` works in absolute angles with Christoffel symbols. This one uses
-the point masses' Jacobians in joint coordinates (Newton's law for each mass projected on
-the joints): M = Σ m_i J_iᵀ J_i, C q̇ = Σ m_i J_iᵀ (J̇_i q̇), G = Σ m_i g J_iᵀ ŷ. It shares no
-code with `model.py`, so agreement between the two is evidence, not tautology.
+the Jacobians of each link's centre of mass in joint coordinates (Newton's and Euler's laws
+for each link projected on the joints): M = Σ m_i J_iᵀ J_i + Σ I_i r_iᵀ r_i,
+C q̇ = Σ m_i J_iᵀ (J̇_i q̇), G = Σ m_i g J_iᵀ ŷ, with r_i the row that gives the link's
+absolute angular rate. It shares no code with `model.py`, so agreement between the two is
+evidence, not tautology.
 """
 from __future__ import annotations
 
@@ -15,13 +17,21 @@ from scipy.integrate import solve_ivp
 
 
 class JacobianChain:
-    """Point-mass chain from per-mass Jacobians (kg, m, m/s²), loops over plain floats."""
+    """
+    Rigid-link chain from per-link Jacobians (kg, m, kg·m², m/s²), loops over plain floats.
 
-    def __init__(self, masses, lengths, gravity=9.81):
+    com_along / com_across / inertia as in `ChainModel` (default: point masses at the tips).
+    """
+
+    def __init__(self, masses, lengths, gravity=9.81, com_along=None, com_across=None,
+                 inertia=None):
         self.m = [float(x) for x in masses]
         self.lengths = [float(x) for x in lengths]
-        self.g = float(gravity)
         self.n = len(self.m)
+        self.along = [float(x) for x in (lengths if com_along is None else com_along)]
+        self.across = [float(x) for x in ([0.0] * self.n if com_across is None else com_across)]
+        self.inertia = [float(x) for x in ([0.0] * self.n if inertia is None else inertia)]
+        self.g = float(gravity)
 
     def _jacobians(self, q, dq):
         n = self.n
@@ -35,16 +45,26 @@ class JacobianChain:
             dphi.append(rate)
         jac, jdot_qdot = [], []
         for i in range(n):
+            # ∂p_i/∂φ_j: l_j (-sin φj, cos φj) for j < i, and for j = i the centre of mass
+            # offset (a_i, b_i) rotated by φ_i, turned by 90°.
+            dp_dphi = []
+            for link in range(i):
+                dp_dphi.append((-self.lengths[link] * math.sin(phi[link]),
+                                self.lengths[link] * math.cos(phi[link])))
+            a, b, c, s = self.along[i], self.across[i], math.cos(phi[i]), math.sin(phi[i])
+            dp_dphi.append((-a * s - b * c, a * c - b * s))
             j = np.zeros((2, n))
-            for k in range(n):   # ∂p_i/∂q_k = Σ_{j=k..i} l_j (-sin φ_j, cos φ_j)
+            for k in range(n):   # φ_link = q_1 + ... + q_link, so ∂p_i/∂q_k = Σ_{link ≥ k}
                 for link in range(k, i + 1):
-                    j[0, k] -= self.lengths[link] * math.sin(phi[link])
-                    j[1, k] += self.lengths[link] * math.cos(phi[link])
-            # J̇_i q̇ = d/dt(ṗ_i) minus the q̈ part = -Σ_j l_j φ̇_j² (cos φ_j, sin φ_j)
+                    j[0, k] += dp_dphi[link][0]
+                    j[1, k] += dp_dphi[link][1]
+            # J̇_i q̇ = d/dt(ṗ_i) minus the q̈ part: every lever arm turned by 90° again
             acc = np.zeros(2)
-            for link in range(i + 1):
+            for link in range(i):
                 acc[0] -= self.lengths[link] * dphi[link] ** 2 * math.cos(phi[link])
                 acc[1] -= self.lengths[link] * dphi[link] ** 2 * math.sin(phi[link])
+            acc[0] -= (a * c - b * s) * dphi[i] ** 2
+            acc[1] -= (a * s + b * c) * dphi[i] ** 2
             jac.append(j)
             jdot_qdot.append(acc)
         return jac, jdot_qdot
@@ -53,6 +73,9 @@ class JacobianChain:
         """(M, C q̇, G) in joint coordinates."""
         jac, jdq = self._jacobians(q, dq)
         m = sum(mi * j.T @ j for mi, j in zip(self.m, jac))
+        for i, inertia in enumerate(self.inertia):   # the link turns at φ̇_i = Σ_{k ≤ i} q̇_k
+            row = np.array([1.0 if k <= i else 0.0 for k in range(self.n)])
+            m = m + inertia * np.outer(row, row)
         coriolis = sum(mi * j.T @ a for mi, j, a in zip(self.m, jac, jdq))
         gravity = sum(mi * self.g * j.T @ np.array([0.0, 1.0]) for mi, j in zip(self.m, jac))
         return m, coriolis, gravity

@@ -2,13 +2,14 @@
 Run logs: the graph's topics written from an offline run, and series read back from any log.
 
 One format for every run (offline `simulate`, the ROS graph's recorder): the topics and
-message types of `interfaces`, CDR as DDS delivers it, and the metadata record
+message types of `contract`, CDR as DDS delivers it, and the metadata record
 `fwfr_takeoff` with `scenario`, `mode`, `source` and every parameter, so that a log can be
 understood and re-run on its own.
 
-/fwfr/joint_commands carries the controller's torque reference Γ2..Γn before the plant's
-limits (the knee value is already limited: the cascade needs it so); the plant limits it,
-and /joint_states.effort reports what was applied over the previous period.
+/joint_states carries what the sensors reported (quantized, noisy, delayed angles and the
+estimated rates, and the torque applied over the previous period); a simulated plant also
+writes its true state on /fwfr/plant/true_state, which metrics and the physical check use.
+/fwfr/joint_commands carries the controller's demand Γ2..Γn before the limits.
 """
 from __future__ import annotations
 
@@ -31,13 +32,13 @@ def open_run_log(path, scenario, mode: str, source: str, chunk_size: int = 64 * 
 
 
 def trajectory_message(scenario, trajectory=None) -> bytes:
-    flat = (trajectory or scenario.trajectory).to_flat()
-    return cdr.encode_float64_array(flat, [(ifc.trajectory_label(scenario.model.n), len(flat), 1)])
+    label, flat = ifc.pack_trajectory(trajectory or scenario.trajectory, scenario.model.n)
+    return cdr.encode_float64_array(flat, [(label, len(flat), 1)])
 
 
 def observer_message(stamp_ns: int, state) -> bytes:
-    data = list(state) + [float(x) for x in ifc.split_stamp(stamp_ns)]
-    return cdr.encode_float64_array(data, [(ifc.OBSERVER_LABEL, len(data), 1)])
+    label, data = ifc.pack_observer(stamp_ns, state)
+    return cdr.encode_float64_array(data, [(label, len(data), 1)])
 
 
 def write_simulation(path, result) -> None:
@@ -50,35 +51,46 @@ def write_simulation(path, result) -> None:
     with open_run_log(path, scenario, result.mode, 'offline') as log:
         log.write(ifc.TRAJECTORY, 0, trajectory_message(scenario))
         for k, stamp in enumerate(rec.stamps_ns):
+            stamp = int(stamp)
             log.write(ifc.CLOCK, stamp, cdr.encode_clock(stamp))
             log.write(ifc.JOINT_STATES, stamp, cdr.encode_joint_state(
-                stamp, names, rec.q_measured[k], rec.dq_measured[k], rec.effort[k]))
+                stamp, names, rec.q_measured[k], rec.dq_measured[k], rec.effort_measured[k]))
+            log.write(ifc.TRUE_STATE, stamp, cdr.encode_joint_state(
+                stamp, names, rec.q[k], rec.dq[k], rec.effort[k]))
             log.write(ifc.OBSERVER, stamp, observer_message(stamp, rec.observer[k]))
             log.write(ifc.JOINT_COMMANDS, stamp, cdr.encode_joint_state(
                 stamp, actuated, effort=rec.commanded[k]))
             log.write(ifc.REFERENCE, stamp, cdr.encode_joint_state(
                 stamp, referenced, rec.reference[k], rec.reference_velocity[k]))
-        last = rec.stamps_ns[-1]
+        last = int(rec.stamps_ns[-1])
         log.write(ifc.DIAGNOSTICS, last, cdr.encode_diagnostic_array(last, [(
             0, 'fwfr_takeoff/plant', 'offline run finished', 'sim',
             [('refused_commands', str(result.refused_commands)),
              ('fell', str(result.fell).lower())])]))
 
 
+def _states(log, topic: str, n: int) -> dict:
+    states = {}
+    for _, data in log.messages.get(topic, []):
+        stamp, _, names, pos, vel, eff = cdr.decode_joint_state(data)
+        if len(names) != n or len(pos) != n:
+            raise LogError(f'{log.path}: {topic} has {len(names)} joints, the scenario {n}')
+        states[stamp] = (pos, vel, eff)
+    return states
+
+
 def series_from_log(log, n: int) -> dict:
     """
     Per-sample arrays keyed like RunRecord.arrays(), from a log's messages.
 
-    Samples are the /joint_states stamps that also have a command, a reference and an
-    observer estimate (a truncated log ends at its last complete sample).
+    Samples are the /joint_states stamps that also have a command and a reference (a
+    truncated log ends at its last complete sample). q, dq, effort are the plant's true
+    state where the log has it (series['state_source'] = 'true'), else the measured one
+    ('measured': a hardware run).
     """
     log.require(ifc.JOINT_STATES, ifc.JOINT_COMMANDS, ifc.REFERENCE)
-    states = {}
-    for _, data in log.messages[ifc.JOINT_STATES]:
-        stamp, _, names, pos, vel, eff = cdr.decode_joint_state(data)
-        if len(names) != n or len(pos) != n:
-            raise LogError(f'{log.path}: /joint_states has {len(names)} joints, the scenario {n}')
-        states[stamp] = (pos, vel, eff)
+    measured = _states(log, ifc.JOINT_STATES, n)
+    true = _states(log, ifc.TRUE_STATE, n)
     commands = {}
     for _, data in log.messages[ifc.JOINT_COMMANDS]:
         decoded = cdr.decode_joint_state(data)
@@ -89,66 +101,50 @@ def series_from_log(log, n: int) -> dict:
         references[stamp] = (pos, vel)
     observers = {}
     for _, data in log.messages.get(ifc.OBSERVER, []):
-        values = cdr.decode_float64_array(data)[2]
-        observers[int(values[5]) * 1_000_000_000 + int(values[6])] = values[:5]
-    stamps = sorted(s for s in states if s in commands and s in references)
+        dims, _, values = cdr.decode_float64_array(data)
+        try:
+            stamp, estimate = ifc.unpack_observer(dims[0][0] if dims else '', values)
+        except ifc.ContractError as exc:
+            raise LogError(f'{log.path}: {exc}') from None
+        observers[stamp] = estimate
+    stamps = sorted(s for s in measured if s in commands and s in references
+                    and (not true or s in true))
     if not stamps:
         raise LogError(f'{log.path}: no complete control sample (state, command, reference)')
     nan5 = [float('nan')] * 5
     out = {
         'stamps_ns': np.array(stamps),
-        'q_measured': np.array([states[s][0] for s in stamps]),
-        'dq_measured': np.array([states[s][1] for s in stamps]),
-        'effort': np.array([states[s][2] for s in stamps]),
+        'q_measured': np.array([measured[s][0] for s in stamps]),
+        'dq_measured': np.array([measured[s][1] for s in stamps]),
+        'effort_measured': np.array([measured[s][2] for s in stamps]),
         'commanded': np.array([commands[s] for s in stamps]),
         'reference': np.array([references[s][0] for s in stamps]),
         'reference_velocity': np.array([references[s][1] for s in stamps]),
         'observer': np.array([observers.get(s, nan5) for s in stamps]),
     }
-    out['q'], out['dq'] = out['q_measured'], out['dq_measured']
+    source = true if true else measured
+    out['q'] = np.array([source[s][0] for s in stamps])
+    out['dq'] = np.array([source[s][1] for s in stamps])
+    out['effort'] = np.array([source[s][2] for s in stamps])
+    out['state_source'] = 'true' if true else 'measured'
     return out
-
-
-def limited_commands(series: dict, torque_limits) -> np.ndarray:
-    limits = np.asarray(torque_limits, dtype=float)
-    return np.clip(series['commanded'], -limits, limits)
 
 
 def recorded_trajectory(log, scenario):
     """Return the trajectory the run used: the last /fwfr/trajectory, else the scenario's."""
-    from ..control.bezier import PiecewiseBezier
     messages = log.messages.get(ifc.TRAJECTORY) or []
     if not messages:
         return scenario.trajectory
-    return PiecewiseBezier.from_flat(cdr.decode_float64_array(messages[-1][1])[2])
-
-
-def rerun_controller(scenario, series: dict, trajectory=None) -> dict:
-    """
-    Feed a log's samples through a fresh observer and controller (open loop).
-
-    Each sample's measured state and the effort it reports (the torque applied over the
-    previous period) go through the same stages as in the live loop, so a SIL log with
-    unchanged parameters gives back its recorded commands exactly. With other parameters
-    the answers show what the new tuning would have commanded in the same situations;
-    nothing is fed back, so the states are still the recorded ones.
-    """
-    from ..sim.loop import ControllerStage, ObserverStage
-    observer = ObserverStage(scenario)
-    controller = ControllerStage(scenario, trajectory=trajectory)
-    estimates, commands = [], []
-    for stamp, q, dq, effort in zip(series['stamps_ns'], series['q'], series['dq'],
-                                    series['effort']):
-        estimate = observer.process(q, effort[1])
-        commanded, _, _ = controller.process(ifc.seconds(int(stamp)), q, dq, estimate)
-        estimates.append(estimate)
-        commands.append(commanded)
-    return {'observer': np.array(estimates), 'commanded': np.array(commands)}
+    dims, _, values = cdr.decode_float64_array(messages[-1][1])
+    try:
+        return ifc.unpack_trajectory(dims[0][0] if dims else '', values, scenario.model.n)
+    except ifc.ContractError as exc:
+        raise LogError(f'{log.path}: {exc}') from None
 
 
 def write_rerun_log(path, log, scenario, series: dict, result: dict, source: str) -> None:
     """
-    Write a log's messages plus the re-run's estimates and commands (rerun_controller).
+    Write a log's messages plus a re-run's estimates and commands (`sim.rerun`).
 
     The new messages go on /fwfr/rerun/observer and /fwfr/rerun/joint_commands at the log
     time of the /joint_states sample they answer; the metadata names the re-run's

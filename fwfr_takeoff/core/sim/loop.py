@@ -1,118 +1,197 @@
 """
-The three stages of one control sample, shared by the offline simulator and the nodes.
+The stages of one control sample, shared by the offline simulator, the analysis and the nodes.
 
 Order per sample k (DESIGN.md, "Time and the loop"):
-  1. the plant measures (q, q̇) at t_k and reports the torque applied over [t_{k-1}, t_k];
-  2. the observer takes y_k and that applied torque;
+  1. the plant's sensors measure the true state at t_k and report the torque applied over
+     [t_{k-1}, t_k] (`SensorModel`: quantization, noise, rates, delay);
+  2. the observer takes the measured flat output y_k and that applied knee torque;
   3. the controller computes Γ2 (balancer), limits it, then Γ3..Γn (feedback linearization);
-  4. the plant applies the limited command over [t_k, t_{k+1}] with torques held.
+  4. the actuators turn the command into the torques that act over [t_k, t_{k+1}] (delay,
+     torque loop, clearance, limits) and the plant integrates the true chain with them held.
 The offline simulator calls these stages in this order in one process; the ROS graph calls
-the same stages in three nodes, so a lockstep run reproduces the offline run exactly.
+the same stages in three nodes (plant: 1 and 4; gpi_observer: 2; controller: 3), so a
+lockstep run reproduces the offline run exactly. Every stage works on a batch of runs
+(arrays with a leading run axis); a node is a batch of one.
 """
 from __future__ import annotations
 
-import math
+from dataclasses import dataclass
 
 import numpy as np
 
-from ..dynamics.model import rk4_step
+from ..contract import seconds
+from ..dynamics.model import ChainModel, rk4_step
 from .scenario import Scenario
-
-
-class SensorModel:
-    """
-    Encoder quantization of θ1, θ2, white noise on every angle, whole-sample delay.
-
-    Velocities are reported as the plant's velocities (with the same delay): in SIL the
-    simulator knows them; on hardware the bridge estimates them.
-    """
-
-    def __init__(self, scenario: Scenario):
-        p = scenario.params
-        bits = p['sensors.encoder_bits']
-        self.resolution = 2.0 * math.pi / 2 ** bits if bits else 0.0
-        self.noise = math.radians(p['sensors.noise_std_deg'])
-        self.delay = p['sensors.delay_samples']
-        self.rng = np.random.default_rng(p['sensors.seed'])
-        self._history = []
-
-    @property
-    def ideal(self) -> bool:
-        return self.resolution == 0.0 and self.noise == 0.0 and self.delay == 0
-
-    def measure(self, q, dq):
-        if self.ideal:
-            return q.copy(), dq.copy()
-        self._history.append((q.copy(), dq.copy()))
-        q_m, dq_m = self._history[max(0, len(self._history) - 1 - self.delay)]
-        self._history = self._history[-(self.delay + 1):]
-        q_m = q_m.copy()
-        if self.noise:
-            q_m = q_m + self.rng.normal(0.0, self.noise, q_m.shape)
-        if self.resolution:
-            q_m[:2] = np.round(q_m[:2] / self.resolution) * self.resolution
-        return q_m, dq_m.copy()
 
 
 class PlantStage:
     """
-    Integrates the chain over one sample period with the command held (RK4 sub-steps).
+    The true chain, integrated over one sample period with the torques held (RK4 sub-steps).
 
-    Commands are limited to the torque limits; a non-finite command is refused: that
-    period gets zero torque and `refused_commands` counts it.
+    q, dq: (runs, n) rad, rad/s; effort: (runs, n) N·m, the torque that acted over the last
+    period (0 on the passive joint): what /joint_states reports beside the state.
     """
 
-    def __init__(self, scenario: Scenario, q=None, dq=None):
-        self.model = scenario.model
-        self.limits = scenario.torque_limits
-        self.period = scenario.sample_period
-        self.substeps = scenario.params['timing.substeps']
-        self.q = np.array(scenario.initial_q if q is None else q, dtype=float)
-        self.dq = np.zeros(self.model.n) if dq is None else np.array(dq, dtype=float)
-        self.applied = np.zeros(self.model.n - 1)
-        self.refused_commands = 0
+    def __init__(self, model: ChainModel, sample_period: float, substeps: int, q, dq=None):
+        self.model = model
+        self.period = float(sample_period)
+        self.substeps = int(substeps)
+        self.q = np.array(q, dtype=float)
+        self.dq = np.zeros_like(self.q) if dq is None else np.array(dq, dtype=float)
+        self.effort = np.zeros_like(self.q)
 
-    def limit(self, command) -> np.ndarray:
-        command = np.asarray(command, dtype=float)
-        if command.shape != self.limits.shape or not math.isfinite(command.sum()):
-            self.refused_commands += 1
-            return np.zeros_like(self.limits)
-        return np.minimum(np.maximum(command, -self.limits), self.limits)
-
-    def advance(self, command) -> np.ndarray:
-        """Apply the command over one period; returns the applied torque."""
-        self.applied = self.limit(command)
-        self.q, self.dq = rk4_step(self.model, self.q, self.dq, self.applied, self.period,
+    def advance(self, torque) -> None:
+        """Integrate over one period with the actuated torques (runs, n-1) held."""
+        self.q, self.dq = rk4_step(self.model, self.q, self.dq, torque, self.period,
                                    self.substeps)
-        return self.applied
+        self.effort = np.column_stack((np.zeros(len(torque)), torque))
+
+    @property
+    def state(self) -> np.ndarray:
+        return np.column_stack((self.q, self.dq, self.effort))
+
+    @state.setter
+    def state(self, value) -> None:
+        n = self.q.shape[1]
+        self.q, self.dq = value[:, :n].copy(), value[:, n:2 * n].copy()
+        self.effort = value[:, 2 * n:].copy()
 
 
 class ObserverStage:
-    """Flat output of the measurement and the GPI observer update."""
+    """Flat output of the measurement and the GPI observer update (batch)."""
 
     def __init__(self, scenario: Scenario):
         self.linearization = scenario.linearization
         self.observer = scenario.make_observer()
+        (a11, a12), self._q012 = scenario.linearization.mass[0], scenario.q0[:2]
+        self._flat_row = np.array([a11, a12])
 
-    def process(self, q_measured, applied_knee_torque: float) -> np.ndarray:
-        """(ŷ, ŷ', ŷ'', ŷ''', ẑ) for this sample; the input is the applied Γ2 minus G2(q0)."""
-        y = self.linearization.flat_output(q_measured)
-        return self.observer.update(y, applied_knee_torque - self.linearization.knee_torque0)
+    def flat_output(self, q_measured) -> np.ndarray:
+        """Return the flat output y = a11 θ1δ + a12 θ2δ (kg·m²·rad) per run."""
+        return (q_measured[:, :2] - self._q012) @ self._flat_row
+
+    def process(self, q_measured, applied_knee_torque) -> np.ndarray:
+        """(ŷ, ŷ', ŷ'', ŷ''', ẑ) per run; the input is the applied Γ2 minus G2(q0)."""
+        return self.observer.update(self.flat_output(q_measured),
+                                    applied_knee_torque - self.linearization.knee_torque0)
+
+    @property
+    def state(self) -> np.ndarray:
+        return self.observer.state
+
+    @state.setter
+    def state(self, value) -> None:
+        self.observer.state = np.array(value, dtype=float)
+        self.observer.initialized = True
 
 
 class ControllerStage:
-    """Reference evaluation and the cascade controller for one sample."""
+    """The cascade controller for one sample (batch); trajectory may be replaced at run time."""
 
     def __init__(self, scenario: Scenario, mode: str = None, trajectory=None):
-        self.controller = scenario.make_controller(mode)
-        self.trajectory = scenario.trajectory if trajectory is None else trajectory
+        self.controller = scenario.make_controller(mode, trajectory)
 
     @property
     def needs_observer(self) -> bool:
         return self.controller.balancer.needs_observer
 
-    def process(self, t: float, q, dq, observer_state):
-        """-> (commanded, limited, (q*, q̇*, q̈*)) at sample time t (s)."""
-        reference = self.trajectory.reference(t)
-        commanded, limited = self.controller.torques(q, dq, observer_state, reference)
-        return commanded, limited, reference
+    @property
+    def trajectory(self):
+        return self.controller.trajectory
+
+    @trajectory.setter
+    def trajectory(self, value) -> None:
+        self.controller.trajectory = value
+
+    def reset(self, runs: int) -> None:
+        self.controller.reset(runs)
+
+    def process(self, t: float, q, dq, effort_knee, estimate):
+        """-> (commanded, limited, derivatives of the reference) at sample time t (s)."""
+        return self.controller.torques(t, q, dq, effort_knee, estimate)
+
+    @property
+    def state(self) -> np.ndarray:
+        return self.controller.balancer.state
+
+    @state.setter
+    def state(self, value) -> None:
+        self.controller.balancer.state = value
+
+
+@dataclass
+class Sample:
+    """What one sample produced, per run (SI units; see `ClosedLoop.sample`)."""
+
+    q: np.ndarray
+    dq: np.ndarray
+    effort: np.ndarray
+    q_measured: np.ndarray
+    dq_measured: np.ndarray
+    effort_measured: np.ndarray
+    estimate: np.ndarray
+    commanded: np.ndarray
+    limited: np.ndarray
+    derivatives: np.ndarray
+
+
+class ClosedLoop:
+    """
+    Every stage of the loop for a batch of runs.
+
+    plant_model: the true chain (default the scenario's plant; may be batched, one chain per
+    run); initial_q: (runs, n) start angles (default the scenario's); seeds: sensor noise
+    seed per run (default sensors.seed for a single run).
+    """
+
+    def __init__(self, scenario: Scenario, runs: int = 1, mode: str = None, plant_model=None,
+                 initial_q=None, seeds=None, sensors=None, actuators=None):
+        self.scenario = scenario
+        self.runs = runs
+        start = np.tile(scenario.initial_q, (runs, 1)) if initial_q is None \
+            else np.array(initial_q, dtype=float)
+        self.plant = PlantStage(scenario.plant_model if plant_model is None else plant_model,
+                                scenario.sample_period, scenario.params['timing.substeps'],
+                                start)
+        self.sensors = scenario.make_sensors(seeds) if sensors is None else sensors
+        self.sensors.reset(runs)
+        self.actuators = scenario.make_actuators() if actuators is None else actuators
+        self.actuators.reset(runs)
+        self.observer = ObserverStage(scenario)
+        self.controller = ControllerStage(scenario, mode)
+        self.controller.reset(runs)
+        self.period_ns = scenario.sample_period_ns
+
+    def sample(self, k: int) -> Sample:
+        """Stages 1-3 at t_k: measure, estimate, control (t_k from integer ns, as in the graph)."""
+        plant = self.plant
+        q_m, dq_m, effort_m = self.sensors.measure(plant.q, plant.dq, plant.effort)
+        estimate = self.observer.process(q_m, effort_m[:, 1])
+        commanded, limited, derivatives = self.controller.process(
+            seconds(k * self.period_ns), q_m, dq_m, effort_m[:, 1],
+            estimate if self.controller.needs_observer else None)
+        return Sample(plant.q, plant.dq, plant.effort, q_m, dq_m, effort_m, estimate,
+                      commanded, limited, derivatives)
+
+    def advance(self, k: int, command) -> None:
+        """Stage 4: actuate the command of sample k and integrate to t_{k+1}."""
+        self.plant.advance(self.actuators.apply(k, command))
+
+    # --- the whole loop's state (for the linear analysis) -----------------------------
+    def _stages(self):
+        return (self.plant, self.sensors, self.observer, self.controller, self.actuators)
+
+    @property
+    def state(self) -> np.ndarray:
+        return np.column_stack([stage.state for stage in self._stages()])
+
+    @state.setter
+    def state(self, value) -> None:
+        start = 0
+        for stage, width in zip(self._stages(), self.state_widths):
+            stage.state = value[:, start:start + width]
+            start += width
+
+    @property
+    def state_widths(self) -> list:
+        return [stage.state.shape[1] for stage in self._stages()]

@@ -42,6 +42,14 @@ def _positive_list(value):
     return 'must be a non-empty list of values > 0'
 
 
+def _non_negative_list(size):
+    def check(value):
+        if len(value) == size and all(v >= 0 for v in value):
+            return None
+        return f'must be a list of {size} values >= 0'
+    return check
+
+
 def _one_of(*choices):
     def check(value):
         return None if value in choices else f"must be one of {', '.join(choices)}"
@@ -59,10 +67,29 @@ REQUIRED = object()
 SPECS = [
     ParameterSpec('scenario.name', str, REQUIRED, 'scenario name (written into every log)'),
     ParameterSpec('scenario.description', str, '', 'one line saying what the scenario shows'),
+    ParameterSpec('scenario.profile', str, '',
+                  'the profile laid over the scenario file (written by --profile); "" = none'),
     ParameterSpec('model.masses', list, REQUIRED, 'point masses m1..mn at the link tips (kg)',
                   _positive_list),
     ParameterSpec('model.lengths', list, REQUIRED, 'link lengths l1..ln (m)', _positive_list),
     ParameterSpec('model.gravity', float, 9.81, 'gravity acceleration along -y (m/s²)', _positive),
+    ParameterSpec('model.com_along', list, [],
+                  'centre of mass of each link along it, from its joint (m); empty = the tip'),
+    ParameterSpec('model.com_across', list, [],
+                  'centre of mass of each link across it, counter-clockwise (m); empty = 0'),
+    ParameterSpec('model.inertia', list, [],
+                  'inertia of each link about its centre of mass (kg·m²); empty = 0 (point '
+                  'masses)'),
+    ParameterSpec('plant.masses', list, [],
+                  'the true plant\'s masses m1..mn (kg); empty = model.masses (no model error)'),
+    ParameterSpec('plant.lengths', list, [],
+                  'the true plant\'s link lengths (m); empty = model.lengths'),
+    ParameterSpec('plant.com_along', list, [], 'the true plant\'s centres of mass along the '
+                  'links (m); empty = model.com_along'),
+    ParameterSpec('plant.com_across', list, [], 'the true plant\'s centres of mass across the '
+                  'links (m); empty = model.com_across'),
+    ParameterSpec('plant.inertia', list, [], 'the true plant\'s link inertias (kg·m²); '
+                  'empty = model.inertia'),
     ParameterSpec('operating_point.theta1_deg', float, REQUIRED,
                   'passive joint angle θ1 of the equilibrium, from +x (deg)'),
     ParameterSpec('operating_point.actuated_deg', list, REQUIRED,
@@ -84,14 +111,31 @@ SPECS = [
     ParameterSpec('observer.omega', float, 80.0, 'GPI observer natural frequency ωo (rad/s)',
                   _positive),
     ParameterSpec('observer.t_pole', float, 80.0, 'GPI observer real pole To (rad/s)', _positive),
-    ParameterSpec('controller.mode', str, 'adrc', 'leg balancer: adrc, lqr or none',
-                  _one_of('adrc', 'lqr', 'none')),
+    ParameterSpec('controller.mode', str, 'adrc', 'leg balancer: adrc, lqr, lqg or none',
+                  _one_of('adrc', 'lqr', 'lqg', 'none')),
     ParameterSpec('controller.zeta', float, 1.0, 'ADRC damping ζc', _positive),
     ParameterSpec('controller.omega', float, 25.0, 'ADRC natural frequency ωc (rad/s)', _positive),
     ParameterSpec('controller.fl_pole', float, 15.0,
                   'feedback-linearization double pole at -p for links 3..n (rad/s)', _positive),
     ParameterSpec('controller.lqr_q', float, 0.5, 'LQR state weight: Q = lqr_q·I', _positive),
     ParameterSpec('controller.lqr_r', float, 5.0, 'LQR input weight: R = lqr_r', _positive),
+    ParameterSpec('controller.lqr_qi', float, 0.5,
+                  'LQR weight of the integral of θ1δ (rad²·s²); 0 = no integral action',
+                  _non_negative),
+    ParameterSpec('controller.lqg_weights', list, [1.0, 1.0, 0.01, 0.01, 10.0],
+                  'LQG state weights Q of (θ1δ, θ2δ, θ̇1, θ̇2, ∫θ1δ), SI units',
+                  _non_negative_list(5)),
+    ParameterSpec('controller.lqg_r', float, 100.0, 'LQG input weight R (1/(N·m)²)', _positive),
+    ParameterSpec('controller.lqg_gain', list, [],
+                  'LQG feedback gain on (θ1δ, θ2δ, θ̇1, θ̇2, ∫θ1δ) in SI units, as `fwfr-takeoff '
+                  'design` computes it; empty = the LQR gain of lqg_weights and lqg_r'),
+    ParameterSpec('controller.kf_process_std', float, 3.0,
+                  'LQG Kalman filter: acceleration disturbance on θ̈1, θ̈2 (rad/s²)', _positive),
+    ParameterSpec('controller.kf_measurement_std_deg', float, 0.03,
+                  'LQG Kalman filter: noise of the measured angles θ1, θ2 (deg)', _positive),
+    ParameterSpec('controller.delay_samples', int, 0,
+                  'LQG: samples from a measurement to the application of its command, '
+                  'compensated by prediction', _int_range(0, 50)),
     ParameterSpec('trajectory.kind', str, 'moves',
                   'moves: rest-to-rest Bezier moves through waypoints; '
                   'sinusoid: a sine, then hold',
@@ -109,11 +153,31 @@ SPECS = [
     ParameterSpec('sensors.encoder_bits', int, 0,
                   'quantize θ1, θ2 to this many bits per turn (AS5047: 14); 0 = ideal',
                   _int_range(0, 32)),
+    ParameterSpec('sensors.hip_bits', int, 0,
+                  'quantize θ3..θn to this many bits per turn (hip potentiometer ADC); 0 = ideal',
+                  _int_range(0, 32)),
     ParameterSpec('sensors.noise_std_deg', float, 0.0, 'white noise on every angle (deg)',
                   _non_negative),
     ParameterSpec('sensors.delay_samples', int, 0, 'measurement delay (whole samples)',
                   _int_range(0, 1000)),
+    ParameterSpec('sensors.velocity', str, 'true',
+                  'joint rates reported: true (the simulator\'s) or difference (filtered '
+                  'difference of the measured angles, as the bridge computes them)',
+                  _one_of('true', 'difference')),
+    ParameterSpec('sensors.velocity_cutoff_hz', float, 50.0,
+                  'cut-off of the low-pass on the differenced angles (Hz)', _positive),
     ParameterSpec('sensors.seed', int, 0, 'random seed of the sensor noise', _int_range(0, 2**31)),
+    ParameterSpec('actuators.delay_samples', int, 0,
+                  'samples from a command to its application (prototype: at least 1)',
+                  _int_range(0, 1000)),
+    ParameterSpec('actuators.knee_rate', float, 0.0,
+                  'rate at which the knee\'s torque loop takes a new reference (Hz); 0 = every '
+                  'sample', _non_negative),
+    ParameterSpec('actuators.hip_backlash_deg', float, 0.0,
+                  'clearance of the hip gearbox (deg): no torque while it is crossed',
+                  _non_negative),
+    ParameterSpec('actuators.hip_backlash_speed_dps', float, 300.0,
+                  'speed at which the hip motor crosses the clearance (deg/s)', _positive),
     ParameterSpec('metrics.fall_threshold_deg', float, 30.0,
                   'the robot counts as fallen when |θ1 - θ10| exceeds this (deg)', _positive),
 ]

@@ -1,9 +1,15 @@
 """
-A scenario: model, operating point, trajectory, timing, gains: everything a run needs.
+A scenario: everything a run needs.
 
-`load_scenario(name)` finds `config/<name>.yaml` (installed share/ folder, or the source
-tree), resolves and checks every parameter, solves the equilibrium and builds the objects.
-The same `Scenario` feeds the offline simulator and every node, so both compute alike.
+Model, true plant, operating point, trajectory, timing, sensing, actuation and gains.
+
+`load_scenario(name, overrides, profile)` finds `config/<name>.yaml` (installed share/
+folder, or the source tree), lays the profile `config/profiles/<profile>.yaml` over it (the
+conditions of a robot: its sensors, delays, actuators and the controller that suits them),
+then the overrides, resolves and checks every parameter, solves the equilibrium and builds
+the objects. The same `Scenario` feeds the offline simulator and every node, so both
+compute alike. The controller's model (`model.*`) and the true plant (`plant.*`, default
+the model) are kept apart: only the plant's stages see the plant.
 """
 from __future__ import annotations
 
@@ -16,12 +22,17 @@ from pathlib import Path
 import numpy as np
 
 from . import parameters as P
+from ..control.balancers import make_balancer
 from ..control.bezier import PiecewiseBezier, TrajectoryError, sinusoid, waypoint_moves
-from ..control.controllers import CascadeController, PartialFeedbackLinearization, make_balancer
+from ..control.cascade import CascadeController
+from ..control.leg_reference import LegReference
+from ..control.observer import GainError, GpiObserver
+from ..control.pfl import PartialFeedbackLinearization
 from ..dynamics.linearization import (EquilibriumError, LegLinearization, linearize_leg,
                                       passive_joint_residual, solve_knee_equilibrium)
 from ..dynamics.model import ChainModel, ModelError
-from ..control.observer import GainError, GpiObserver
+from .actuators import ActuatorModel
+from .sensors import SensorModel
 
 PACKAGE = 'fwfr_takeoff'
 ScenarioError = P.ConfigError
@@ -36,6 +47,27 @@ def config_dirs() -> list:
     dirs.append(Path(sys.prefix) / 'share' / PACKAGE / 'config')
     dirs.append(Path(__file__).resolve().parents[3] / 'config')
     return [d for d in dirs if d.is_dir()]
+
+
+def available_profiles() -> list:
+    names = set()
+    for folder in config_dirs():
+        names.update(p.stem for p in (folder / 'profiles').glob('*.yaml'))
+    return sorted(names)
+
+
+def profile_path(name_or_path: str) -> Path:
+    candidate = Path(name_or_path)
+    if candidate.suffix in ('.yaml', '.yml'):
+        if not candidate.is_file():
+            raise ScenarioError(f'profile file {candidate} does not exist')
+        return candidate
+    for folder in config_dirs():
+        path = folder / 'profiles' / f'{name_or_path}.yaml'
+        if path.is_file():
+            return path
+    known = ', '.join(available_profiles()) or 'none found'
+    raise ScenarioError(f"unknown profile '{name_or_path}' (available: {known})")
 
 
 def available_scenarios() -> list:
@@ -65,8 +97,10 @@ class Scenario:
 
     params: dict
     model: ChainModel
+    plant_model: ChainModel
     q0: np.ndarray
     linearization: LegLinearization
+    leg_reference: LegReference
     trajectory: PiecewiseBezier
     initial_q: np.ndarray
 
@@ -91,6 +125,11 @@ class Scenario:
         return np.array(self.params['limits.torque'])
 
     @property
+    def fall_threshold(self) -> float:
+        """|θ1 - θ10| beyond which the robot counts as fallen (rad)."""
+        return math.radians(self.params['metrics.fall_threshold_deg'])
+
+    @property
     def observer_params(self):
         p = self.params
         return p['observer.zeta'], p['observer.omega'], p['observer.t_pole']
@@ -98,15 +137,30 @@ class Scenario:
     def make_observer(self) -> GpiObserver:
         return GpiObserver(self.sample_period, 1.0 / self.linearization.k0, *self.observer_params)
 
-    def make_controller(self, mode: str = None) -> CascadeController:
+    def make_controller(self, mode: str = None, trajectory=None) -> CascadeController:
         p = self.params
-        balancer = make_balancer(mode or p['controller.mode'], self.linearization,
-                                 zeta=p['controller.zeta'], omega=p['controller.omega'],
-                                 lqr_q=p['controller.lqr_q'], lqr_r=p['controller.lqr_r'],
-                                 sample_period=self.sample_period)
+        balancer = make_balancer(mode or p['controller.mode'], self.model, self.linearization,
+                                 self.leg_reference, p, self.sample_period)
         pfl = PartialFeedbackLinearization(self.model, p['controller.fl_pole'])
-        return CascadeController(self.model, self.linearization, balancer, pfl,
-                                 self.torque_limits)
+        return CascadeController(self.linearization, self.leg_reference, balancer, pfl,
+                                 self.torque_limits,
+                                 self.trajectory if trajectory is None else trajectory)
+
+    def make_sensors(self, seeds=None) -> SensorModel:
+        """Build the sensors of the plant; seeds: one per run (default: sensors.seed)."""
+        p = self.params
+        return SensorModel(self.model.n, self.sample_period, p['sensors.encoder_bits'],
+                           p['sensors.hip_bits'], math.radians(p['sensors.noise_std_deg']),
+                           p['sensors.delay_samples'], p['sensors.velocity'],
+                           p['sensors.velocity_cutoff_hz'],
+                           [p['sensors.seed']] if seeds is None else seeds)
+
+    def make_actuators(self) -> ActuatorModel:
+        p = self.params
+        return ActuatorModel(self.torque_limits, self.sample_period,
+                             p['actuators.delay_samples'], p['actuators.knee_rate'],
+                             math.radians(p['actuators.hip_backlash_deg']),
+                             math.radians(p['actuators.hip_backlash_speed_dps']))
 
     def with_overrides(self, overrides: dict) -> 'Scenario':
         return build_scenario({**self.params, **overrides})
@@ -128,11 +182,40 @@ def _trajectory(p: dict, n_actuated: int, start: np.ndarray) -> PiecewiseBezier:
     return sinusoid(start, amplitude, p['trajectory.frequency'], p['trajectory.sine_duration'])
 
 
+def _per_link(p: dict, key: str, n: int, fallback):
+    """Return the list p[key] (n values), or fallback when empty; a wrong length is an error."""
+    values = p[key]
+    if not values:
+        return fallback
+    if len(values) != n:
+        raise ScenarioError(f'{key} needs {n} values (one per link), got {len(values)}')
+    return np.array(values)
+
+
+def chain_models(p: dict):
+    """(model, plant): the controller's chain (model.*) and the true plant's (plant.*)."""
+    masses, lengths = np.array(p['model.masses']), np.array(p['model.lengths'])
+    n = masses.size
+    if lengths.size != n:
+        raise ScenarioError(f'model.masses has {n} entries but model.lengths has {lengths.size}')
+    rigid = {key: _per_link(p, f'model.{key}', n, None)
+             for key in ('com_along', 'com_across', 'inertia')}
+    model = ChainModel(masses, lengths, p['model.gravity'], **rigid)
+    try:
+        plant = ChainModel(_per_link(p, 'plant.masses', n, model.masses),
+                           _per_link(p, 'plant.lengths', n, model.lengths), p['model.gravity'],
+                           **{key: _per_link(p, f'plant.{key}', n, getattr(model, key))
+                              for key in rigid})
+    except ModelError as exc:   # the chain's checks name model.*; these values are plant.*
+        raise ScenarioError(str(exc).replace('model.', 'plant.')) from None
+    return model, plant
+
+
 def build_scenario(values: dict, overrides: dict = None) -> Scenario:
     """Resolve parameters and build the scenario; every user mistake raises ScenarioError."""
     p = P.resolve(values, overrides)
     try:
-        model = ChainModel(p['model.masses'], p['model.lengths'], p['model.gravity'])
+        model, plant = chain_models(p)
         n = model.n
         if len(p['limits.torque']) != n - 1:
             raise ScenarioError(f'limits.torque needs {n - 1} values (Γ2..Γ{n}), '
@@ -147,7 +230,8 @@ def build_scenario(values: dict, overrides: dict = None) -> Scenario:
             raise ScenarioError(
                 f'initial.offset_deg needs {n} values (θ1..θ{n}), got {offset.size}')
         trajectory = _trajectory(p, n - 2, q0[2:])
-        scenario = Scenario(p, model, q0, linearization, trajectory, q0 + offset)
+        scenario = Scenario(p, model, plant, q0, linearization, LegReference(model, q0),
+                            trajectory, q0 + offset)
         scenario.make_observer()
         scenario.make_controller()
     except (ModelError, EquilibriumError, GainError, TrajectoryError) as exc:
@@ -155,8 +239,17 @@ def build_scenario(values: dict, overrides: dict = None) -> Scenario:
     return scenario
 
 
-def load_scenario(name_or_path: str, overrides: dict = None) -> Scenario:
-    return build_scenario(P.read_parameter_file(scenario_path(name_or_path)), overrides)
+def scenario_values(name_or_path: str, profile: str = None) -> dict:
+    """Flat parameter values of a scenario file with a profile laid over it."""
+    values = P.read_parameter_file(scenario_path(name_or_path))
+    if profile:
+        values.update(P.read_parameter_file(profile_path(profile)))
+        values['scenario.profile'] = Path(profile).stem
+    return values
+
+
+def load_scenario(name_or_path: str, overrides: dict = None, profile: str = None) -> Scenario:
+    return build_scenario(scenario_values(name_or_path, profile), overrides)
 
 
 def operating_point_report(scenario: Scenario) -> dict:

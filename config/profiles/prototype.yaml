@@ -1,0 +1,23 @@
+# The prototype of the paper (Sec. 4.1) as the controller meets it: its sensors, its link
+# to the PC, its actuators, and the leg controller that balances under those conditions.
+# Lay it over any scenario: `fwfr-takeoff simulate paper_sim --profile prototype` (and run,
+# compare, analyze, montecarlo; nodes take the parameter `profile:=prototype`).
+# Where the paper is silent the value is a choice, with its reason (README, "The prototype
+# profile").
+/**:
+  ros__parameters:
+    sensors:
+      encoder_bits: 14            # AMS AS5047 on θ1 and θ2, 14 bit per turn over SPI
+      hip_bits: 12                # Murata SV01 potentiometer on the STM32's 12-bit ADC
+      noise_std_deg: 0.03         # transition noise of AMS magnetic encoders, 0.03-0.06° rms
+      delay_samples: 0            # the frame leaves the Nucleo in the sample it was read
+      velocity: difference        # the Nucleo sends angles only
+      velocity_cutoff_hz: 50.0
+    actuators:
+      delay_samples: 1            # a command computed from sample k acts from sample k+1
+      knee_rate: 200.0            # ESCON 36/3 torque loop at 200 Hz (paper)
+      hip_backlash_deg: 2.0       # "clearance (around 2 degrees)" of the hip servo (paper)
+      hip_backlash_speed_dps: 300.0   # micro-servo no-load speed class
+    controller:
+      mode: lqg
+      delay_samples: 1            # the actuation delay above, compensated by prediction

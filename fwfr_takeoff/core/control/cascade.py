@@ -1,0 +1,63 @@
+"""
+The cascade of the paper (Section 3.2): balancer first, then feedback linearization.
+
+The balancer gives the knee torque Γ2 first, it is limited, and only then does the partial
+feedback linearization of links 3..n use the applied τ12 = (0, Γ2) to compute Γ3..Γn
+(eq. 10).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ..dynamics.linearization import LegLinearization
+from .leg_reference import LegReference
+from .limits import saturate
+from .pfl import PartialFeedbackLinearization
+
+
+class CascadeController:
+    """
+    Balancer for the knee, then feedback linearization for links 3..n.
+
+    torque_limits: (Γ2max, ..., Γnmax) in N·m, symmetric. trajectory: the reference of
+    links 3..n (a PiecewiseBezier; the controller node replaces it at run time).
+    """
+
+    def __init__(self, linearization: LegLinearization, reference: LegReference, balancer,
+                 pfl: PartialFeedbackLinearization, torque_limits, trajectory):
+        self.linearization = linearization
+        self.reference = reference
+        self.balancer = balancer
+        self.pfl = pfl
+        self.torque_limits = np.asarray(torque_limits, dtype=float)
+        self.trajectory = trajectory
+
+    @property
+    def mode(self) -> str:
+        return self.balancer.mode
+
+    def reset(self, runs: int) -> None:
+        self.balancer.reset(runs)
+
+    def torques(self, t: float, q, dq, effort_knee, estimate):
+        """
+        (commanded, limited, derivatives) for a batch of measured states at sample time t (s).
+
+        q, dq: (runs, n); effort_knee: knee torque applied over the previous period (runs,);
+        estimate: the GPI observer's (runs, 5) or None. commanded: Γ2..Γn demanded (the
+        knee's before its limit; Γ3..Γn computed with the limited knee torque); limited:
+        the same after the limits (what the plant may apply); derivatives: the reference of
+        links 3..n at t, orders 0..4 (rad/s^k).
+        """
+        derivatives = self.trajectory.derivatives(t)
+        target = self.reference.target(derivatives)
+        knee = self.balancer.knee_torque(t, q, dq, effort_knee, estimate, target,
+                                         self.trajectory)
+        knee_limited = saturate(knee, self.torque_limits[0])
+        v = self.pfl.outer_loop(q[:, 2:], dq[:, 2:], derivatives[:3])
+        commanded = np.empty((q.shape[0], self.torque_limits.size))
+        commanded[:, 0] = knee
+        commanded[:, 1:] = self.pfl.torques(q, dq, knee_limited, v)
+        limited = saturate(commanded, self.torque_limits)
+        self.balancer.commit(limited[:, 0])
+        return commanded, limited, derivatives

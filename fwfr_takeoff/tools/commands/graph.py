@@ -1,0 +1,174 @@
+"""Commands that start ROS nodes: run (the whole graph), replay, and the node listing."""
+from __future__ import annotations
+
+import importlib
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from ...core import contract as ifc
+from ...core.control.balancers import MODES
+from ...core.logs.mcap_log import read_log
+from ...core.logs.runlog import series_from_log
+from ...core.sim.metrics import run_metrics
+from ...core.sim.scenario import scenario_path
+from ..launch import NODES, DomainLock, Graph, graph_environment, log_tail, write_parameter_file
+from ..summary import format_metrics
+from .common import Progress, add_scenario_arguments, output_folder, scenario_from_args
+
+
+def _raise_interrupt(*_):
+    raise KeyboardInterrupt
+
+
+def cmd_run(args) -> int:
+    extra = {'controller.mode': args.mode} if args.mode else None
+    scenario = scenario_from_args(args, extra)
+    out_dir = output_folder(args.output or f'runs/{scenario.name}')
+    (out_dir / 'nodes').mkdir(exist_ok=True)
+    log_path = out_dir / f'{scenario.name}.mcap'
+    parameter_file = out_dir / 'parameters.yaml'
+    write_parameter_file(parameter_file, str(scenario_path(args.scenario).resolve()),
+                         scenario.params, {
+                             'plant': {'use_sim_time': False,
+                                       'realtime': bool(args.realtime), 'progress': True,
+                                       'wait_for_subscribers': 3,
+                                       'wait_for_recorder': True,
+                                       'lockstep_timeout': 5.0},
+                             'recorder': {'output': str(log_path.resolve())}})
+    domain = DomainLock()
+    env = graph_environment(domain.domain)
+    graph = Graph(env, parameter_file, out_dir / 'nodes')
+    print(f'running {scenario.name} over the ROS graph '
+          f"({'real time' if args.realtime else 'lockstep'}, ROS_DOMAIN_ID={domain.domain}, "
+          f"DDS {env['ROS_AUTOMATIC_DISCOVERY_RANGE'].lower()})")
+    started = time.monotonic()
+    progress = Progress('samples')
+    failure = None
+    previous = signal.signal(signal.SIGTERM, _raise_interrupt)
+    try:
+        for name in ('recorder', 'gpi_observer', 'controller', 'trajectory'):
+            graph.start(name)
+        plant = graph.start('plant', capture_stdout=True)
+        for line in plant.process.stdout:
+            parts = line.split()
+            if len(parts) == 3 and parts[0] == 'progress':
+                progress(int(parts[1]), int(parts[2]))
+            early = graph.failed_early()
+            if early:
+                failure = f'node {early[0].name} exited early'
+                break
+            if time.monotonic() - started > args.timeout:
+                failure = f'run exceeded --timeout {args.timeout} s'
+                break
+        if failure is None:   # the recorder closes itself once the graph is quiet
+            recorder = graph.processes['recorder'].process
+            try:
+                recorder.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                failure = 'the recorder did not finish within 30 s of the plant'
+    except KeyboardInterrupt:
+        failure = 'interrupted by the user'
+    finally:
+        codes = graph.stop()
+        domain.close()
+        signal.signal(signal.SIGTERM, previous)
+    plant_code = codes.get('plant')
+    for name, code in codes.items():
+        if name in ('plant', 'recorder') or code in (0, -2, 130):
+            continue
+        if code == -signal.SIGKILL:   # stateless; only its exit hung after the run
+            print(f'fwfr-takeoff: warning: node {name} did not stop on SIGINT/SIGTERM and was '
+                  'killed', file=sys.stderr)
+        elif failure is None:
+            failure = f'node {name} failed (exit {code})'
+    if plant_code not in (0, 1) and failure is None:
+        failure = f'node plant failed (exit {plant_code})'
+    if codes.get('recorder') not in (0, -2, 130) and failure is None:
+        failure = (f"node recorder failed (exit {codes.get('recorder')}): "
+                   'the log may be incomplete')
+    if failure:
+        print(f'fwfr-takeoff: {failure}', file=sys.stderr)
+        for name, proc in graph.processes.items():
+            tail = log_tail(proc.log_path)
+            if tail:
+                print(f'    {name} ({proc.log_path}):\n{tail}', file=sys.stderr)
+    if not log_path.is_file():
+        print('fwfr-takeoff: no log was written', file=sys.stderr)
+        return 1
+    log = read_log(log_path)
+    series = series_from_log(log, scenario.model.n)
+    metrics = run_metrics(scenario, series, scenario.params['controller.mode'])
+    wall = time.monotonic() - started
+    print(f'run of {scenario.name} over the graph: {len(series["q"])} samples in {wall:.1f} s '
+          f"wall ({scenario.params['timing.duration'] / wall:.2f}x real time incl. start-up)")
+    print(format_metrics(metrics, ifc.joint_names(scenario.model.n)))
+    print(f'  log: {log_path}' + (' (truncated)' if log.truncated else ''))
+    if not args.no_plots:
+        from ..plots import plot_run
+        for path in plot_run(log_path, out_dir):
+            print(f'  plot: {path}')
+    return 1 if failure or plant_code != 0 or not metrics['upright'] else 0
+
+
+def cmd_nodes(args) -> int:
+    print('executables: `ros2 run fwfr_takeoff <name>` on a ROS install, console script '
+          '<name> in .venv/bin here. Every node but replay also takes the scenario '
+          'parameters (fwfr-takeoff parameters).')
+    for name in NODES:
+        print(f'  {name}')
+        for key, default, text, _ in getattr(importlib.import_module(NODES[name]),
+                                             'PARAMETERS', []):
+            print(f'      {key:<22} default {default!r:<8} {text}')
+    return 0
+
+
+def cmd_replay(args) -> int:
+    read_log(args.log)   # a bad file is a user mistake: report it before starting DDS
+    ros_args = ['--ros-args', '-p', f'log:={Path(args.log).resolve()}', '-p',
+                f'rate:={float(args.rate)}', '-p', f'start_offset:={float(args.start)}',
+                '-p', f"loop:={'true' if args.loop else 'false'}", '-p',
+                f"publish_clock:={'true' if args.clock else 'false'}", '-p',
+                f'wait_for_subscribers:={args.wait_for_subscribers}']
+    if args.topics:
+        ros_args += ['-p', 'topics:=[' + ','.join(f"'{t}'" for t in args.topics) + ']']
+    from ...nodes.common import localhost_by_default
+    localhost_by_default()
+    from ...nodes import replay
+    try:
+        replay.main(['fwfr-takeoff-replay'] + ros_args)
+    except SystemExit as exc:
+        return int(exc.code or 0)
+    return 0
+
+
+def register(sub) -> None:
+    text = ('run a scenario over the real ROS graph (nodes as separate processes, isolated DDS '
+            'domain), record it to MCAP, print the summary, write plots')
+    p = sub.add_parser('run', help=text, description=text)
+    add_scenario_arguments(p)
+    p.add_argument('--mode', choices=MODES, help='leg controller (default: the scenario\'s)')
+    p.add_argument('--realtime', action='store_true',
+                   help='plant at the sample rate on a steady clock instead of lockstep')
+    p.add_argument('-o', '--output', metavar='DIR',
+                   help='output folder (default runs/SCENARIO): log, plots, node logs')
+    p.add_argument('--timeout', type=float, default=600.0, help='give up after this many s')
+    p.add_argument('--no-plots', action='store_true', help='skip the PNG plots')
+    p.set_defaults(func=cmd_run)
+    text = 'republish a log\'s topics with the recorded timing'
+    p = sub.add_parser('replay', help=text, description=text + ' and QoS (DDS on loopback '
+                       'unless ROS_AUTOMATIC_DISCOVERY_RANGE is set)')
+    p.add_argument('log', metavar='LOG')
+    p.add_argument('--rate', type=float, default=1.0, help='time scale (2 = twice as fast)')
+    p.add_argument('--start', type=float, default=0.0, metavar='S', help='skip the first S s')
+    p.add_argument('--loop', action='store_true', help='start over at the end')
+    p.add_argument('--topics', nargs='+', metavar='TOPIC', help='replay only these topics')
+    p.add_argument('--clock', action='store_true', help='publish /clock from the log time')
+    p.add_argument('--wait-for-subscribers', type=int, default=0, metavar='N',
+                   help='wait (up to 30 s) until a replayed topic has N subscribers')
+    p.set_defaults(func=cmd_replay)
+    text = 'list the node executables and their parameters'
+    p = sub.add_parser('nodes', help=text, description=text)
+    p.set_defaults(func=cmd_nodes)

@@ -1,0 +1,108 @@
+"""Commands on recorded logs: report, rerun, plot."""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from ...core import contract as ifc
+from ...core.logs.runlog import recorded_trajectory, write_rerun_log
+from ...core.sim.metrics import run_metrics
+from ...core.sim.rerun import rerun_controller
+from ...core.sim.scenario import build_scenario
+from ..summary import format_metrics
+from .common import check_output, load_run, output_folder, overrides
+
+
+def log_metrics(path):
+    log, scenario, series = load_run(path)
+    metrics = run_metrics(scenario, series, log.metadata.get('mode', '?'))
+    metrics['source'] = log.metadata.get('source', '?')
+    metrics['truncated'] = log.truncated
+    return log, scenario, metrics
+
+
+def cmd_report(args) -> int:
+    reports = []
+    for path in args.logs:
+        log, scenario, metrics = log_metrics(path)
+        reports.append((str(path), log.parameters, scenario, metrics))
+    keys = sorted({k for _, params, _, _ in reports for k in params})
+    differing = {k: [params.get(k) for _, params, _, _ in reports] for k in keys
+                 if len({json.dumps(params.get(k)) for _, params, _, _ in reports}) > 1}
+    if args.json:
+        print(json.dumps({'logs': {path: metrics for path, _, _, metrics in reports},
+                          'differing_parameters': differing}, indent=2, ensure_ascii=False))
+        return 0
+    for path, _, scenario, metrics in reports:
+        note = ' (truncated: partial results)' if metrics['truncated'] else ''
+        print(f"{path}  [{metrics['source']} run]{note}")
+        print(format_metrics(metrics, ifc.joint_names(scenario.model.n)))
+    if len(reports) > 1:
+        print('parameters that differ between the logs:' if differing else
+              'all logs have the same parameters')
+        for key, values in differing.items():
+            print(f'  {key}: ' + ' | '.join(json.dumps(v, ensure_ascii=False) for v in values))
+    return 0
+
+
+def cmd_rerun(args) -> int:
+    log, _, series = load_run(args.log)
+    scenario = build_scenario(log.parameters, overrides(args.set))
+    trajectory = recorded_trajectory(log, scenario)
+    result = rerun_controller(scenario, series, trajectory)
+    difference = np.abs(result['commanded'] - series['commanded'])
+    changed = {k: v for k, v in scenario.params.items() if log.parameters.get(k) != v}
+    print(f"re-ran {len(difference)} samples of {args.log} through a fresh observer and "
+          f"controller ({scenario.params['controller.mode']})")
+    print('  changed parameters: ' + (', '.join(f'{k}={json.dumps(v)}' for k, v in
+                                                changed.items()) or 'none'))
+    names = ifc.actuated_joint_names(scenario.model.n)
+    print('  max |recomputed - recorded| command (N·m): ' + ', '.join(
+        f'{n} {d:.3e}' for n, d in zip(names, difference.max(axis=0))))
+    output = Path(args.output or Path(args.log).with_name(Path(args.log).stem + '_rerun.mcap'))
+    check_output(output)
+    write_rerun_log(output, log, scenario, series, result, f'rerun of {Path(args.log).name}')
+    print(f'  log with recorded and recomputed commands: {output}')
+    return 0
+
+
+def cmd_plot(args) -> int:
+    from ..plots import plot_comparison, plot_run
+    out_dir = output_folder(args.output or '.')
+    written = []
+    for path in args.logs:
+        written += plot_run(path, out_dir)
+    if len(args.logs) > 1:
+        name = Path(args.logs[0]).stem.split('_')[0] if args.name is None else args.name
+        written.append(plot_comparison(args.logs, out_dir / f'{name}_fig4.png'))
+    for path in written:
+        print(f'plot: {path}')
+    return 0
+
+
+def register(sub) -> None:
+    text = 'summary metrics of one or more logs, and the parameters that differ between them'
+    p = sub.add_parser('report', help=text, description=text)
+    p.add_argument('logs', nargs='+', metavar='LOG', help='MCAP logs of this package')
+    p.add_argument('--json', action='store_true', help='print JSON instead of tables')
+    p.set_defaults(func=cmd_report)
+    text = ('feed a log\'s /joint_states through a fresh observer and controller (open loop) '
+            'and write a log with the recorded and the recomputed commands (/fwfr/rerun/...)')
+    p = sub.add_parser('rerun', help='feed a log\'s /joint_states through a fresh observer and '
+                       'controller and compare the commands', description=text)
+    p.add_argument('log', metavar='LOG')
+    p.add_argument('--set', action='append', metavar='KEY=VALUE',
+                   help='change a parameter for the re-run, e.g. controller.omega=15')
+    p.add_argument('-o', '--output', metavar='FILE.mcap', help='default LOG_rerun.mcap')
+    p.set_defaults(func=cmd_rerun)
+    text = ('paper-style PNG figures from logs: Fig. 3 (angles with references, torques, '
+            'disturbance estimate, errors) per log, and Fig. 4 (angles and tip tracking error '
+            'of several runs) when given several')
+    p = sub.add_parser('plot', help='paper-style PNG figures from logs (Fig. 3 per log; Fig. 4 '
+                       'comparing several logs of one scenario)', description=text)
+    p.add_argument('logs', nargs='+', metavar='LOG', help='MCAP logs of this package')
+    p.add_argument('-o', '--output', metavar='DIR', help='folder for the PNGs (default .)')
+    p.add_argument('--name', help='file name prefix of the comparison figure')
+    p.set_defaults(func=cmd_plot)

@@ -1,0 +1,191 @@
+"""Offline commands: simulate, compare, montecarlo, and the listings of what exists."""
+from __future__ import annotations
+
+import json
+import os
+from multiprocessing import get_context
+
+import numpy as np
+
+from ...core import contract as ifc
+from ...core.control.balancers import MODES
+from ...core.logs.runlog import write_simulation
+from ...core.sim import montecarlo as mc
+from ...core.sim.parameters import REQUIRED, SPECS, ConfigError
+from ...core.sim.scenario import available_profiles, available_scenarios, load_scenario
+from ...core.sim.simulator import simulate
+from ..summary import format_comparison, format_metrics, format_study
+from .common import (Progress, add_scenario_arguments, check_output, output_folder,
+                     scenario_from_args)
+
+COMPARE_METRIC = 'tip_error_rms_mm'
+
+
+def parse_modes(text: str) -> list:
+    modes = [m.strip() for m in text.split(',') if m.strip()]
+    bad = [m for m in modes if m not in MODES]
+    if bad or not modes:
+        raise ConfigError(f"--modes takes a comma-separated list of {', '.join(MODES)}, "
+                          f"got '{text}'")
+    return modes
+
+
+def cmd_simulate(args) -> int:
+    scenario = scenario_from_args(args, {'controller.mode': args.mode} if args.mode else None)
+    output = check_output(args.output) if args.output else None
+    result = simulate(scenario)
+    metrics = result.metrics()
+    if output:
+        write_simulation(output, result)
+    if args.json:
+        print(json.dumps(metrics, indent=2))
+    else:
+        profile = scenario.params['scenario.profile']
+        print(f'offline simulation of {scenario.name}'
+              + (f' with profile {profile}' if profile else ''))
+        print(format_metrics(metrics, ifc.joint_names(scenario.model.n)))
+        if output:
+            print(f'  log: {output}')
+    return 0 if metrics['upright'] else 1
+
+
+def cmd_compare(args) -> int:
+    modes = parse_modes(args.modes)
+    out_dir = output_folder(args.output) if args.output else None
+    results, paths = {}, []
+    for mode in modes:
+        scenario = scenario_from_args(args, {'controller.mode': mode})
+        result = simulate(scenario)
+        results[mode] = result.metrics()
+        print(f'--- {mode}')
+        print(format_metrics(results[mode], ifc.joint_names(scenario.model.n)))
+        if out_dir:
+            paths.append(out_dir / f'{scenario.name}_{mode}.mcap')
+            write_simulation(paths[-1], result)
+            print(f'  log: {paths[-1]}')
+    if out_dir:
+        from ..plots import plot_comparison
+        print(f"  plot: {plot_comparison(paths, out_dir / f'{scenario.name}_fig4.png')}")
+    print('comparison')
+    print(format_comparison(results, COMPARE_METRIC, 'mm'))
+    print(format_comparison(results, 'leg_error_rms_deg', 'deg'))
+    print(f'  ({COMPARE_METRIC}: distance of the tip from where it would be at the desired '
+          'posture (θ10, θ20, q*); the paper\'s objective is the tip trajectory)')
+    return 0
+
+
+def _study_chunk(job):
+    """Run some runs of a study in a worker process (the study is rebuilt from its seed)."""
+    scenario_name, profile, values, runs, seed, vary, mode, first, last = job
+    study = mc.MonteCarloStudy(load_scenario(scenario_name, values, profile=profile), runs,
+                               seed, vary)
+    return mc.run_study(study, mode, range(first, last))
+
+
+def cmd_montecarlo(args) -> int:
+    from ...core.sim.parameters import parse_override
+    values = dict(parse_override(p) for p in args.set or [])
+    vary = dict(mc.parse_variation(v) for v in args.vary or [])
+    scenario = load_scenario(args.scenario, values, profile=args.profile)
+    modes = parse_modes(args.modes) if args.modes else [scenario.params['controller.mode']]
+    study = mc.MonteCarloStudy(scenario, args.runs, args.seed, vary)
+    out_dir = output_folder(args.output) if args.output else None
+    jobs = max(1, min(args.jobs, os.cpu_count() or 1, args.runs))
+    summaries, per_mode = {}, {}
+    for mode in modes:
+        progress = Progress(f'{mode:<5}')
+        bounds = np.linspace(0, args.runs, 4 * jobs + 1).astype(int)
+        pieces = [(args.scenario, args.profile, values, args.runs, args.seed, vary, mode,
+                   int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:]) if b > a]
+        metrics = []
+        if jobs == 1:
+            for piece in pieces:
+                metrics += _study_chunk(piece)
+                progress(len(metrics), args.runs)
+        else:
+            with get_context('fork').Pool(jobs) as pool:
+                for part in pool.imap(_study_chunk, pieces):
+                    metrics += part
+                    progress(len(metrics), args.runs)
+        metrics.sort(key=lambda m: m['run'])
+        per_mode[mode] = metrics
+        summaries[mode] = mc.summarize(metrics, args.max_excursion)
+    report = {'scenario': scenario.name, 'profile': scenario.params['scenario.profile'],
+              'runs': args.runs, 'seed': args.seed,
+              'vary': {k: (f'{100 * v:g}%' if k in mc.PERCENT else v) for k, v in vary.items()},
+              'modes': summaries}
+    if out_dir:
+        (out_dir / 'montecarlo.json').write_text(json.dumps(
+            {**report, 'per_run': per_mode, 'uncertainty': study.uncertainty().tolist()},
+            indent=1))
+        from ..plots import plot_study
+        for path in plot_study(per_mode, study.uncertainty(), args.max_excursion, out_dir,
+                               scenario.name):
+            print(f'  plot: {path}', flush=True)
+    if args.json:
+        print(json.dumps(report, indent=2))
+    else:
+        print(format_study(report))
+        if out_dir:
+            print(f'  runs: {out_dir / "montecarlo.json"} (run r alone: '
+                  '`fwfr-takeoff simulate` with the overrides MonteCarloStudy.run_overrides(r))')
+    return 0
+
+
+def cmd_scenarios(args) -> int:
+    for name in available_scenarios():
+        scenario = load_scenario(name)
+        print(f"{name:<18} {scenario.params['scenario.description']}")
+    return 0
+
+
+def cmd_profiles(args) -> int:
+    from ...core.sim.parameters import read_parameter_file
+    from ...core.sim.scenario import profile_path
+    for name in available_profiles():
+        values = read_parameter_file(profile_path(name))
+        print(f'{name:<14} ' + ', '.join(f'{k}={json.dumps(v)}' for k, v in values.items()))
+    return 0
+
+
+def cmd_parameters(args) -> int:
+    for spec in SPECS:
+        default = ('required' if spec.default is REQUIRED
+                   else json.dumps(spec.default, ensure_ascii=False))
+        print(f'{spec.name:<36} {spec.kind.__name__:<5} {default:<12} {spec.description}')
+    return 0
+
+
+def register(sub) -> None:
+    def command(name, text, func):
+        p = sub.add_parser(name, help=text, description=text)
+        p.set_defaults(func=func)
+        return p
+
+    p = command('simulate', 'run a scenario offline and print its summary', cmd_simulate)
+    add_scenario_arguments(p)
+    p.add_argument('--mode', choices=MODES, help='leg controller (default: the scenario\'s)')
+    p.add_argument('-o', '--output', metavar='FILE.mcap', help='write the run as an MCAP log')
+    p.add_argument('--json', action='store_true', help='print the metrics as JSON')
+    p = command('compare', 'run a scenario with several leg controllers and compare their '
+                'tracking errors', cmd_compare)
+    add_scenario_arguments(p)
+    p.add_argument('--modes', default='none,lqr,adrc', help='comma-separated modes')
+    p.add_argument('-o', '--output', metavar='DIR', help='write one MCAP log per mode here')
+    p = command('montecarlo', 'many runs with varied plant, start and noise: success rates, '
+                'errors and torques per controller, with plots', cmd_montecarlo)
+    add_scenario_arguments(p)
+    p.add_argument('--runs', type=int, default=100, help='number of runs (default 100)')
+    p.add_argument('--seed', type=int, default=0, help='seed of every draw (default 0)')
+    p.add_argument('--vary', action='append', metavar='KEY=VALUE',
+                   help='vary: ' + '; '.join(f'{k} ({v})' for k, v in mc.VARIATIONS.items())
+                   + ', e.g. --vary masses=10%% --vary offset_deg=2 (repeatable)')
+    p.add_argument('--modes', help='comma-separated leg controllers (default: the scenario\'s)')
+    p.add_argument('--max-excursion', type=float, default=12.0, metavar='DEG',
+                   help='a run succeeds if upright with |θ1 - θ10| <= this (default 12)')
+    p.add_argument('--jobs', type=int, default=2, help='worker processes (default 2)')
+    p.add_argument('-o', '--output', metavar='DIR', help='write montecarlo.json and PNG plots')
+    p.add_argument('--json', action='store_true', help='print the summary as JSON')
+    command('scenarios', 'list the scenarios', cmd_scenarios)
+    command('profiles', 'list the robot profiles and what they set', cmd_profiles)
+    command('parameters', 'list every parameter with its default', cmd_parameters)
