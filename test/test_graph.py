@@ -1,4 +1,5 @@
 """The real graph: nodes as separate processes over DDS (loopback, a domain per test)."""
+import os
 import re
 import signal
 import subprocess
@@ -17,7 +18,7 @@ from fwfr_takeoff.core.sim.scenario import load_scenario
 from fwfr_takeoff.core.sim.simulator import simulate
 from fwfr_takeoff.core.dynamics.verification import JacobianChain, one_step_errors
 from fwfr_takeoff.nodes.common import qos
-from graph_helpers import NodeProcesses
+from graph_helpers import close_graph, graph_in_own_domain
 
 CLI = [sys.executable, '-m', 'fwfr_takeoff.tools.cli']
 
@@ -89,15 +90,19 @@ def test_parallel_runs_do_not_cross_talk(tmp_path):
     complete when the run reads it (README, "Not done yet").
     """
     procs = {}
+    env = {k: v for k, v in os.environ.items() if k != 'ROS_DOMAIN_ID'}   # each claims one
     for mode in ('lqr', 'adrc'):
         procs[mode] = subprocess.Popen(
             CLI + ['run', 'paper_experiment', '--mode', mode, '--set', 'timing.duration=4.0',
                    '--no-plots', '-o', str(tmp_path / mode)],
-            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
         time.sleep(2.0)
+    domains = set()
     for mode, proc in procs.items():
         out, err = proc.communicate(timeout=300)
         assert proc.returncode == 0, out + err
+        domains.add(re.search(r'ROS_DOMAIN_ID=(\d+)', out).group(1))
+    assert len(domains) == 2
     for mode in procs:
         log = read_log(tmp_path / mode / 'paper_experiment.mcap')
         assert log.metadata['mode'] == mode
@@ -113,23 +118,23 @@ def test_run_refuses_unwritable_output_before_starting():
 
 
 def test_node_alone_says_what_it_waits_for(tmp_path):
-    graph = NodeProcesses(tmp_path, {'scenario': 'paper_sim'})
+    graph = graph_in_own_domain(tmp_path, {'scenario.name': 'paper_sim'})
     try:
         graph.start('plant')
         assert graph.wait_for_log('plant', f'no publisher on {ifc.JOINT_COMMANDS}')
         graph.start('controller')
         assert graph.wait_for_log('controller', f'waiting for {ifc.TRAJECTORY}')
     finally:
-        graph.stop()
+        close_graph(graph)
 
 
 def test_bad_parameter_stops_node_with_its_name(tmp_path):
-    graph = NodeProcesses(tmp_path, {'scenario': 'paper_sim', 'observer.omega': -5.0})
+    graph = graph_in_own_domain(tmp_path, {'scenario.name': 'paper_sim', 'observer.omega': -5.0})
     try:
-        assert graph.start('gpi_observer').wait(timeout=60) == 2
+        assert graph.start('gpi_observer').process.wait(timeout=60) == 2
         assert 'observer.omega: must be > 0' in graph.log('gpi_observer')
     finally:
-        graph.stop()
+        close_graph(graph)
 
 
 class Publisher:
@@ -150,8 +155,8 @@ class Publisher:
         assert self.pub.get_subscription_count() >= 1
         time.sleep(0.5)   # the writer sees the reader before the reader has matched it
 
-    def send(self, count, rate=5000.0):
-        """Publish count messages at `rate` Hz (10x the control loop's rate)."""
+    def send(self, count, rate=2500.0):
+        """Publish count messages at `rate` Hz (5x the control loop's rate)."""
         start = time.monotonic()
         for _ in range(count):
             while time.monotonic() < start + self.sent / rate:
@@ -171,7 +176,8 @@ class Publisher:
 @pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM, signal.SIGKILL])
 def test_recorder_survives_stop_signals(tmp_path, sig):
     path = tmp_path / 'rec.mcap'
-    graph = NodeProcesses(tmp_path, {'scenario': 'paper_sim'}, {'recorder': {'output': str(path)}})
+    graph = graph_in_own_domain(tmp_path, {'scenario.name': 'paper_sim'},
+                                {'recorder': {'output': str(path)}})
     source = Publisher(graph.domain.domain)
     try:
         graph.start('recorder')
@@ -181,11 +187,11 @@ def test_recorder_survives_stop_signals(tmp_path, sig):
         while time.monotonic() < deadline and path.stat().st_size < 200_000:
             time.sleep(0.1)
         time.sleep(1.0)
-        graph.signal('recorder', sig)
-        graph.procs['recorder'].wait(timeout=30)
+        os.killpg(graph.processes['recorder'].process.pid, sig)
+        graph.processes['recorder'].process.wait(timeout=30)
     finally:
         source.close()
-        graph.stop()
+        close_graph(graph)
     log = read_log(path)
     received = len(log.messages['/joint_states'])
     if sig == signal.SIGKILL:

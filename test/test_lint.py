@@ -4,7 +4,8 @@ from ament_pep257.main import main as pep257_main
 
 from graph_helpers import REPO
 
-PATHS = [str(REPO / 'fwfr_takeoff'), str(REPO / 'test'), str(REPO / 'setup.py')]
+PATHS = [str(REPO / 'fwfr_takeoff'), str(REPO / 'test'), str(REPO / 'launch'),
+         str(REPO / 'setup.py')]
 
 
 def test_flake8():

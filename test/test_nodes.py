@@ -27,7 +27,7 @@ def context():
 
 
 def make(cls, context, **params):
-    overrides = [Parameter('scenario', value='paper_sim')]
+    overrides = [Parameter('scenario.name', value='paper_sim')]
     overrides += [Parameter(k, value=v) for k, v in params.items()]
     return cls(context=context, parameter_overrides=overrides)
 
@@ -118,7 +118,12 @@ def test_bad_parameters_stop_the_node(context):
     with pytest.raises(NodeStartError, match='backend'):
         make(PlantNode, context, backend='usb')
     with pytest.raises(NodeStartError, match="unknown scenario 'nope'"):
-        GpiObserverNode(context=context, parameter_overrides=[Parameter('scenario', value='nope')])
+        GpiObserverNode(context=context,
+                        parameter_overrides=[Parameter('scenario.name', value='nope')])
+    with pytest.raises(NodeStartError, match="unknown parameter 'observer.omgea' "
+                                             r"\(did you mean 'observer.omega'\?\)"):
+        GpiObserverNode(context=context,
+                        parameter_overrides=[Parameter('observer.omgea', value=50.0)])
 
 
 def test_trajectory_goal_change_is_validated_and_blended(context):
@@ -126,8 +131,8 @@ def test_trajectory_goal_change_is_validated_and_blended(context):
     sent = capture(node.publisher)
     result = node.set_parameters([Parameter('goal_deg', value=[1.0, 2.0])])[0]
     assert not result.successful and 'needs 1' in result.reason
-    result = node.set_parameters([Parameter('observer.omega', value=50.0)])[0]
-    assert not result.successful and 'start-up only' in result.reason
+    result = node.set_parameters([Parameter('trajectory.frequency', value=2.0)])[0]
+    assert not result.successful and 'read-only' in result.reason
     assert node.set_parameters([Parameter('goal_deg', value=[-20.0])])[0].successful
     assert len(sent) == 1
     assert math.degrees(node.trajectory.evaluate(node.trajectory.end)[0]) == pytest.approx(-20.0)

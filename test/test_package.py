@@ -50,7 +50,7 @@ def test_installed_node_starts_and_finds_its_config(colcon_install, tmp_path):
     env['PYTHONPATH'] = str(next((colcon_install / 'lib').glob('python3*/site-packages')))
     log = open(tmp_path / 'observer.log', 'w')
     proc = subprocess.Popen([str(colcon_install / 'lib' / 'fwfr_takeoff' / 'gpi_observer'),
-                             '--ros-args', '-p', 'scenario:=paper_experiment'],
+                             '--ros-args', '-p', 'scenario.name:=paper_experiment'],
                             env=env, stdout=log, stderr=subprocess.STDOUT, cwd=tmp_path,
                             start_new_session=True)
     try:

@@ -16,7 +16,7 @@ from fwfr_takeoff.core.logs.runlog import write_simulation
 from fwfr_takeoff.core.sim.scenario import load_scenario
 from fwfr_takeoff.core.sim.simulator import simulate
 from fwfr_takeoff.nodes.replay import recorded_qos
-from graph_helpers import NodeProcesses
+from graph_helpers import close_graph, graph_in_own_domain
 
 CLI = [sys.executable, '-m', 'fwfr_takeoff.tools.cli']
 
@@ -42,7 +42,7 @@ def timing_log(tmp_path_factory):
 
 @pytest.mark.parametrize('rate, offset', [(1.0, 1.0), (10.0, 0.0)])
 def test_replay_timing(timing_log, tmp_path, rate, offset):
-    graph = NodeProcesses(tmp_path, {}, {'replay': {
+    graph = graph_in_own_domain(tmp_path, {}, {'replay': {
         'log': str(timing_log), 'rate': rate, 'start_offset': offset,
         'topics': [ifc.JOINT_STATES], 'wait_for_subscribers': 1}})
     context = rclpy.Context()
@@ -65,7 +65,7 @@ def test_replay_timing(timing_log, tmp_path, rate, offset):
     finally:
         node.destroy_node()
         rclpy.shutdown(context=context)
-        graph.stop()
+        close_graph(graph)
     assert len(arrivals) == expected
     stamps = [s for _, s in arrivals]
     assert stamps == sorted(stamps) and len(set(stamps)) == expected   # in order, no repeats

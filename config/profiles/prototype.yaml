@@ -19,5 +19,7 @@
       hip_backlash_deg: 2.0       # "clearance (around 2 degrees)" of the hip servo (paper)
       hip_backlash_speed_dps: 300.0   # micro-servo no-load speed class
     controller:
-      mode: lqg
+      mode: lqg                   # README, "Control on the prototype": why, with numbers
       delay_samples: 1            # the actuation delay above, compensated by prediction
+      fl_pole: 25.0               # stiffer hip tracking: the clearance and noise need it
+      fl_integral: true           # a wrong model leaves no steady hip error

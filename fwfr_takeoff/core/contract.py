@@ -43,6 +43,9 @@ DIAGNOSTICS = '/diagnostics'
 # torque that acted over the previous period): what the sensors could not see, for logs,
 # metrics and the physical check; a hardware backend has no such topic
 TRUE_STATE = '/fwfr/plant/true_state'
+# published (latched) by the plant when its run ends: std_msgs/UInt64, the number of samples
+# it published; every node of the graph exits on it (the recorder once it holds them all)
+RUN_END = '/fwfr/plant/run_end'
 # offered by the recorder once it has discovered a publisher on every topic of TYPES (its
 # own view of discovery: another node seeing the recorder does not mean the recorder sees
 # it); a plant with wait_for_recorder starts only then
@@ -60,30 +63,29 @@ TYPES = {
     REFERENCE: 'sensor_msgs/msg/JointState',
     DIAGNOSTICS: 'diagnostic_msgs/msg/DiagnosticArray',
     TRUE_STATE: 'sensor_msgs/msg/JointState',
+    RUN_END: 'std_msgs/msg/UInt64',
 }
 
-# Writers' QoS per topic: (depth, reliable, transient_local). Control topics are reliable:
-# in lockstep a lost sample would stall the loop. Writers keep a deep transient-local
-# history: a reliable keep-last writer drops what a slow reader (the recorder) has not
-# acknowledged once its history is full, and discovery can match the recorder only after
-# the loop has started (seen with two graphs on two cores); a transient-local reader then
-# still receives the history. Control-loop readers stay volatile (see READER_VOLATILE):
-# the loop never has more than one sample in flight, and an old sample is of no use to it.
-# The trajectory is latched for every reader.
+# QoS per topic, writers and readers alike: (depth, reliable, transient_local).
+# The streams of the loop are reliable (in lockstep a lost sample would stall it) and
+# volatile, as ROS tools expect: `ros2 topic echo --once` gets the current sample, a late
+# reader gets no backlog. Their history is deep because a reliable keep-last writer drops
+# what a slow reader (the recorder) has not acknowledged once its history is full; the
+# recorder is matched before the first sample (`run` and the launch file start it first
+# and the plant waits for it), so it sees every sample from the start. Only what a late
+# joiner really needs is latched: the trajectory definition and the end of the run.
 DEPTH = 2000
 QOS = {
-    CLOCK: (DEPTH, True, True),
-    JOINT_STATES: (DEPTH, True, True),
-    JOINT_COMMANDS: (DEPTH, True, True),
-    OBSERVER: (DEPTH, True, True),
+    CLOCK: (10, True, False),
+    JOINT_STATES: (DEPTH, True, False),
+    JOINT_COMMANDS: (DEPTH, True, False),
+    OBSERVER: (DEPTH, True, False),
     TRAJECTORY: (1, True, True),
-    REFERENCE: (DEPTH, True, True),
-    DIAGNOSTICS: (100, True, True),
-    TRUE_STATE: (DEPTH, True, True),
+    REFERENCE: (DEPTH, True, False),
+    DIAGNOSTICS: (100, True, False),
+    TRUE_STATE: (DEPTH, True, False),
+    RUN_END: (1, True, True),
 }
-READER_VOLATILE = frozenset(t for t in QOS if t != TRAJECTORY)
-# The plant's last /diagnostics message of a run has one of these as its message.
-FINAL_DIAGNOSTICS = ('completed', 'FELL', 'stalled')
 
 
 def qos_yaml(topic: str) -> str:

@@ -1,53 +1,68 @@
 """
-What every node shares: localhost-only DDS by default, QoS, stamps, scenario parameters.
+What every node shares: loopback DDS, QoS, stamps, typed parameters, the run's end, the spin.
 
-Each node declares the whole parameter registry (`core.parameters`) with its descriptions,
-taking its defaults from the scenario named by the `scenario` parameter and its overrides
-from `--ros-args --params-file` / `-p`; the resolved set is validated by the same code as
-the command line, so a bad value stops the node at start-up with a message naming the key.
-Scenario parameters are read at start-up only: a later change is refused with a reason.
+Parameters. A node declares the registry parameters of its own stage
+(`core.sim.parameters.specs_for`: the robot and the run are shared, the rest belongs to one
+stage) with typed, read-only descriptors that state their ranges, plus its own node
+parameters. `scenario.name` (or `scenario_file`, a YAML path) selects the scenario file
+that gives the defaults, with the profile `scenario.profile` laid over it; a params file
+or `-p` overrides them. So `--params-file config/paper_experiment.yaml` alone selects its
+own scenario. An integer given for a float parameter is taken as a float; a parameter that
+no stage knows stops the node with the nearest known name; a wrong type or value stops it
+with the rule. Scenario parameters are read at start-up only: a later change is refused.
+
+The end of a run. The plant publishes /fwfr/plant/run_end (std_msgs/UInt64: the samples it
+published; latched) when its run completes, falls or stalls, and exits. Every other node
+of the graph exits when that arrives (node parameter `exit_with_run`, default true; the
+recorder first drains what is still in flight). A node also exits on the first SIGINT or
+SIGTERM: its spin loop checks a flag every 50 ms, so no signal is ever lost in the
+middleware.
 """
 from __future__ import annotations
 
-import os
+import math
 import signal
 import sys
 
-LOCALHOST_ENV = {'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST', 'ROS_LOCALHOST_ONLY': '1'}
-
-
-def localhost_by_default(env=os.environ) -> None:
-    """Keep DDS on loopback unless the user chose a discovery range explicitly."""
-    if 'ROS_AUTOMATIC_DISCOVERY_RANGE' not in env:
-        env.update(LOCALHOST_ENV)
-
+from ..ros_env import localhost_by_default
 
 localhost_by_default()
 
 import rclpy  # noqa: E402
 from builtin_interfaces.msg import Time  # noqa: E402
-from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult  # noqa: E402
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange,  # noqa: E402
+                                ParameterDescriptor, ParameterType, SetParametersResult)
 import rclpy.executors  # noqa: E402
-from rclpy.executors import ExternalShutdownException  # noqa: E402
-from rclpy.experimental import EventsExecutor  # noqa: E402
+from rclpy.exceptions import (InvalidParameterTypeException,  # noqa: E402
+                              InvalidParameterValueException)
 from rclpy.node import Node  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
+from rclpy.signals import SignalHandlerOptions  # noqa: E402
+from std_msgs.msg import UInt64  # noqa: E402
 
 from ..core import contract as ifc  # noqa: E402
-from ..core.sim import parameters as P  # noqa: E402
 from ..core.logs.mcap_log import LogError  # noqa: E402
-from ..core.sim.scenario import ScenarioError, build_scenario, scenario_path  # noqa: E402
+from ..core.sim import parameters as P  # noqa: E402
+from ..core.sim.scenario import (ScenarioError, build_scenario, profile_path,  # noqa: E402
+                                 scenario_path)
+
+SPIN_PERIOD = 0.05   # s: the longest a stop request waits for the spin loop
+
+_TYPES = {float: ParameterType.PARAMETER_DOUBLE, int: ParameterType.PARAMETER_INTEGER,
+          str: ParameterType.PARAMETER_STRING, bool: ParameterType.PARAMETER_BOOL,
+          list: ParameterType.PARAMETER_DOUBLE_ARRAY}
+# names rclpy or a launch system may set on any node
+_ALWAYS_ALLOWED = ('use_sim_time', 'start_type_description_service')
 
 
 class NodeStartError(RuntimeError):
     """A node cannot start (bad parameters, bad scenario); the message says why."""
 
 
-def qos(topic: str, reader: bool = False) -> QoSProfile:
-    """Return the QoS of a writer, or (reader=True) of a control-loop reader, on a topic."""
+def qos(topic: str) -> QoSProfile:
+    """Return the QoS of a topic of the contract (writers and readers use the same)."""
     depth, reliable, latched = ifc.QOS[topic]
-    if reader and topic in ifc.READER_VOLATILE:
-        latched = False
     return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
                       reliability=ReliabilityPolicy.RELIABLE if reliable
                       else ReliabilityPolicy.BEST_EFFORT,
@@ -64,62 +79,143 @@ def to_time(ns: int) -> Time:
     return Time(sec=sec, nanosec=nanosec)
 
 
-def _descriptor(text: str) -> ParameterDescriptor:
-    return ParameterDescriptor(description=text, dynamic_typing=True)
+def descriptor(kind: type, text: str, check=None, read_only: bool = True) -> ParameterDescriptor:
+    """Build a typed ROS parameter descriptor stating the range the check enforces, if any."""
+    desc = ParameterDescriptor(type=_TYPES[kind], description=text, read_only=read_only)
+    bounds = getattr(check, 'bounds', None)
+    if bounds and kind is float:
+        desc.floating_point_range = [FloatingPointRange(from_value=float(bounds[0]),
+                                                        to_value=float(bounds[1]))]
+    elif bounds and kind is int and all(math.isfinite(b) for b in bounds):
+        desc.integer_range = [IntegerRange(from_value=int(bounds[0]), to_value=int(bounds[1]))]
+    return desc
+
+
+def _value(parameter) -> object:
+    value = parameter.value
+    if isinstance(value, (list, tuple)) or type(value).__name__ == 'array':
+        return [float(v) for v in value]
+    return value
 
 
 class FwfrNode(Node):
-    """A node that knows the scenario. Subclasses call `super().__init__(name)` first."""
+    """
+    A node of the graph that knows the scenario of its stage.
 
-    def __init__(self, name: str, extra_parameters=(), **node_options):
+    stage: the key of `core.sim.parameters.STAGE_GROUPS` whose parameters it declares;
+    extra_parameters: (name, default, description, check[, live]) of its own parameters;
+    needs_sim_time: warn (with the reason) when started without use_sim_time.
+    """
+
+    def __init__(self, name: str, stage: str, extra_parameters=(), needs_sim_time: str = '',
+                 exit_with_run: bool = True, **node_options):
         super().__init__(name, **node_options)
         self._startup_done = False
-        scenario_name = self.declare_parameter(
-            'scenario', 'paper_sim',
-            _descriptor('scenario name or YAML file: the defaults of every other parameter')
-        ).value
-        try:
-            file_values = P.read_parameter_file(scenario_path(scenario_name))
-        except ScenarioError as exc:
-            raise NodeStartError(str(exc)) from None
-        values = {}
-        for spec in P.SPECS:
-            default = file_values.get(spec.name, None if spec.default is P.REQUIRED
-                                      else spec.default)
-            value = self.declare_parameter(spec.name, default, _descriptor(spec.description)).value
-            if value is not None:
-                values[spec.name] = list(value) if isinstance(value, (list, tuple)) or \
-                    type(value).__name__ == 'array' else value
+        self.done = False        # the spin loop ends once this is set
+        self.exit_code = 0
+        self._promote_integer_overrides(stage, extra_parameters)
+        file_values = self._scenario_defaults()
+        values = dict(file_values)   # another stage's groups come from the scenario file
+        for spec in P.specs_for(stage):
+            default = file_values.get(spec.name, spec.default)
+            declared = self._declare(spec.name, _TYPES[spec.kind] if default is P.REQUIRED
+                                     else default, descriptor(spec.kind, spec.description,
+                                                              spec.check), spec)
+            if declared.type_ != Parameter.Type.NOT_SET:
+                values[spec.name] = _value(declared)
         self.node_parameters = {}
-        for key, default, text, check in extra_parameters:
-            value = self.declare_parameter(key, default, _descriptor(text)).value
+        for key, default, text, check, *live in extra_parameters:
+            declared = self._declare(key, default, descriptor(
+                type(default), text, check, read_only=not (live and live[0])))
+            value = _value(declared)
             why = check(value) if check else None
             if why:
                 raise NodeStartError(f'{name}: parameter {key}: {why} (got {value!r}); {text}')
             self.node_parameters[key] = value
+        if exit_with_run:
+            self.declare_parameter('exit_with_run', True, descriptor(
+                bool, 'exit when the plant publishes the end of the run'))
+        self._refuse_unknown_overrides()
         try:
             self.scenario = build_scenario(values)
         except ScenarioError as exc:
             raise NodeStartError(f'{name}: {exc}') from None
         self.n = self.scenario.model.n
         self.joint_names = ifc.joint_names(self.n)
+        if needs_sim_time and not self.get_parameter('use_sim_time').value:
+            self.get_logger().warning(f'use_sim_time is false: {needs_sim_time}. Set '
+                                      'use_sim_time:=true when the plant runs lockstep.')
+        if exit_with_run and self.get_parameter('exit_with_run').value:
+            self.create_subscription(UInt64, ifc.RUN_END, self.on_run_end, qos(ifc.RUN_END))
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self._startup_done = True
 
-    def shutdown_hook(self) -> None:
-        """Close files and report when the node stops (called once)."""
+    # --- parameters -------------------------------------------------------------------
+    def _declare(self, key, default, desc, spec=None):
+        """Declare a parameter; a value ROS refuses stops the node with the reason."""
+        try:
+            return self.declare_parameter(key, default, desc)
+        except (InvalidParameterTypeException, InvalidParameterValueException) as exc:
+            reason = str(exc)
+            override = self._parameter_overrides.get(key)
+            if spec is not None and override is not None:
+                try:
+                    P.resolve({spec.name: _value(override)}, only=spec.name)
+                except P.ConfigError as rule:
+                    reason = str(rule)
+            raise NodeStartError(f'{self.get_name()}: parameter {key}: {reason}') from None
 
-    def live_parameters(self) -> dict:
-        """{name: check(value) -> reason or None} of parameters a subclass accepts at run time."""
-        return {}
+    def _promote_integer_overrides(self, stage, extra_parameters) -> None:
+        """Take an integer given for a float parameter as that float (ROS would refuse it)."""
+        floats = {s.name for s in P.SPECS if s.kind is float}
+        floats |= {p[0] for p in extra_parameters if isinstance(p[1], float)}
+        for key, parameter in list(self._parameter_overrides.items()):
+            if key in floats and parameter.type_ == Parameter.Type.INTEGER:
+                self._parameter_overrides[key] = Parameter(key, Parameter.Type.DOUBLE,
+                                                           float(parameter.value))
+            elif parameter.type_ == Parameter.Type.INTEGER_ARRAY and key in P.SPEC_BY_NAME:
+                self._parameter_overrides[key] = Parameter(
+                    key, Parameter.Type.DOUBLE_ARRAY, [float(v) for v in parameter.value])
+
+    def _override(self, key: str, default):
+        parameter = self._parameter_overrides.get(key)
+        return default if parameter is None else parameter.value
+
+    def _scenario_defaults(self) -> dict:
+        """Read the scenario file (scenario_file / scenario.name) with the profile laid over."""
+        self.declare_parameter('scenario_file', '', descriptor(
+            str, 'scenario YAML file giving the defaults; "" = config/<scenario.name>.yaml'))
+        source = self.get_parameter('scenario_file').value or \
+            self._override('scenario.name', 'paper_sim')
+        profile = self._override('scenario.profile', '')
+        try:
+            values = P.read_parameter_file(scenario_path(source))
+            if profile:
+                values.update(P.read_parameter_file(profile_path(profile)))
+        except ScenarioError as exc:
+            raise NodeStartError(f'{self.get_name()}: {exc}') from None
+        return values
+
+    def _refuse_unknown_overrides(self) -> None:
+        declared = set(self._parameters)
+        known = declared | set(P.SPEC_BY_NAME)   # another stage's parameter: not for us
+        for key in self._parameter_overrides:
+            if key in known or key in _ALWAYS_ALLOWED or key.startswith('qos_overrides.'):
+                continue
+            raise NodeStartError(f"{self.get_name()}: unknown parameter '{key}'"
+                                 f'{P.suggest(key, declared | set(P.SPEC_BY_NAME))}')
 
     def on_live_parameter(self, name, value) -> None:
-        """Apply an accepted run-time change (subclasses)."""
+        """Apply an accepted run-time change (nodes with live parameters override this)."""
+
+    def live_checks(self) -> dict:
+        """{name: check(value) -> reason or None} of the parameters accepted at run time."""
+        return {}
 
     def _on_set_parameters(self, params):
         if not self._startup_done:
             return SetParametersResult(successful=True)
-        live = self.live_parameters()
+        live = self.live_checks()
         for param in params:
             if param.name == 'use_sim_time':
                 continue
@@ -135,6 +231,7 @@ class FwfrNode(Node):
                 self.on_live_parameter(param.name, param.value)
         return SetParametersResult(successful=True)
 
+    # --- messages ---------------------------------------------------------------------
     def check_joint_names(self, topic: str, names, expected) -> bool:
         """Return True if names match; else log an error naming both sides (once per topic)."""
         if list(names) == list(expected):
@@ -147,45 +244,62 @@ class FwfrNode(Node):
                 f'{list(expected)} ({self.scenario.name}); message ignored')
         return False
 
+    # --- the end ----------------------------------------------------------------------
+    def on_run_end(self, msg: UInt64) -> None:
+        """Stop when the plant has ended its run (subclasses may finish work first)."""
+        self.get_logger().info(f'the run ended after {msg.data} samples: exiting')
+        self.done = True
+
+    def shutdown_hook(self) -> None:
+        """Close files and report when the node stops (called once)."""
+
+
+class _StopRequest:
+    """SIGINT / SIGTERM set a flag that the spin loop reads: nothing else runs in a handler."""
+
+    def __init__(self):
+        self.signal = None
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, self._handle)
+
+    def _handle(self, signum, _frame):
+        self.signal = signum
+
 
 def run(node_class, args=None) -> int:
     """
-    Start a node, spin until shutdown; exit 0 on a clean stop, 2 on a start-up error.
+    Start a node and spin until it is finished or asked to stop; return its exit code.
 
-    Nodes spin on rclpy's SingleThreadedExecutor. FWFR_EXECUTOR=events selects the
-    EventsExecutor (experimental in Jazzy): a lockstep sample costs 1.8 ms instead of
-    2.8 ms with it, but its spin() never returns to Python, so signals are never handled,
-    and even driven by spin_once a node sometimes failed to stop on SIGINT or SIGTERM
-    (about one run in ten with two graphs in parallel). A node that cannot be stopped
-    loses its log, so the classic executor is the default.
+    0 on a clean stop (signal or end of run), the node's own code otherwise, 2 when it
+    cannot start (the reason on stderr in one line).
     """
-    rclpy.init(args=sys.argv if args is None else args)
-    signal.signal(signal.SIGTERM, lambda *_: rclpy.try_shutdown())
+    rclpy.init(args=sys.argv if args is None else args,
+               signal_handler_options=SignalHandlerOptions.NO)
+    stop = _StopRequest()
     node = None
     code = 0
     try:
         node = node_class()
-        if os.environ.get('FWFR_EXECUTOR', 'single') == 'events':
-            executor = EventsExecutor()
-            executor.add_node(node)
-            while rclpy.ok():
-                executor.spin_once(timeout_sec=0.1)
-        else:
-            executor = rclpy.executors.SingleThreadedExecutor()
-            executor.add_node(node)
-            executor.spin()
-        code = getattr(node, 'exit_code', 0)
+        executor = rclpy.executors.SingleThreadedExecutor()
+        executor.add_node(node)
+        while not node.done and stop.signal is None and rclpy.ok():
+            executor.spin_once(timeout_sec=SPIN_PERIOD)
+        code = node.exit_code
     except NodeStartError as exc:
         print(f'[ERROR] {exc}', file=sys.stderr)
         code = 2
-    except (KeyboardInterrupt, ExternalShutdownException):
-        code = getattr(node, 'exit_code', 0)
     except LogError as exc:
         print(f'[ERROR] {exc}', file=sys.stderr)
         code = 2
+    except KeyboardInterrupt:
+        code = getattr(node, 'exit_code', 0)
     finally:
         if node is not None:
             node.shutdown_hook()
             node.destroy_node()
         rclpy.try_shutdown()
+        # The node is done: a stop signal from now on (a launch that shuts down while the
+        # process exits) must not kill the interpreter mid-exit and change the exit code.
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, signal.SIG_IGN)
     return code

@@ -24,7 +24,7 @@ from .common import FwfrNode, qos, run, stamp_ns
 
 class ControllerNode(FwfrNode):
     def __init__(self, **node_options):
-        super().__init__('controller', **node_options)
+        super().__init__('controller', 'controller', **node_options)
         self.stage = ControllerStage(self.scenario)
         self.stage.reset(1)
         self.mode = self.stage.controller.mode
@@ -35,12 +35,12 @@ class ControllerNode(FwfrNode):
         self.command_pub = None
         self.reference_pub = self.create_publisher(JointState, ifc.REFERENCE, qos(ifc.REFERENCE))
         self.create_subscription(JointState, ifc.JOINT_STATES, self.on_joint_states,
-                                 qos(ifc.JOINT_STATES, reader=True))
+                                 qos(ifc.JOINT_STATES))
         self.create_subscription(Float64MultiArray, ifc.TRAJECTORY, self.on_trajectory,
-                                 qos(ifc.TRAJECTORY, reader=True))
+                                 qos(ifc.TRAJECTORY))
         if self.stage.needs_observer:
             self.create_subscription(Float64MultiArray, ifc.OBSERVER, self.on_observer,
-                                     qos(ifc.OBSERVER, reader=True))
+                                     qos(ifc.OBSERVER))
         self.ready_timer = self.create_timer(0.05, self.offer_commands,
                                              clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info(f'mode {self.mode}: waiting for {ifc.TRAJECTORY}'

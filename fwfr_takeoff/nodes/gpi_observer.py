@@ -21,11 +21,11 @@ from .common import FwfrNode, qos, run, stamp_ns
 
 class GpiObserverNode(FwfrNode):
     def __init__(self, **node_options):
-        super().__init__('gpi_observer', **node_options)
+        super().__init__('gpi_observer', 'observer', **node_options)
         self.stage = ObserverStage(self.scenario)
         self.publisher = self.create_publisher(Float64MultiArray, ifc.OBSERVER, qos(ifc.OBSERVER))
         self.create_subscription(JointState, ifc.JOINT_STATES, self.on_joint_states,
-                                 qos(ifc.JOINT_STATES, reader=True))
+                                 qos(ifc.JOINT_STATES))
         self.last_stamp = -1
         self.last_message = None
         self.get_logger().info(f'waiting for {ifc.JOINT_STATES} ({self.scenario.name}, '

@@ -23,11 +23,11 @@ import sys
 import time
 
 import numpy as np
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.clock import Clock, ClockType
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
+from std_msgs.msg import UInt64
 
 from ..core import contract as ifc
 from ..core.sim.loop import PlantStage
@@ -72,7 +72,8 @@ PARAMETERS = [
 
 class PlantNode(FwfrNode):
     def __init__(self, **node_options):
-        super().__init__('plant', extra_parameters=PARAMETERS, **node_options)
+        super().__init__('plant', 'plant', extra_parameters=PARAMETERS, exit_with_run=False,
+                         **node_options)
         p = self.node_parameters
         if p['backend'] == 'serial':
             raise NodeStartError('plant: backend "serial" (the STM32 Nucleo bridge) is not '
@@ -106,8 +107,9 @@ class PlantNode(FwfrNode):
                                                     qos(ifc.TRUE_STATE))
         self.diag_pub = self.create_publisher(DiagnosticArray, ifc.DIAGNOSTICS,
                                               qos(ifc.DIAGNOSTICS))
+        self.run_end_pub = self.create_publisher(UInt64, ifc.RUN_END, qos(ifc.RUN_END))
         self.create_subscription(JointState, ifc.JOINT_COMMANDS, self.on_command,
-                                 qos(ifc.JOINT_COMMANDS, reader=True))
+                                 qos(ifc.JOINT_COMMANDS))
         self.startup_timer = self.create_timer(0.05, self.try_start, clock=self.steady)
         self.last_wait_report = 0.0
         self.complete_since = None
@@ -202,6 +204,7 @@ class PlantNode(FwfrNode):
             self.node_parameters['lockstep_retries'] else 0
         verdict = 'FELL' if self.fell else ('stalled' if self.exit_code else 'completed')
         self.publish_diagnostics(verdict)
+        self.run_end_pub.publish(UInt64(data=self.k + 1))
         if self.node_parameters['progress']:
             print(f'progress {self.k} {self.steps}', flush=True)
         self.get_logger().info(f'{verdict} after {self.k} steps; ' + ', '.join(
@@ -209,7 +212,7 @@ class PlantNode(FwfrNode):
         self.create_timer(0.2, self.stop, clock=self.steady)   # let /diagnostics go out first
 
     def stop(self):
-        rclpy.try_shutdown()
+        self.done = True
 
     def command_effort(self, msg: JointState):
         """Return the command's Γ2..Γn in this node's joint order, or None if it does not fit."""

@@ -4,7 +4,8 @@ trajectory: publishes the Bezier reference of joints 3..n on /fwfr/trajectory (l
 At start it publishes the scenario's trajectory. Setting the parameter `goal_deg` (θ3..θn,
 deg) at run time blends from the current reference (position, velocity and acceleration
 continuous) to rest at the goal over `blend_duration` seconds, and publishes the new
-definition; the controller switches to it at its next sample.
+definition; the controller switches to it at its next sample. The blend starts at the
+node's ROS time, so the node needs use_sim_time:=true when the plant runs lockstep.
 """
 from __future__ import annotations
 
@@ -24,15 +25,19 @@ def _check_blend(value):
         else 'must be a finite number > 0 (s)'
 
 
+# (name, default, description, check, changeable at run time)
 PARAMETERS = [
-    ('blend_duration', 2.0, 'duration of a blend to a new goal (s)', _check_blend),
-    ('goal_deg', [0.0], 'set at run time: new rest goal of θ3..θn (deg)', None),
+    ('blend_duration', 2.0, 'duration of a blend to a new goal (s)', _check_blend, True),
+    ('goal_deg', [0.0], 'set at run time: new rest goal of θ3..θn (deg)', None, True),
 ]
 
 
 class TrajectoryNode(FwfrNode):
     def __init__(self, **node_options):
-        super().__init__('trajectory', extra_parameters=PARAMETERS, **node_options)
+        super().__init__('trajectory', 'trajectory', extra_parameters=PARAMETERS,
+                         needs_sim_time='a goal_deg change would be scheduled at a wall-clock '
+                                        'time, far from the simulated time of the run',
+                         **node_options)
         self.trajectory = self.scenario.trajectory
         self.blend_duration = float(self.node_parameters['blend_duration'])
         self.publisher = self.create_publisher(Float64MultiArray, ifc.TRAJECTORY,
@@ -48,7 +53,7 @@ class TrajectoryNode(FwfrNode):
         msg.data = flat
         self.publisher.publish(msg)
 
-    def live_parameters(self):
+    def live_checks(self):
         def goal(value):
             values = list(value) if value is not None else []
             if len(values) != self.n - 2 or not all(

@@ -1,13 +1,15 @@
 """
 Start the node graph as separate processes, watch it, stop it cleanly.
 
-There is no `ros2 launch` on a machine with the PyPI wheels, so this does its job.
+There is no `ros2 launch` on a machine with the PyPI wheels, so this does its job (the
+package's launch file does the same with `ros2 launch` where ROS is installed).
 
-Each run gets its own ROS_DOMAIN_ID, claimed with an exclusive lock file so that parallel
-runs on one machine never share a domain, and DDS stays on loopback unless the user set
-ROS_AUTOMATIC_DISCOVERY_RANGE explicitly. Every node reads one generated ROS 2 parameter
-file (the resolved scenario plus node parameters) written into the output folder, and logs
-to `<output>/nodes/<node>.log`.
+A run uses the exported ROS_DOMAIN_ID when there is one; otherwise it claims its own
+(20-99) with an exclusive lock file, so that parallel runs on one machine never share a
+domain. DDS stays on loopback unless the user set ROS_AUTOMATIC_DISCOVERY_RANGE
+explicitly (`ros_env`). Every node reads one generated ROS 2 parameter file (the resolved
+scenario plus node parameters) written into the output folder, and logs to
+`<output>/nodes/<node>.log`.
 """
 from __future__ import annotations
 
@@ -23,21 +25,21 @@ from pathlib import Path
 
 import yaml
 
-NODES = {
-    'plant': 'fwfr_takeoff.nodes.plant',
-    'gpi_observer': 'fwfr_takeoff.nodes.gpi_observer',
-    'controller': 'fwfr_takeoff.nodes.controller',
-    'trajectory': 'fwfr_takeoff.nodes.trajectory',
-    'recorder': 'fwfr_takeoff.nodes.recorder',
-    'replay': 'fwfr_takeoff.nodes.replay',
-}
+from ..executables import NODES
+from ..ros_env import localhost_by_default
+
 DOMAIN_IDS = range(20, 100)
 
 
 class DomainLock:
-    """An exclusive ROS_DOMAIN_ID for this process, released on close."""
+    """The exported ROS_DOMAIN_ID, else an exclusive one for this process (released on close)."""
 
-    def __init__(self):
+    def __init__(self, env=None):
+        env = os.environ if env is None else env
+        self._handle = None
+        if env.get('ROS_DOMAIN_ID', '').strip():
+            self.domain = int(env['ROS_DOMAIN_ID'])
+            return
         folder = Path(tempfile.gettempdir())
         for domain in DOMAIN_IDS:
             handle = open(folder / f'fwfr_takeoff-domain-{domain}.lock', 'w')
@@ -52,14 +54,12 @@ class DomainLock:
                            'is taken by another run')
 
     def close(self):
-        self._handle.close()
+        if self._handle is not None:
+            self._handle.close()
 
 
 def graph_environment(domain: int, base=None) -> dict:
-    env = dict(os.environ if base is None else base)
-    if 'ROS_AUTOMATIC_DISCOVERY_RANGE' not in env:
-        env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-        env['ROS_LOCALHOST_ONLY'] = '1'
+    env = localhost_by_default(dict(os.environ if base is None else base))
     env['ROS_DOMAIN_ID'] = str(domain)
     env['PYTHONUNBUFFERED'] = '1'
     return env
@@ -78,7 +78,7 @@ def nest(flat: dict) -> dict:
 
 def write_parameter_file(path: Path, scenario_file: str, params: dict, node_params: dict):
     """One ROS 2 parameter file for the whole graph: shared section plus one per node."""
-    shared = {'scenario': scenario_file, 'use_sim_time': True, **nest(params)}
+    shared = {'scenario_file': scenario_file, 'use_sim_time': True, **nest(params)}
     document = {'/**': {'ros__parameters': shared}}
     for node, values in node_params.items():
         document[f'/{node}'] = {'ros__parameters': values}
@@ -101,16 +101,30 @@ class Graph:
     log_dir: Path
     processes: dict = field(default_factory=dict)
 
-    def start(self, name: str, capture_stdout: bool = False) -> GraphProcess:
+    def start(self, name: str, *ros_args: str, capture_stdout: bool = False) -> GraphProcess:
+        """Start node `name` with the graph's parameter file (then ros_args, e.g. -p k:=v)."""
         log_path = self.log_dir / f'{name}.log'
         log = open(log_path, 'w')
         command = [sys.executable, '-m', NODES[name], '--ros-args', '--params-file',
-                   str(self.parameter_file)]
+                   str(self.parameter_file), *ros_args]
         process = subprocess.Popen(command, env=self.env, stdin=subprocess.DEVNULL,
                                    stdout=subprocess.PIPE if capture_stdout else log,
                                    stderr=log, text=True, start_new_session=True)
         self.processes[name] = GraphProcess(name, process, log_path)
         return self.processes[name]
+
+    def log(self, name: str) -> str:
+        """Return what node `name` has logged so far."""
+        return self.processes[name].log_path.read_text(errors='replace')
+
+    def wait_for_log(self, name: str, text: str, timeout: float = 30.0) -> bool:
+        """Wait until node `name` has logged `text`; False after timeout (s)."""
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if text in self.log(name):
+                return True
+            time.sleep(0.1)
+        return False
 
     def failed_early(self) -> list:
         """Nodes (other than the plant) that exited on their own."""

@@ -38,6 +38,18 @@ class CascadeController:
 
     def reset(self, runs: int) -> None:
         self.balancer.reset(runs)
+        self.pfl.reset(runs)
+
+    @property
+    def state(self) -> np.ndarray:
+        """Return the internal state per run: the balancer's, then the tracking integrators."""
+        return np.column_stack((self.balancer.state, self.pfl.state))
+
+    @state.setter
+    def state(self, value) -> None:
+        width = self.balancer.state.shape[1]
+        self.balancer.state = value[:, :width]
+        self.pfl.state = value[:, width:]
 
     def torques(self, t: float, q, dq, effort_knee, estimate):
         """

@@ -21,7 +21,7 @@ from mcap.records import Channel, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
-from .cdr import SCHEMAS
+from .cdr import TYPES, schema
 
 METADATA_NAME = 'fwfr_takeoff'
 _INFINITE = {'sec': 9223372036, 'nsec': 854775807}
@@ -91,10 +91,10 @@ class LogWriter:
         if topic in self._channels:
             return self._channels[topic]
         if msgtype not in self._schemas:
-            if msgtype not in SCHEMAS:
+            if msgtype not in TYPES:
                 raise LogError(f'no schema for message type {msgtype}')
             self._schemas[msgtype] = self._writer.register_schema(
-                name=msgtype, encoding='ros2msg', data=SCHEMAS[msgtype].encode())
+                name=msgtype, encoding='ros2msg', data=schema(msgtype).encode())
         channel = self._writer.register_channel(
             topic=topic, message_encoding='cdr', schema_id=self._schemas[msgtype],
             metadata={'offered_qos_profiles': qos_yaml or qos_profile_yaml()})

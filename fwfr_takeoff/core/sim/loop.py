@@ -112,11 +112,11 @@ class ControllerStage:
 
     @property
     def state(self) -> np.ndarray:
-        return self.controller.balancer.state
+        return self.controller.state
 
     @state.setter
     def state(self, value) -> None:
-        self.controller.balancer.state = value
+        self.controller.state = value
 
 
 @dataclass

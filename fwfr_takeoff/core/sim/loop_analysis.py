@@ -35,7 +35,7 @@ from .scenario import Scenario
 # Parameters the linear analysis sets: the smooth part of the sensing and the actuation.
 NONSMOOTH_OFF = {'sensors.encoder_bits': 0, 'sensors.hip_bits': 0, 'sensors.noise_std_deg': 0.0,
                  'actuators.hip_backlash_deg': 0.0}
-STEP = 1e-7          # relative size of the finite-difference perturbations
+STEP = 1e-6   # finite-difference step: STEP · max(1, |x|) (rounding and truncation balanced)
 WARM_UP = 40         # periods run with the plant held at rest before the state is read
 
 
@@ -152,7 +152,7 @@ def loop_poles(scenario: Scenario, plants: ChainModel = None, mode: str = None,
     x = warm.state
     size = x.shape[1]
     eye = np.eye(size)
-    scale = np.maximum(np.abs(x), 1e-3) * STEP
+    scale = np.maximum(np.abs(x), 1.0) * STEP
     residual = loop_map(x[:, None])[:, 0] - x
     for _ in range(iterations):
         batch = np.repeat(x[:, None], 2 * size, axis=1)

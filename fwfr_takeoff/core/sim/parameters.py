@@ -36,6 +36,10 @@ def _non_negative(value):
     return None if value >= 0 else 'must be >= 0'
 
 
+# the bounds a ROS parameter descriptor can state (its range); the check stays the rule
+_positive.bounds = _non_negative.bounds = (0.0, math.inf)
+
+
 def _positive_list(value):
     if value and all(v > 0 for v in value):
         return None
@@ -59,6 +63,7 @@ def _one_of(*choices):
 def _int_range(low, high):
     def check(value):
         return None if low <= value <= high else f'must be in [{low}, {high}]'
+    check.bounds = (low, high)
     return check
 
 
@@ -117,6 +122,9 @@ SPECS = [
     ParameterSpec('controller.omega', float, 25.0, 'ADRC natural frequency ωc (rad/s)', _positive),
     ParameterSpec('controller.fl_pole', float, 15.0,
                   'feedback-linearization double pole at -p for links 3..n (rad/s)', _positive),
+    ParameterSpec('controller.fl_integral', bool, False,
+                  'integral action in the tracking of links 3..n (triple pole at -p instead '
+                  'of the paper\'s double pole)'),
     ParameterSpec('controller.lqr_q', float, 0.5, 'LQR state weight: Q = lqr_q·I', _positive),
     ParameterSpec('controller.lqr_r', float, 5.0, 'LQR input weight: R = lqr_r', _positive),
     ParameterSpec('controller.lqr_qi', float, 0.5,
@@ -183,6 +191,29 @@ SPECS = [
 ]
 SPEC_BY_NAME = {spec.name: spec for spec in SPECS}
 
+# Which parameter groups each stage (and node) of the loop uses: the robot and the run are
+# shared; the rest belongs to one stage only, so that no node reads another's settings.
+SHARED_GROUPS = ('scenario', 'model', 'operating_point', 'timing', 'limits')
+STAGE_GROUPS = {
+    'plant': SHARED_GROUPS + ('plant', 'initial', 'sensors', 'actuators', 'metrics'),
+    'observer': SHARED_GROUPS + ('observer',),
+    'controller': SHARED_GROUPS + ('controller',),
+    'trajectory': SHARED_GROUPS + ('trajectory',),
+    'recorder': tuple(sorted({spec.name.split('.')[0] for spec in SPECS})),
+}
+
+
+def specs_for(stage: str) -> list:
+    """Return the parameter specs a stage (plant, observer, controller, ...) uses."""
+    groups = STAGE_GROUPS[stage]
+    return [spec for spec in SPECS if spec.name.split('.')[0] in groups]
+
+
+def suggest(key: str, known) -> str:
+    """Return " (did you mean 'x'?)" for the closest known name, or ''."""
+    close = difflib.get_close_matches(key, list(known), n=1)
+    return f" (did you mean '{close[0]}'?)" if close else ''
+
 
 def _coerce(spec: ParameterSpec, value):
     """Convert value to the spec's type or raise ConfigError naming the key."""
@@ -223,9 +254,7 @@ def _coerce(spec: ParameterSpec, value):
 
 
 def _unknown_key(key: str, known) -> ConfigError:
-    close = difflib.get_close_matches(key, list(known), n=1)
-    hint = f" (did you mean '{close[0]}'?)" if close else ''
-    return ConfigError(f"unknown parameter '{key}'{hint}")
+    return ConfigError(f"unknown parameter '{key}'{suggest(key, known)}")
 
 
 def flatten(tree: dict, prefix: str = '') -> dict:
@@ -270,15 +299,19 @@ def parse_override(text: str):
     return key.strip(), value
 
 
-def resolve(values: dict, overrides: dict = None) -> dict:
-    """Complete, typed, checked parameter set from file values and overrides."""
+def resolve(values: dict, overrides: dict = None, only: str = None) -> dict:
+    """
+    Return the complete, typed, checked parameter set from file values and overrides.
+
+    only: check just this one parameter (as a node does for a value ROS refused).
+    """
     merged = dict(values)
     merged.update(overrides or {})
     for key in merged:
         if key not in SPEC_BY_NAME:
             raise _unknown_key(key, SPEC_BY_NAME)
     resolved = {}
-    for spec in SPECS:
+    for spec in SPECS if only is None else [SPEC_BY_NAME[only]]:
         if spec.name in merged:
             resolved[spec.name] = _coerce(spec, merged[spec.name])
         elif spec.default is REQUIRED:

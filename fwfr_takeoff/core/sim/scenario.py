@@ -141,7 +141,8 @@ class Scenario:
         p = self.params
         balancer = make_balancer(mode or p['controller.mode'], self.model, self.linearization,
                                  self.leg_reference, p, self.sample_period)
-        pfl = PartialFeedbackLinearization(self.model, p['controller.fl_pole'])
+        pfl = PartialFeedbackLinearization(self.model, p['controller.fl_pole'],
+                                           p['controller.fl_integral'], self.sample_period)
         return CascadeController(self.linearization, self.leg_reference, balancer, pfl,
                                  self.torque_limits,
                                  self.trajectory if trajectory is None else trajectory)

@@ -119,8 +119,8 @@ def cmd_nodes(args) -> int:
           'parameters (fwfr-takeoff parameters).')
     for name in NODES:
         print(f'  {name}')
-        for key, default, text, _ in getattr(importlib.import_module(NODES[name]),
-                                             'PARAMETERS', []):
+        module = importlib.import_module(NODES[name])
+        for key, default, text, *_ in getattr(module, 'PARAMETERS', []):
             print(f'      {key:<22} default {default!r:<8} {text}')
     return 0
 

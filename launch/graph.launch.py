@@ -1,0 +1,79 @@
+"""
+The fwfr_takeoff graph: recorder, observer, controller, trajectory and plant.
+
+    ros2 launch fwfr_takeoff graph.launch.py scenario:=paper_sim [mode:=lqg]
+        [profile:=prototype] [backend:=sim|serial] [port:=/dev/ttyACM0] [record:=true]
+        [output:=runs/paper_sim/paper_sim.mcap]
+
+The recorder starts first and the plant waits until it has discovered every publisher,
+so the log holds the run from its first sample. When the plant ends its run it publishes
+/fwfr/plant/run_end and exits; every node exits on it (the recorder once it holds every
+sample), and the launch shuts down once the recorder has closed its log (without
+recording: 10 s after the plant exited, stopping any node still running). Nodes other
+than the plant run on the plant's /clock (use_sim_time).
+"""
+import os
+
+from launch import LaunchDescription
+from launch.actions import (DeclareLaunchArgument, EmitEvent, OpaqueFunction,
+                            RegisterEventHandler, TimerAction)
+from launch.event_handlers import OnProcessExit
+from launch.events import Shutdown
+from launch_ros.actions import Node
+
+ARGUMENTS = {
+    'scenario': ('paper_sim', 'scenario name (config/<name>.yaml) or a YAML file'),
+    'mode': ('', 'leg controller: adrc, lqr, lqg or none ("" = the scenario\'s)'),
+    'profile': ('', 'robot profile laid over the scenario, e.g. prototype ("" = none)'),
+    'backend': ('sim', 'plant backend: sim (software in the loop) or serial (the Nucleo)'),
+    'port': ('', 'serial port of the Nucleo (backend serial)'),
+    'record': ('true', 'record every topic to MCAP'),
+    'output': ('', 'MCAP file ("" = runs/<scenario>/<scenario>.mcap)'),
+    'realtime': ('false', 'plant at the sample rate on a steady clock instead of lockstep'),
+}
+
+
+def _nodes(context):
+    value = {name: context.launch_configurations[name] for name in ARGUMENTS}
+    scenario = value['scenario']
+    shared = ({'scenario_file': scenario} if scenario.endswith(('.yaml', '.yml'))
+              else {'scenario.name': scenario})
+    if value['profile']:
+        shared['scenario.profile'] = value['profile']
+    if value['mode']:
+        shared['controller.mode'] = value['mode']
+    record = value['record'].lower() in ('true', '1', 'yes')
+    sim_time = dict(shared, use_sim_time=True)
+    plant_parameters = dict(shared, backend=value['backend'],
+                            realtime=value['realtime'].lower() in ('true', '1', 'yes'),
+                            wait_for_subscribers=3 if record else 2,
+                            wait_for_recorder=record)
+    if value['port']:
+        plant_parameters['serial.port'] = value['port']
+    nodes = []
+    if record:
+        stem = os.path.splitext(os.path.basename(scenario))[0]
+        output = value['output'] or os.path.join('runs', stem, f'{stem}.mcap')
+        os.makedirs(os.path.dirname(os.path.abspath(output)), exist_ok=True)
+        nodes.append(Node(package='fwfr_takeoff', executable='recorder', name='recorder',
+                          output='screen',
+                          parameters=[dict(sim_time, output=os.path.abspath(output))]))
+    for name in ('gpi_observer', 'controller', 'trajectory'):
+        nodes.append(Node(package='fwfr_takeoff', executable=name, name=name,
+                          output='screen', parameters=[sim_time]))
+    plant = Node(package='fwfr_takeoff', executable='plant', name='plant', output='screen',
+                 parameters=[plant_parameters])
+    nodes.append(plant)
+    over = EmitEvent(event=Shutdown(reason='the run is over'))
+    nodes.append(RegisterEventHandler(OnProcessExit(
+        target_action=plant, on_exit=[TimerAction(period=10.0, actions=[over])])))
+    if record:   # the recorder is the last to finish its work: the run is over with it
+        nodes.append(RegisterEventHandler(OnProcessExit(target_action=nodes[0],
+                                                        on_exit=[over])))
+    return nodes
+
+
+def generate_launch_description():
+    return LaunchDescription(
+        [DeclareLaunchArgument(name, default_value=default, description=text)
+         for name, (default, text) in ARGUMENTS.items()] + [OpaqueFunction(function=_nodes)])
