@@ -20,6 +20,7 @@ import math
 
 import numpy as np
 
+from ..batch import rowdot, rows
 from ..dynamics.linearization import LegLinearization
 from ..dynamics.model import ChainModel
 from .leg_reference import LegReference, LegTarget
@@ -102,7 +103,7 @@ class AdrcBalancer(Balancer):
     def knee_torque_delta(self, estimate, flat_reference) -> np.ndarray:
         """Γ2δ (N·m) from the estimates (runs, 5) and y*, ẏ*, ..., y*⁽⁴⁾ (5,)."""
         error = estimate[:, :4] - flat_reference[:4]
-        return self.k0 * (flat_reference[4] - error @ self._feedback - estimate[:, 4])
+        return self.k0 * (flat_reference[4] - rowdot(error, self._feedback) - estimate[:, 4])
 
     def knee_torque(self, t, q, dq, effort_knee, estimate, target, trajectory):
         return self.knee_torque0 + self.knee_torque_delta(estimate, target.flat)
@@ -166,7 +167,7 @@ class LqrBalancer(Balancer):
 
     def knee_torque(self, t, q, dq, effort_knee, estimate, target, trajectory):
         error = leg_error(self.linearization, q, dq, target)
-        knee = (self.knee_torque0 + target.knee_torque - error @ self.gain
+        knee = (self.knee_torque0 + target.knee_torque - rowdot(error, self.gain)
                 - self.integral_gain * self.integrator)
         if self.integral:
             self.integrator = self.integrator + self.sample_period * error[:, 0]
@@ -268,20 +269,20 @@ class LqgBalancer(Balancer):
             self.estimate[:, :2] = measured
             self._started = True
         else:
-            predicted = (self.estimate @ self._ad_t
+            predicted = (rows(self.estimate, self._ad_t)
                          + np.multiply.outer(effort_knee - self.knee_torque0, self.bd)
                          + self._exogenous(trajectory, t - h))
-            self.estimate = predicted + (measured - predicted[:, :2]) @ self._kalman_t
+            self.estimate = predicted + rows(measured - predicted[:, :2], self._kalman_t)
         ahead = self.estimate
         for j in range(self.delay):
-            ahead = (ahead @ self._ad_t + np.multiply.outer(self.sent[:, j], self.bd)
+            ahead = (rows(ahead, self._ad_t) + np.multiply.outer(self.sent[:, j], self.bd)
                      + self._exogenous(trajectory, t + j * h))
         later = target if self.delay == 0 else self.reference.target(
             trajectory.derivatives(t + self.delay * h))
         error = np.empty_like(ahead)
         error[:, :2] = ahead[:, :2] - later.q12
         error[:, 2:] = ahead[:, 2:] - later.dq12
-        knee = (self.knee_torque0 + later.knee_torque - error @ self.gain
+        knee = (self.knee_torque0 + later.knee_torque - rowdot(error, self.gain)
                 - self.integral_gain * self.integrator)
         self.integrator = self.integrator + h * (self.estimate[:, 0] - target.q12[0])
         return knee

@@ -23,6 +23,8 @@ import math
 
 import numpy as np
 
+from ..batch import rows
+
 ORDER = 5
 FIELDS = ('y', 'dy', 'ddy', 'dddy', 'z')
 
@@ -127,6 +129,7 @@ class GpiObserver:
         """
         if not self.initialized:
             return self.reset(y)
-        predicted = self.state @ self._phi_t + np.multiply.outer(applied_input, self._input_row)
+        predicted = rows(self.state, self._phi_t) + np.multiply.outer(applied_input,
+                                                                      self._input_row)
         self.state = predicted + np.multiply.outer(y - predicted[:, 0], self.gain)
         return self.state.copy()

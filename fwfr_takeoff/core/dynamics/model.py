@@ -39,6 +39,8 @@ from typing import Optional
 import numpy as np
 from scipy.linalg import lapack
 
+from ..batch import rows
+
 MIN_LINKS = 3
 
 
@@ -144,11 +146,11 @@ class ChainModel:
     # --- kinematics -------------------------------------------------------------------
     def absolute_angles(self, q):
         """Absolute link angles φ = S q (rad)."""
-        return np.asarray(q, dtype=float) @ self._selector.T
+        return rows(np.asarray(q, dtype=float), self._selector.T)
 
     def _outboard_sum(self, x):
         """Sᵀ x: entry i is Σ_{j ≥ i} x_j (maps absolute-angle torques to joint torques)."""
-        return x @ self._selector
+        return rows(x, self._selector)
 
     def joint_positions(self, q):
         """Positions of the link tips (joints 2..n and the tip), shape (..., n, 2), in m."""
@@ -174,8 +176,8 @@ class ChainModel:
     # --- dynamics in absolute angles -------------------------------------------------
     def _absolute_terms(self, q, dq):
         """M_φ, C_φ φ̇ and G_φ of the absolute-angle form (written for few numpy calls)."""
-        phi = q @ self._selector.T
-        dphi = dq @ self._selector.T
+        phi = rows(q, self._selector.T)
+        dphi = rows(dq, self._selector.T)
         diff = phi[..., :, None] - phi[..., None, :]
         cos_diff, sin_diff = np.cos(diff), np.sin(diff)
         m_abs = self._cos_coeff * cos_diff
@@ -238,7 +240,8 @@ class ChainModel:
         (S⁻ᵀ U has entries U_j - U_{j+1}; S⁻¹ takes successive differences).
         """
         return self._accelerations(np.asarray(q, dtype=float), np.asarray(dq, dtype=float),
-                                   np.asarray(actuated_torque, dtype=float) @ self._torque_map)
+                                   rows(np.asarray(actuated_torque, dtype=float),
+                                        self._torque_map))
 
     def _accelerations(self, q, dq, torque_abs):
         """q̈ for S⁻ᵀU = torque_abs already mapped (the integrator maps it once per step)."""
@@ -253,7 +256,7 @@ class ChainModel:
                     f'mass matrix not positive definite (dposv info {info})')
         else:
             ddphi = np.linalg.solve(m_abs, rhs[..., None])[..., 0]
-        return ddphi @ self._differencer
+        return rows(ddphi, self._differencer)
 
     # --- energy ----------------------------------------------------------------------
     def kinetic_energy(self, q, dq):
@@ -277,7 +280,7 @@ def rk4_step(model: ChainModel, q, dq, actuated_torque, dt: float, substeps: int
     h = dt / substeps
     half, sixth = 0.5 * h, h / 6.0
     accel = model._accelerations
-    torque = np.asarray(actuated_torque, dtype=float) @ model._torque_map
+    torque = rows(np.asarray(actuated_torque, dtype=float), model._torque_map)
     for _ in range(substeps):
         a1 = accel(q, dq, torque)
         v2 = dq + half * a1

@@ -19,6 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..batch import rowdot
 from ..contract import seconds
 from ..dynamics.model import ChainModel, rk4_step
 from .scenario import Scenario
@@ -68,7 +69,7 @@ class ObserverStage:
 
     def flat_output(self, q_measured) -> np.ndarray:
         """Return the flat output y = a11 θ1δ + a12 θ2δ (kg·m²·rad) per run."""
-        return (q_measured[:, :2] - self._q012) @ self._flat_row
+        return rowdot(q_measured[:, :2] - self._q012, self._flat_row)
 
     def process(self, q_measured, applied_knee_torque) -> np.ndarray:
         """(ŷ, ŷ', ŷ'', ŷ''', ẑ) per run; the input is the applied Γ2 minus G2(q0)."""
