@@ -8,6 +8,8 @@ from fwfr_takeoff.core.control.bezier import (BezierSegment, PiecewiseBezier, Tr
                                               blend_to_goal, quintic_hermite, rest_to_rest,
                                               sinusoid, waypoint_moves)
 
+pytestmark = pytest.mark.unit
+
 
 @pytest.mark.parametrize('degree', [1, 3, 5, 7, 9, 12])
 def test_derivatives_match_finite_differences(degree, rng):

@@ -5,6 +5,8 @@ import sys
 
 import pytest
 
+pytestmark = pytest.mark.unit
+
 CLI = [sys.executable, '-m', 'fwfr_takeoff.tools.cli']
 
 

@@ -20,6 +20,8 @@ from fwfr_takeoff.core.dynamics.verification import JacobianChain, one_step_erro
 from fwfr_takeoff.nodes.common import qos
 from graph_helpers import close_graph, graph_in_own_domain
 
+pytestmark = pytest.mark.graph
+
 CLI = [sys.executable, '-m', 'fwfr_takeoff.tools.cli']
 
 

@@ -9,6 +9,8 @@ from fwfr_takeoff.core.dynamics.linearization import (EquilibriumError, lineariz
                                                       solve_knee_equilibrium)
 from fwfr_takeoff.core.control.observer import controller_gains, observer_gains
 
+pytestmark = pytest.mark.unit
+
 PAPER_POINT = np.radians([110.0, -32.5, -37.8])
 HANGING = np.radians([-90.0, 0.0, 0.0])
 

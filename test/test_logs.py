@@ -12,6 +12,8 @@ from fwfr_takeoff.core.logs.runlog import series_from_log, write_simulation
 from fwfr_takeoff.core.sim.scenario import load_scenario
 from fwfr_takeoff.core.sim.simulator import simulate
 
+pytestmark = pytest.mark.unit
+
 
 @pytest.fixture(scope='module')
 def log_path(tmp_path_factory):

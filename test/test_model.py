@@ -5,6 +5,8 @@ import pytest
 from fwfr_takeoff.core.dynamics.model import ChainModel, ModelError, rk4_step
 from fwfr_takeoff.core.dynamics.verification import JacobianChain
 
+pytestmark = pytest.mark.unit
+
 
 def test_mass_matrix_symmetric_positive_definite(chain, rng):
     for _ in range(50):

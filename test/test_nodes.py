@@ -17,6 +17,8 @@ from fwfr_takeoff.nodes.gpi_observer import GpiObserverNode
 from fwfr_takeoff.nodes.plant import PlantNode
 from fwfr_takeoff.nodes.trajectory import TrajectoryNode
 
+pytestmark = pytest.mark.node
+
 
 @pytest.fixture
 def context():

@@ -12,6 +12,8 @@ from fwfr_takeoff.core.control.observer import (GainError, GpiObserver, controll
 from fwfr_takeoff.core.control.pfl import PartialFeedbackLinearization
 from fwfr_takeoff.core.dynamics.linearization import linearize_leg
 
+pytestmark = pytest.mark.unit
+
 H = 0.002
 HANGING = np.radians([-90.0, 0.0, 0.0])
 PAPER_EQUILIBRIUM = np.radians([110.0, -35.67415135, -37.8])

@@ -11,6 +11,8 @@ import pytest
 
 from graph_helpers import REPO
 
+pytestmark = pytest.mark.graph
+
 NODES = ['plant', 'gpi_observer', 'controller', 'trajectory', 'recorder', 'replay']
 
 

@@ -18,6 +18,8 @@ from fwfr_takeoff.core.sim.simulator import simulate
 from fwfr_takeoff.nodes.replay import recorded_qos
 from graph_helpers import close_graph, graph_in_own_domain
 
+pytestmark = pytest.mark.graph
+
 CLI = [sys.executable, '-m', 'fwfr_takeoff.tools.cli']
 
 

@@ -8,6 +8,8 @@ from fwfr_takeoff.core.sim.scenario import ScenarioError, load_scenario
 from fwfr_takeoff.core.sim.simulator import simulate
 from fwfr_takeoff.core.dynamics.verification import JacobianChain, one_step_errors
 
+pytestmark = pytest.mark.unit
+
 
 @pytest.fixture(scope='module')
 def paper_sim():

@@ -11,6 +11,8 @@ from fwfr_takeoff.core.sim.scenario import load_scenario
 from fwfr_takeoff.core.sim.simulator import simulate
 from fwfr_takeoff.tools.plots import comparison_figure, load_run, run_figure
 
+pytestmark = pytest.mark.unit
+
 matplotlib.use('Agg')
 CLI = [sys.executable, '-m', 'fwfr_takeoff.tools.cli']
 

@@ -34,7 +34,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Optional
+from typing import Any
 
 import numpy as np
 from scipy.linalg import lapack
@@ -73,9 +73,10 @@ class ChainModel:
     masses: np.ndarray
     lengths: np.ndarray
     gravity: float = 9.81
-    com_along: Optional[np.ndarray] = None
-    com_across: Optional[np.ndarray] = None
-    inertia: Optional[np.ndarray] = None
+    # None means the default; after construction every parameter is an array
+    com_along: Any = None
+    com_across: Any = None
+    inertia: Any = None
     _cos_coeff: np.ndarray = field(init=False, repr=False, compare=False)
     _sin_coeff: np.ndarray = field(init=False, repr=False, compare=False)
     _moment_along: np.ndarray = field(init=False, repr=False, compare=False)

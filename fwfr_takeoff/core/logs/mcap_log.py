@@ -11,6 +11,8 @@ yields every message up to its last complete chunk (`LogData.truncated` says so)
 """
 from __future__ import annotations
 
+from typing import Any, cast, Optional
+
 import json
 import struct
 from dataclasses import dataclass, field
@@ -72,22 +74,22 @@ class _FlushingFile:
 class LogWriter:
     """Append-only MCAP writer. Use as a context manager; close() writes the summary."""
 
-    def __init__(self, path, metadata: dict = None, chunk_size: int = 64 * 1024,
+    def __init__(self, path, metadata: Optional[dict] = None, chunk_size: int = 64 * 1024,
                  flush_chunks: bool = False):
         self.path = Path(path)
         self._stream = _FlushingFile(self.path) if flush_chunks else open(self.path, 'wb')
-        self._writer = Writer(self._stream, chunk_size=chunk_size,
+        self._writer = Writer(cast(Any, self._stream), chunk_size=chunk_size,
                               compression=CompressionType.NONE)
         self._writer.start(profile='ros2', library='fwfr_takeoff')
-        self._schemas = {}
-        self._channels = {}
-        self._sequence = {}
+        self._schemas: dict = {}
+        self._channels: dict = {}
+        self._sequence: dict = {}
         self.closed = False
         if metadata:
             encoded = {key: json.dumps(value) for key, value in metadata.items()}
             self._writer.add_metadata(METADATA_NAME, encoded)
 
-    def add_topic(self, topic: str, msgtype: str, qos_yaml: str = None) -> int:
+    def add_topic(self, topic: str, msgtype: str, qos_yaml: Optional[str] = None) -> int:
         if topic in self._channels:
             return self._channels[topic]
         if msgtype not in self._schemas:
@@ -102,7 +104,8 @@ class LogWriter:
         self._sequence[topic] = 0
         return channel
 
-    def write(self, topic: str, log_time_ns: int, data: bytes, publish_time_ns: int = None):
+    def write(self, topic: str, log_time_ns: int, data: bytes,
+              publish_time_ns: Optional[int] = None):
         """Write one serialized message to a topic registered with add_topic."""
         self._sequence[topic] += 1
         self._writer.add_message(self._channels[topic], log_time=int(log_time_ns), data=data,

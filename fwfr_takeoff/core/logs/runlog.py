@@ -112,7 +112,7 @@ def series_from_log(log, n: int) -> dict:
     if not stamps:
         raise LogError(f'{log.path}: no complete control sample (state, command, reference)')
     nan5 = [float('nan')] * 5
-    out = {
+    out: dict = {
         'stamps_ns': np.array(stamps),
         'q_measured': np.array([measured[s][0] for s in stamps]),
         'dq_measured': np.array([measured[s][1] for s in stamps]),

@@ -46,7 +46,9 @@ class ActuatorModel:
         self.queue = [np.zeros((runs, m)) for _ in range(self.delay)]
         self.knee_held = np.zeros(runs)
         self.last_tick = -1
-        self.gap = None                     # motor side minus link, within ±clearance/2 (rad)
+        # motor side minus link, within ±clearance/2 (rad); NaN until the first torque, which
+        # finds the gear resting on its flank (the load held it there before the start)
+        self.gap = np.full(runs, np.nan)
         self.refused = np.zeros(runs, dtype=int)
 
     def tick(self, k: int) -> bool:
@@ -80,10 +82,9 @@ class ActuatorModel:
     def _through_clearance(self, hip):
         half = 0.5 * self.hip_backlash
         flank = np.where(hip > 0, half, np.where(hip < 0, -half, np.nan))
-        if self.gap is None:                # at rest the load holds the gear on one flank
-            self.gap = np.where(np.isnan(flank), -half, flank)
+        self.gap = np.where(np.isnan(self.gap), flank, self.gap)
         flank = np.where(np.isnan(flank), self.gap, flank)
-        touching = np.abs(flank - self.gap) <= 1e-12
+        touching = np.isnan(self.gap) | (np.abs(flank - self.gap) <= 1e-12)
         self.gap = np.where(touching, self.gap,
                             self.gap + np.clip(flank - self.gap, -self.gap_step, self.gap_step))
         return np.where(touching, hip, 0.0)
@@ -91,7 +92,7 @@ class ActuatorModel:
     # --- state as one vector per run (for the linear analysis of the whole loop) ------
     @property
     def state(self) -> np.ndarray:
-        return np.column_stack([self.knee_held] + self.queue)
+        return np.column_stack([self.knee_held, *self.queue])
 
     @state.setter
     def state(self, value) -> None:

@@ -15,6 +15,8 @@ lockstep run reproduces the offline run exactly. Every stage works on a batch of
 """
 from __future__ import annotations
 
+from typing import Optional
+
 from dataclasses import dataclass
 
 import numpy as np
@@ -89,7 +91,7 @@ class ObserverStage:
 class ControllerStage:
     """The cascade controller for one sample (batch); trajectory may be replaced at run time."""
 
-    def __init__(self, scenario: Scenario, mode: str = None, trajectory=None):
+    def __init__(self, scenario: Scenario, mode: Optional[str] = None, trajectory=None):
         self.controller = scenario.make_controller(mode, trajectory)
 
     @property
@@ -145,8 +147,8 @@ class ClosedLoop:
     seed per run (default sensors.seed for a single run).
     """
 
-    def __init__(self, scenario: Scenario, runs: int = 1, mode: str = None, plant_model=None,
-                 initial_q=None, seeds=None, sensors=None, actuators=None):
+    def __init__(self, scenario: Scenario, runs: int = 1, mode: Optional[str] = None,
+                 plant_model=None, initial_q=None, seeds=None, sensors=None, actuators=None):
         self.scenario = scenario
         self.runs = runs
         start = np.tile(scenario.initial_q, (runs, 1)) if initial_q is None \

@@ -20,6 +20,8 @@ is analysed at its own balance point, with the integrators where they settle.
 """
 from __future__ import annotations
 
+from typing import Optional
+
 from dataclasses import dataclass
 from fractions import Fraction
 from itertools import product
@@ -122,7 +124,7 @@ class _PeriodMap:
         return loop.state.reshape(count, rows, size)
 
 
-def loop_poles(scenario: Scenario, plants: ChainModel = None, mode: str = None,
+def loop_poles(scenario: Scenario, plants: Optional[ChainModel] = None, mode: Optional[str] = None,
                hip=None, iterations: int = 30) -> list:
     """
     Analyse the whole loop for each plant of `plants` (default: the scenario's plant).
@@ -198,7 +200,7 @@ def path_postures(scenario: Scenario, samples: int = 9) -> np.ndarray:
     return np.array([scenario.trajectory.derivatives(t)[0] for t in times])
 
 
-def along_path(scenario: Scenario, mode: str = None, samples: int = 9) -> list:
+def along_path(scenario: Scenario, mode: Optional[str] = None, samples: int = 9) -> list:
     """
     Return (posture, LoopPoles) with the actuated links held at postures along the reference.
 

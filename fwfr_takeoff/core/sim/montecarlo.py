@@ -13,6 +13,8 @@ Variations (`vary`, fractions for masses/lengths, degrees for offsets):
 """
 from __future__ import annotations
 
+from typing import Optional
+
 import math
 from dataclasses import dataclass, field
 
@@ -106,7 +108,7 @@ class MonteCarloStudy:
                 'sensors.seed': self.seeds[r]}
 
 
-def run_study(study: MonteCarloStudy, mode: str = None, runs=None, chunk: int = 100,
+def run_study(study: MonteCarloStudy, mode: Optional[str] = None, runs=None, chunk: int = 100,
               progress=None) -> list:
     """
     Metrics of the study's runs (dicts as `run_metrics`, plus 'run'), chunk runs at a time.

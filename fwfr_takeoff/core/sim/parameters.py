@@ -37,7 +37,8 @@ def _non_negative(value):
 
 
 # the bounds a ROS parameter descriptor can state (its range); the check stays the rule
-_positive.bounds = _non_negative.bounds = (0.0, math.inf)
+setattr(_positive, 'bounds', (0.0, math.inf))
+setattr(_non_negative, 'bounds', (0.0, math.inf))
 
 
 def _positive_list(value):
@@ -63,7 +64,7 @@ def _one_of(*choices):
 def _int_range(low, high):
     def check(value):
         return None if low <= value <= high else f'must be in [{low}, {high}]'
-    check.bounds = (low, high)
+    setattr(check, 'bounds', (low, high))
     return check
 
 
@@ -90,7 +91,7 @@ SPECS = [
     ParameterSpec('plant.lengths', list, [],
                   'the true plant\'s link lengths (m); empty = model.lengths'),
     ParameterSpec('plant.com_along', list, [], 'the true plant\'s centres of mass along the '
-                  'links (m); empty = model.com_along'),
+                  'links (m); empty = where the model has them, relative to the link length'),
     ParameterSpec('plant.com_across', list, [], 'the true plant\'s centres of mass across the '
                   'links (m); empty = model.com_across'),
     ParameterSpec('plant.inertia', list, [], 'the true plant\'s link inertias (kg·m²); '
@@ -299,7 +300,7 @@ def parse_override(text: str):
     return key.strip(), value
 
 
-def resolve(values: dict, overrides: dict = None, only: str = None) -> dict:
+def resolve(values: dict, overrides: Optional[dict] = None, only: Optional[str] = None) -> dict:
     """
     Return the complete, typed, checked parameter set from file values and overrides.
 

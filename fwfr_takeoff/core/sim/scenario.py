@@ -13,6 +13,8 @@ the model) are kept apart: only the plant's stages see the plant.
 """
 from __future__ import annotations
 
+from typing import Optional
+
 import math
 import os
 import sys
@@ -50,7 +52,7 @@ def config_dirs() -> list:
 
 
 def available_profiles() -> list:
-    names = set()
+    names: set = set()
     for folder in config_dirs():
         names.update(p.stem for p in (folder / 'profiles').glob('*.yaml'))
     return sorted(names)
@@ -71,7 +73,7 @@ def profile_path(name_or_path: str) -> Path:
 
 
 def available_scenarios() -> list:
-    names = set()
+    names: set = set()
     for folder in config_dirs():
         names.update(p.stem for p in folder.glob('*.yaml'))
     return sorted(names)
@@ -137,7 +139,7 @@ class Scenario:
     def make_observer(self) -> GpiObserver:
         return GpiObserver(self.sample_period, 1.0 / self.linearization.k0, *self.observer_params)
 
-    def make_controller(self, mode: str = None, trajectory=None) -> CascadeController:
+    def make_controller(self, mode: Optional[str] = None, trajectory=None) -> CascadeController:
         p = self.params
         balancer = make_balancer(mode or p['controller.mode'], self.model, self.linearization,
                                  self.leg_reference, p, self.sample_period)
@@ -203,16 +205,20 @@ def chain_models(p: dict):
              for key in ('com_along', 'com_across', 'inertia')}
     model = ChainModel(masses, lengths, p['model.gravity'], **rigid)
     try:
-        plant = ChainModel(_per_link(p, 'plant.masses', n, model.masses),
-                           _per_link(p, 'plant.lengths', n, model.lengths), p['model.gravity'],
-                           **{key: _per_link(p, f'plant.{key}', n, getattr(model, key))
+        lengths = _per_link(p, 'plant.lengths', n, model.lengths)
+        # unless given, a plant's centres of mass sit where the model's do relative to the link
+        defaults = {'com_along': model.com_along / model.lengths * lengths,
+                    'com_across': model.com_across, 'inertia': model.inertia}
+        plant = ChainModel(_per_link(p, 'plant.masses', n, model.masses), lengths,
+                           p['model.gravity'],
+                           **{key: _per_link(p, f'plant.{key}', n, defaults[key])
                               for key in rigid})
     except ModelError as exc:   # the chain's checks name model.*; these values are plant.*
         raise ScenarioError(str(exc).replace('model.', 'plant.')) from None
     return model, plant
 
 
-def build_scenario(values: dict, overrides: dict = None) -> Scenario:
+def build_scenario(values: dict, overrides: Optional[dict] = None) -> Scenario:
     """Resolve parameters and build the scenario; every user mistake raises ScenarioError."""
     p = P.resolve(values, overrides)
     try:
@@ -240,7 +246,7 @@ def build_scenario(values: dict, overrides: dict = None) -> Scenario:
     return scenario
 
 
-def scenario_values(name_or_path: str, profile: str = None) -> dict:
+def scenario_values(name_or_path: str, profile: Optional[str] = None) -> dict:
     """Flat parameter values of a scenario file with a profile laid over it."""
     values = P.read_parameter_file(scenario_path(name_or_path))
     if profile:
@@ -249,7 +255,8 @@ def scenario_values(name_or_path: str, profile: str = None) -> dict:
     return values
 
 
-def load_scenario(name_or_path: str, overrides: dict = None, profile: str = None) -> Scenario:
+def load_scenario(name_or_path: str, overrides: Optional[dict] = None,
+                  profile: Optional[str] = None) -> Scenario:
     return build_scenario(scenario_values(name_or_path, profile), overrides)
 
 

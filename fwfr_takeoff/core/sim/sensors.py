@@ -87,7 +87,7 @@ class SensorModel:
         self.noise = NoiseSource(self.seeds, self.n)
         self.previous = None               # last measured angles (runs, n)
         self.rates = np.zeros((runs, self.n))
-        self.frames = []                   # the last `delay` frames, oldest first
+        self.frames: list = []             # the last `delay` frames, oldest first
 
     def measure(self, q, dq, effort):
         """(angles, rates, effort) reported for the true state of this sample (runs, ...)."""

@@ -9,6 +9,8 @@ the batch stops when every run has fallen or the scenario's duration is reached.
 """
 from __future__ import annotations
 
+from typing import Optional
+
 from dataclasses import dataclass
 
 import numpy as np
@@ -62,7 +64,7 @@ class SimulationResult:
         return run_metrics(self.scenario, self.record.arrays(), self.mode)
 
 
-def simulate_batch(scenario: Scenario, runs: int = 1, mode: str = None, plant_model=None,
+def simulate_batch(scenario: Scenario, runs: int = 1, mode: Optional[str] = None, plant_model=None,
                    initial_q=None, seeds=None, progress=None) -> list:
     """
     Run the scenario's closed loop for a batch of runs; one SimulationResult per run.
@@ -120,6 +122,6 @@ def simulate_batch(scenario: Scenario, runs: int = 1, mode: str = None, plant_mo
         for r in range(runs)]
 
 
-def simulate(scenario: Scenario, mode: str = None, progress=None) -> SimulationResult:
+def simulate(scenario: Scenario, mode: Optional[str] = None, progress=None) -> SimulationResult:
     """Run the scenario's closed loop once (a batch of one); stops once the robot has fallen."""
     return simulate_batch(scenario, 1, mode, progress=progress)[0]

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import json
 import os
+import sys
 from multiprocessing import get_context
 
 import numpy as np
@@ -121,7 +122,7 @@ def cmd_montecarlo(args) -> int:
         from ..plots import plot_study
         for path in plot_study(per_mode, study.uncertainty(), args.max_excursion, out_dir,
                                scenario.name):
-            print(f'  plot: {path}', flush=True)
+            print(f'  plot: {path}', file=sys.stderr if args.json else sys.stdout, flush=True)
     if args.json:
         print(json.dumps(report, indent=2))
     else:

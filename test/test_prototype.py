@@ -1,0 +1,169 @@
+"""The prototype's sensing and actuation, its controller, the Monte-Carlo study, bad input."""
+import json
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from fwfr_takeoff.core.dynamics.verification import JacobianChain, one_step_errors
+from fwfr_takeoff.core.logs.mcap_log import read_log
+from fwfr_takeoff.core.logs.runlog import series_from_log, write_simulation
+from fwfr_takeoff.core.sim import montecarlo as mc
+from fwfr_takeoff.core.sim.actuators import ActuatorModel
+from fwfr_takeoff.core.sim.scenario import ScenarioError, load_scenario
+from fwfr_takeoff.core.sim.sensors import SensorModel, quantization_step
+from fwfr_takeoff.core.sim.simulator import simulate, simulate_batch
+
+pytestmark = pytest.mark.unit
+CLI = [sys.executable, '-m', 'fwfr_takeoff.tools.cli']
+
+
+def test_sensor_quantizes_delays_and_differences():
+    sensors = SensorModel(3, 0.002, encoder_bits=14, hip_bits=12, delay=1,
+                          velocity='difference', velocity_cutoff_hz=50.0, seeds=[0])
+    step14, step12 = quantization_step(14), quantization_step(12)
+    q = np.array([[1.0001, -0.5, 0.3]])
+    first = sensors.measure(q, np.zeros((1, 3)), np.zeros((1, 3)))
+    second = sensors.measure(q + 0.01, np.zeros((1, 3)), np.ones((1, 3)))
+    third = sensors.measure(q + 0.02, np.zeros((1, 3)), 2 * np.ones((1, 3)))
+    assert np.array_equal(first[0], second[0])            # one sample of delay
+    assert np.array_equal(third[2], np.ones((1, 3)))       # the whole frame is delayed
+    assert abs(first[0][0, 0] / step14 - round(first[0][0, 0] / step14)) < 1e-9
+    assert abs(first[0][0, 2] / step12 - round(first[0][0, 2] / step12)) < 1e-9
+    assert third[1][0, 0] > 0   # the filtered difference sees the motion
+    assert third[1][0, 0] < 0.01 / 0.002   # ... and is low-passed
+
+
+def test_actuators_delay_hold_the_knee_and_cross_the_clearance():
+    act = ActuatorModel([0.6, 0.2], 0.002, delay=1, knee_rate=200.0,
+                        hip_backlash=math.radians(2.0), hip_backlash_speed=math.radians(300.0))
+    act.reset(1)
+    applied = [act.apply(k, np.array([[0.1 * (k + 1), 0.05 if k < 4 else -0.05]]))
+               for k in range(10)]
+    knee = [a[0, 0] for a in applied]
+    assert knee[0] == 0.0                                   # nothing arrived yet
+    # the torque loop takes a reference at samples 0, 3, 5, 8 (200 Hz against 500 Hz)
+    assert knee[1] == knee[2] == 0.0 and knee[3] == pytest.approx(0.3) and knee[4] == knee[3]
+    assert knee[5] == pytest.approx(0.5)
+    hip = [a[0, 1] for a in applied]
+    assert hip[1:5] == [0.05] * 4            # the first torque finds the gear on its flank
+    # the sign changes at sample 5: no torque while the motor crosses 2 deg at 0.6 deg per
+    # sample (300 deg/s), i.e. for 4 samples, then the full torque on the other flank
+    assert hip[5:9] == [0.0] * 4 and hip[9] == pytest.approx(-0.05)
+    act.reset(1)
+    assert np.array_equal(act.apply(0, np.array([[math.nan, 0.1]])), [[0.0, 0.0]])
+    assert act.refused[0] == 1
+
+
+@pytest.fixture(scope='module')
+def prototype_run():
+    return simulate(load_scenario('paper_sim', profile='prototype'))
+
+
+def test_prototype_default_balances_paper_sim(prototype_run):
+    m = prototype_run.metrics()
+    assert prototype_run.mode == 'lqg' and m['upright']
+    assert m['max_passive_excursion_deg'] <= 12.0
+    assert m['tracking_rms_deg'][0] <= 0.5
+    assert m['saturation_time_s'] == [0.0, 0.0]
+
+
+@pytest.mark.parametrize('overrides', [
+    {'initial.offset_deg': [2.0, 0.0, 0.0]}, {'initial.offset_deg': [-2.0, 0.0, 0.0]},
+    {'sensors.noise_std_deg': 0.05}, {'sensors.delay_samples': 1}])
+def test_prototype_default_survives_offsets_noise_and_more_delay(overrides):
+    m = simulate(load_scenario('paper_sim', overrides, profile='prototype')).metrics()
+    assert m['upright'] and m['max_passive_excursion_deg'] <= 12.0
+    assert m['tracking_rms_deg'][0] <= 0.5 and m['saturation_time_s'] == [0.0, 0.0]
+
+
+def test_the_papers_adrc_and_the_lqr_balance_the_ideal_paper_sim():
+    scenario = load_scenario('paper_sim')
+    for mode in ('adrc', 'lqr'):
+        m = simulate(scenario, mode).metrics()
+        assert m['upright'] and m['max_passive_excursion_deg'] < 10.0, mode
+
+
+def test_the_papers_adrc_falls_on_the_prototype():
+    """The documented finding (README): the ADRC does not survive the prototype's delay."""
+    m = simulate(load_scenario('paper_sim', {'controller.mode': 'adrc'},
+                               profile='prototype')).metrics()
+    assert m['fell']
+
+
+def test_log_is_physically_consistent_with_the_true_plant(tmp_path):
+    scenario = load_scenario('paper_sim', {
+        'timing.duration': 1.0, 'plant.masses': [0.165, 0.024, 0.029],
+        'plant.lengths': [0.073, 0.128, 0.155]}, profile='prototype')
+    path = tmp_path / 'run.mcap'
+    write_simulation(path, simulate(scenario))
+    log = read_log(path)
+    p = log.parameters
+    series = series_from_log(log, 3)
+    assert series['state_source'] == 'true'
+    plant = JacobianChain(p['plant.masses'], p['plant.lengths'], p['model.gravity'])
+    dq, dv = one_step_errors(plant, series, p['timing.sample_period'], every=10)
+    assert dq.max() < 1e-6 and dv.max() < 1e-5
+    model = JacobianChain(p['model.masses'], p['model.lengths'], p['model.gravity'])
+    assert one_step_errors(model, series, p['timing.sample_period'], every=10)[1].max() > 1e-3
+    # the measured angles are what the encoders could report: multiples of their step
+    steps = series['q_measured'][:, :2] / quantization_step(14)
+    assert np.abs(steps - np.round(steps)).max() < 1e-6
+
+
+def test_batch_runs_are_the_single_runs_bit_for_bit():
+    scenario = load_scenario('paper_sim', {'timing.duration': 1.5}, profile='prototype')
+    study = mc.MonteCarloStudy(scenario, 4, seed=11, vary={'masses': 0.05, 'lengths': 0.05,
+                                                           'offset_deg': 2.0})
+    batch = simulate_batch(scenario, 4, plant_model=study.plants(range(4)),
+                           initial_q=scenario.initial_q + study.offset, seeds=study.seeds)
+    for r in range(4):
+        alone = simulate(scenario.with_overrides(study.run_overrides(r))).record.arrays()
+        together = batch[r].record.arrays()
+        assert all(np.array_equal(together[k], alone[k]) for k in alone), r
+
+
+def test_study_is_reproducible_from_its_seed():
+    scenario = load_scenario('paper_experiment', {'timing.duration': 1.0})
+    draw = [mc.MonteCarloStudy(scenario, 3, seed, {'masses': 0.1}).masses for seed in (5, 5, 6)]
+    assert np.array_equal(draw[0], draw[1]) and not np.array_equal(draw[0], draw[2])
+    assert np.all(np.abs(draw[0] / scenario.model.masses - 1) <= 0.1)
+
+
+def test_montecarlo_command_prints_rates_and_writes_plots(tmp_path):
+    out = subprocess.run(CLI + ['montecarlo', 'paper_experiment', '--runs', '12', '--seed', '3',
+                                '--set', 'timing.duration=1.0', '--vary', 'masses=5%',
+                                '--modes', 'lqr,lqg', '-o', str(tmp_path), '--json'],
+                         capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    report = json.loads(out.stdout)
+    assert set(report['modes']) == {'lqr', 'lqg'} and report['runs'] == 12
+    assert 0.0 <= report['modes']['lqg']['success_rate'] <= 1.0
+    assert '100.0%' in out.stderr   # progress while it runs
+    saved = json.loads((tmp_path / 'montecarlo.json').read_text())
+    assert len(saved['per_run']['lqr']) == 12
+    assert (tmp_path / 'paper_experiment_montecarlo_distributions.png').stat().st_size > 10000
+    assert (tmp_path / 'paper_experiment_montecarlo_success.png').stat().st_size > 10000
+
+
+@pytest.mark.parametrize('args, message', [
+    (['simulate', 'paper_sim', '--profile', 'nope'], "unknown profile 'nope'"),
+    (['montecarlo', 'paper_sim', '--vary', 'mases=5%'], "did you mean 'masses'"),
+    (['montecarlo', 'paper_sim', '--vary', 'masses=-5%'], 'masses'),
+    (['montecarlo', 'paper_sim', '--runs', '0'], '--runs'),
+    (['simulate', 'paper_sim', '--set', 'plant.masses=[0.1,0.1]'], 'plant.masses needs 3'),
+    (['simulate', 'paper_sim', '--set', 'plant.lengths=[0.1,-0.1,0.1]'], 'plant.lengths'),
+    (['simulate', 'paper_sim', '--set', 'sensors.velocity=exact'], 'sensors.velocity'),
+    (['analyze', 'paper_sim', '--mismatch', 'lots'], '--mismatch'),
+])
+def test_bad_input_is_one_line_and_exit_2(args, message):
+    out = subprocess.run(CLI + args, capture_output=True, text=True, timeout=120)
+    assert out.returncode == 2 and message in out.stderr and 'Traceback' not in out.stderr
+    assert len(out.stderr.strip().splitlines()) == 1
+
+
+def test_unknown_profile_in_core():
+    with pytest.raises(ScenarioError, match='available: prototype'):
+        load_scenario('paper_sim', profile='wind_tunnel')
