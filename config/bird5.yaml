@@ -20,14 +20,14 @@
       duration: 5.0
     limits:
       torque: [0.6, 0.2, 0.1, 0.1]
-    observer:
-      zeta: 1.0
-      omega: 80.0
-      t_pole: 80.0
+    observer:                 # the gains of paper_sim: stable along the whole arm path
+      zeta: 1.0               # (fwfr-takeoff analyze bird5); 80/80/15 was not
+      omega: 130.0
+      t_pole: 120.0
     controller:
       mode: adrc
       zeta: 1.0
-      omega: 15.0
+      omega: 8.0
       fl_pole: 15.0
     trajectory:
       kind: moves

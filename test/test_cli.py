@@ -15,9 +15,29 @@ def run(*args):
 
 
 def test_help_on_every_command():
-    for command in ([], ['simulate'], ['analyze'], ['compare'], ['scenarios'], ['parameters']):
+    from fwfr_takeoff.tools.cli import build_parser
+    commands = build_parser()._subparsers._group_actions[0].choices
+    assert {'simulate', 'run', 'analyze', 'montecarlo', 'report', 'repair'} <= set(commands)
+    for command in [[]] + [[name] for name in commands]:
         out = run(*command, '--help')
-        assert out.returncode == 0 and 'usage' in out.stdout
+        assert out.returncode == 0 and 'usage' in out.stdout, command
+
+
+def test_repair_command_makes_a_truncated_log_whole(tmp_path):
+    assert run('simulate', 'paper_sim', '--set', 'timing.duration=2', '-o',
+               str(tmp_path / 'r.mcap')).returncode == 0
+    data = (tmp_path / 'r.mcap').read_bytes()
+    (tmp_path / 'cut.mcap').write_bytes(data[:len(data) // 2])
+    report = run('report', str(tmp_path / 'cut.mcap'))
+    assert report.returncode == 0 and '(truncated)' in report.stdout, report.stdout
+    assert 'NO' not in report.stdout
+    out = run('repair', str(tmp_path / 'cut.mcap'))
+    assert out.returncode == 0, out.stderr
+    assert 'kept' in out.stdout and (tmp_path / 'cut_repaired.mcap').is_file()
+    again = run('report', str(tmp_path / 'cut_repaired.mcap'))
+    assert 'log ends at t = ' in again.stdout and 'NO' not in again.stdout
+    missing = run('repair', str(tmp_path / 'nope.mcap'))
+    assert missing.returncode == 2 and 'no such file' in missing.stderr
 
 
 def test_simulate_prints_summary_and_writes_log(tmp_path):

@@ -7,7 +7,7 @@ from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
 
 from fwfr_takeoff.core.logs import cdr
-from fwfr_takeoff.core.logs.mcap_log import LogError, read_log
+from fwfr_takeoff.core.logs.mcap_log import LogError, read_log, repair_log
 from fwfr_takeoff.core.logs.runlog import series_from_log, write_simulation
 from fwfr_takeoff.core.sim.scenario import load_scenario
 from fwfr_takeoff.core.sim.simulator import simulate
@@ -73,6 +73,43 @@ def test_truncated_log_is_read_up_to_its_end(log_path, tmp_path):
     assert log.truncated
     series = series_from_log(log, 3)
     assert 0 < len(series['q']) < 501
+
+
+def rosbags_counts(path):
+    store = get_typestore(Stores.ROS2_JAZZY)
+    counts: dict = {}
+    with AnyReader([Path(path)], default_typestore=store) as reader:
+        for connection, _, raw in reader.messages():
+            reader.deserialize(raw, connection.msgtype)
+            counts[connection.topic] = counts.get(connection.topic, 0) + 1
+    return counts
+
+
+@pytest.mark.parametrize('fraction', [0.0, 0.3, 0.77, 1.0])
+def test_repair_keeps_every_complete_message_and_rosbags_reads_it(log_path, tmp_path, fraction):
+    data = Path(log_path).read_bytes()
+    cut = tmp_path / 'cut.mcap'
+    cut.write_bytes(data[:max(8, int(len(data) * fraction))])
+    before = read_log(cut)
+    report = repair_log(cut, tmp_path / 'fixed.mcap')
+    after = read_log(tmp_path / 'fixed.mcap')
+    assert not after.truncated
+    assert report.was_truncated == (fraction < 1.0)
+    assert report.bytes_read + report.bytes_lost == cut.stat().st_size
+    assert after.messages == before.messages and after.metadata == before.metadata
+    assert after.qos == before.qos and after.types == before.types
+    assert report.messages == sum(len(m) for m in before.messages.values())
+    if fraction > 0:
+        counts = rosbags_counts(tmp_path / 'fixed.mcap')
+        assert counts == {t: len(m) for t, m in before.messages.items() if m}
+
+
+def test_repair_refuses_its_source_and_non_logs(log_path, tmp_path):
+    with pytest.raises(LogError, match='another file'):
+        repair_log(log_path, log_path)
+    with pytest.raises(LogError, match='no such file'):
+        repair_log(tmp_path / 'missing.mcap', tmp_path / 'out.mcap')
+    assert not (tmp_path / 'out.mcap').exists()
 
 
 def test_bad_logs(tmp_path):

@@ -93,6 +93,42 @@ def test_the_papers_adrc_falls_on_the_prototype():
     assert m['fell']
 
 
+SCENARIOS = ['paper_sim', 'paper_experiment', 'bird5']
+
+
+def analyze(*args):
+    out = subprocess.run(CLI + ['analyze', *args, '--json'], capture_output=True, text=True,
+                         timeout=300)
+    return out.returncode, json.loads(out.stdout)
+
+
+@pytest.mark.parametrize('scenario', SCENARIOS)
+def test_gate_prototype_defaults_hold_within_5_percent(scenario):
+    """
+    Gate the shipped prototype defaults (`--profile prototype`) on the loop that runs.
+
+    Stable at the operating point and along the whole reference, and at no fewer than 90 %
+    of the ±5 % plant variations (corners and draws of every mass and length). Not all: the
+    README (Control on the prototype) says which are not, and why.
+    """
+    code, result = analyze(scenario, '--profile', 'prototype', '--mismatch', '5%')
+    assert result['mode'] == 'lqg' and result['stable'] and result['path_stable']
+    assert result['stable_variations'] >= 0.9 * result['variations'], result
+    assert code == (0 if result['worst_stable'] else 1)
+
+
+@pytest.mark.parametrize('scenario', SCENARIOS)
+def test_gate_ideal_defaults_are_stable_along_their_reference(scenario):
+    """
+    Gate the ideal defaults (the paper's ADRC): stable nominally and along the path.
+
+    Their fragility to model error is a documented finding, measured so that it stays true.
+    """
+    code, result = analyze(scenario, '--mismatch', '5%')
+    assert result['mode'] == 'adrc' and result['stable'] and result['path_stable']
+    assert result['stable_variations'] < result['variations'] and code == 1
+
+
 def test_log_is_physically_consistent_with_the_true_plant(tmp_path):
     scenario = load_scenario('paper_sim', {
         'timing.duration': 1.0, 'plant.masses': [0.165, 0.024, 0.029],

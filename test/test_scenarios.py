@@ -67,13 +67,20 @@ def test_log_is_physically_consistent(paper_sim, tmp_path):
     ({'timing.substeps': 0}, 'timing.substeps'),
     ({'trajectory.waypoints_deg': [1.0, 2.0]}, 'one time per waypoint'),
     ({'trajectory.times': [0.0, 0.0, 1.0]}, 'increase'),
-    ({'initial.offset_deg': [1.0]}, 'initial.offset_deg'),
+    ({'initial.offset_deg': [1.0, 0.0, 0.0, 2.0]}, 'initial.offset_deg takes at most 3'),
     ({'model.gravity': 'strong'}, 'expected a number'),
     ({'controller.lqr_r': float('inf')}, 'NaN or infinity'),
 ])
 def test_bad_scenario_values(overrides, message):
     with pytest.raises(ScenarioError, match=message):
         load_scenario('paper_sim', overrides)
+
+
+def test_offset_of_theta1_alone():
+    from fwfr_takeoff.core.sim.parameters import parse_override
+    assert parse_override('initial.offset_deg=2') == ('initial.offset_deg', [2])
+    scenario = load_scenario('paper_sim', {'initial.offset_deg': [2.0]})
+    assert np.allclose(np.degrees(scenario.initial_q - scenario.q0), [2.0, 0.0, 0.0])
 
 
 def test_bad_config_files(tmp_path):

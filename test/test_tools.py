@@ -78,7 +78,7 @@ def test_plot_command_writes_pngs_also_from_truncated_log(logs, tmp_path):
     assert out.returncode == 0, out.stderr
     assert (tmp_path / 'cut_fig3.png').stat().st_size > 30000
     report = run('report', cut)
-    assert report.returncode == 0 and 'truncated: partial results' in report.stdout
+    assert report.returncode == 0 and '(truncated)' in report.stdout
 
 
 @pytest.mark.parametrize('content, message', [

@@ -21,5 +21,5 @@
     controller:
       mode: lqg                   # README, "Control on the prototype": why, with numbers
       delay_samples: 1            # the actuation delay above, compensated by prediction
-      fl_pole: 25.0               # stiffer hip tracking: the clearance and noise need it
+      fl_pole: 40.0               # stiffer hip tracking: the clearance and model error need it
       fl_integral: true           # a wrong model leaves no steady hip error

@@ -9,11 +9,11 @@ def _fmt_list(values, digits=4):
 
 
 def _verdict(metrics: dict) -> str:
+    ends = f"log ends at t = {metrics['duration_s']:.3f} s (truncated)"
     if metrics.get('fell'):
-        return 'NO (fell or diverged)'
+        return 'NO (fell or diverged)' + ('' if metrics.get('complete', True) else f'; {ends}')
     if not metrics.get('complete', True):
-        return (f"so far (log ends at t = {metrics['duration_s']:.3f} s, truncated; judged on "
-                'what it holds)')
+        return f'{ends}; upright in all it holds'
     return 'yes'
 
 

@@ -8,6 +8,9 @@ metadata record named `fwfr_takeoff` (values are JSON strings).
 
 Reading: a streaming pass over the records, so that a file cut short by a killed run still
 yields every message up to its last complete chunk (`LogData.truncated` says so).
+
+Repair: `repair_log` rewrites such a file, keeping every complete record, as a complete
+MCAP (summary, indexes, footer) that rosbags and the mcap tools accept.
 """
 from __future__ import annotations
 
@@ -19,7 +22,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from mcap.exceptions import McapError
-from mcap.records import Channel, Message, Metadata, Schema
+from mcap.records import Channel, Header, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
@@ -148,34 +151,128 @@ class LogData:
         return self.metadata.get('parameters', {})
 
 
-def read_log(path) -> LogData:
-    """Read every message of an MCAP file, tolerating a truncated end."""
+class _ScanResult:
+    """Where a streaming pass over an MCAP file stopped, and why."""
+
+    def __init__(self, size: int):
+        self.size = size                  # bytes in the file
+        self.complete_bytes = 0           # bytes up to the end of the last complete record
+        self.truncation_reason = ''
+
+
+def _check_mcap(path) -> Path:
+    """Return the path of an existing file that starts like MCAP (LogError otherwise)."""
     path = Path(path)
     if not path.is_file():
         raise LogError(f'{path}: no such file')
-    log = LogData(path)
-    schemas, channels = {}, {}
     with open(path, 'rb') as stream:
         if stream.read(8) != b'\x89MCAP0\r\n':
             raise LogError(f'{path}: not an MCAP file (bad magic)')
-        stream.seek(0)
+    return path
+
+
+def _scan(path, result: _ScanResult):
+    """
+    Yield every complete record of an MCAP file, the messages of complete chunks included.
+
+    Stops quietly at the first record that is cut short or malformed; `result` then holds
+    the reason and how many bytes were readable. `FileNotFoundError`/bad magic: `LogError`.
+    """
+    with open(_check_mcap(path), 'rb') as stream:
         try:
             for record in StreamReader(stream).records:
-                if isinstance(record, Schema):
-                    schemas[record.id] = record.name
-                elif isinstance(record, Channel):
-                    channels[record.id] = record.topic
-                    log.types[record.topic] = schemas.get(record.schema_id, '')
-                    log.qos[record.topic] = record.metadata.get('offered_qos_profiles', '')
-                    log.messages.setdefault(record.topic, [])
-                elif isinstance(record, Message):
-                    topic = channels[record.channel_id]
-                    log.messages[topic].append((record.log_time, record.data))
-                elif isinstance(record, Metadata) and record.name == METADATA_NAME:
-                    log.metadata = {k: json.loads(v) for k, v in record.metadata.items()}
+                # the reader consumes whole top-level records, so the file position is the
+                # end of the record (for messages: of the chunk) that produced this one
+                result.complete_bytes = stream.tell()
+                yield record
         except (McapError, EOFError, ValueError, KeyError, OSError, struct.error) as exc:
-            log.truncated = True
-            log.truncation_reason = f'{type(exc).__name__}: {exc}'
+            result.truncation_reason = f'{type(exc).__name__}: {exc}'
+            return
+        result.complete_bytes = result.size   # the closing magic is not a record
+
+
+def read_log(path) -> LogData:
+    """Read every message of an MCAP file, tolerating a truncated end."""
+    path = _check_mcap(path)
+    log = LogData(path)
+    schemas, channels = {}, {}
+    scan = _ScanResult(path.stat().st_size)
+    for record in _scan(path, scan):
+        if isinstance(record, Schema):
+            schemas[record.id] = record.name
+        elif isinstance(record, Channel):
+            channels[record.id] = record.topic
+            log.types[record.topic] = schemas.get(record.schema_id, '')
+            log.qos[record.topic] = record.metadata.get('offered_qos_profiles', '')
+            log.messages.setdefault(record.topic, [])
+        elif isinstance(record, Message) and record.channel_id in channels:
+            log.messages[channels[record.channel_id]].append((record.log_time, record.data))
+        elif isinstance(record, Metadata) and record.name == METADATA_NAME:
+            log.metadata = {k: json.loads(v) for k, v in record.metadata.items()}
+    log.truncated = bool(scan.truncation_reason)
+    log.truncation_reason = scan.truncation_reason
     for items in log.messages.values():
         items.sort(key=lambda item: item[0])
     return log
+
+
+@dataclass
+class RepairReport:
+    """What `repair_log` kept of a log (counts; bytes of the input file)."""
+
+    messages: int
+    bytes_read: int
+    bytes_lost: int
+    was_truncated: bool
+    reason: str
+
+
+def repair_log(source, output) -> RepairReport:
+    """
+    Rewrite a log, complete or cut short, as a complete MCAP file.
+
+    Keeps every schema, channel (with its metadata), metadata record and complete message
+    (log and publish times, sequence numbers) in the order the file holds them, and writes
+    chunks, message indexes, a summary and a footer, so that rosbags and the mcap tools read
+    the result. The bytes after the last complete top-level record are lost: with the
+    recorder's flushed chunks, at most one chunk of messages.
+    """
+    source, output = _check_mcap(source), Path(output)
+    if source.resolve() == output.resolve():
+        raise LogError(f'{output}: the repaired log must go to another file than its source')
+    scan = _ScanResult(source.stat().st_size)
+    schema_ids: dict = {}
+    channel_ids: dict = {}
+    kept = 0
+    with open(output, 'wb') as stream:
+        writer = Writer(stream, chunk_size=64 * 1024, compression=CompressionType.NONE)
+        started = False
+        for record in _scan(source, scan):
+            if isinstance(record, Header):
+                writer.start(profile=record.profile, library=record.library)
+                started = True
+                continue
+            if not started:
+                writer.start(profile='ros2', library='fwfr_takeoff')
+                started = True
+            if isinstance(record, Schema) and record.id not in schema_ids:
+                schema_ids[record.id] = writer.register_schema(
+                    name=record.name, encoding=record.encoding, data=record.data)
+            elif isinstance(record, Channel) and record.id not in channel_ids:
+                channel_ids[record.id] = writer.register_channel(
+                    topic=record.topic, message_encoding=record.message_encoding,
+                    schema_id=schema_ids.get(record.schema_id, 0), metadata=record.metadata)
+            elif isinstance(record, Message) and record.channel_id in channel_ids:
+                writer.add_message(channel_ids[record.channel_id], log_time=record.log_time,
+                                   data=record.data, publish_time=record.publish_time,
+                                   sequence=record.sequence)
+                kept += 1
+            elif isinstance(record, Metadata):
+                writer.add_metadata(record.name, dict(record.metadata))
+        if not started:
+            writer.start(profile='ros2', library='fwfr_takeoff')
+        writer.finish()
+    return RepairReport(messages=kept, bytes_read=scan.complete_bytes,
+                        bytes_lost=scan.size - scan.complete_bytes,
+                        was_truncated=bool(scan.truncation_reason),
+                        reason=scan.truncation_reason)

@@ -106,7 +106,8 @@ SPECS = [
                   'the equilibrium θ2 must lie within this distance of the guess (deg)',
                   _positive),
     ParameterSpec('initial.offset_deg', list, [],
-                  'offset of the initial state from the equilibrium, θ1..θn (deg); empty = none'),
+                  'offset of the initial state from the equilibrium, θ1..θk (deg), the joints '
+                  'after the last one given start at it; empty = none'),
     ParameterSpec('timing.sample_period', float, 0.002, 'control sample period h (s)', _positive),
     ParameterSpec('timing.substeps', int, 1, 'RK4 steps per sample period in the plant',
                   _int_range(1, 1000)),
@@ -289,15 +290,24 @@ def read_parameter_file(path) -> dict:
 
 
 def parse_override(text: str):
-    """'key=value' (value in YAML syntax) -> (key, value)."""
+    """
+    'key=value' (value in YAML syntax) -> (key, value).
+
+    A single number for a list parameter is a list of one (`initial.offset_deg=2`: θ1 only).
+    """
     key, sep, raw = text.partition('=')
-    if not sep or not key.strip():
+    key = key.strip()
+    if not sep or not key:
         raise ConfigError(f"--set expects key=value, got '{text}'")
     try:
         value = yaml.safe_load(raw)
     except yaml.YAMLError as exc:
         raise ConfigError(f"--set {key}: cannot parse value '{raw}': {exc}") from None
-    return key.strip(), value
+    spec = SPEC_BY_NAME.get(key)
+    if spec is not None and spec.kind is list and isinstance(value, (int, float)) \
+            and not isinstance(value, bool):
+        value = [value]
+    return key, value
 
 
 def resolve(values: dict, overrides: Optional[dict] = None, only: Optional[str] = None) -> dict:

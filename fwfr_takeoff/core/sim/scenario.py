@@ -232,10 +232,12 @@ def build_scenario(values: dict, overrides: Optional[dict] = None) -> Scenario:
                                     math.radians(p['operating_point.theta2_guess_deg']),
                                     math.radians(p['operating_point.search_range_deg']))
         linearization = linearize_leg(model, q0)
-        offset = np.radians(p['initial.offset_deg']) if p['initial.offset_deg'] else np.zeros(n)
-        if offset.size != n:
+        offset = np.zeros(n)
+        given = np.radians(p['initial.offset_deg'])
+        if given.size > n:
             raise ScenarioError(
-                f'initial.offset_deg needs {n} values (θ1..θ{n}), got {offset.size}')
+                f'initial.offset_deg takes at most {n} values (θ1..θ{n}), got {given.size}')
+        offset[:given.size] = given
         trajectory = _trajectory(p, n - 2, q0[2:])
         scenario = Scenario(p, model, plant, q0, linearization, LegReference(model, q0),
                             trajectory, q0 + offset)

@@ -1,4 +1,4 @@
-"""Commands on recorded logs: report, rerun, plot."""
+"""Commands on recorded logs: report, rerun, plot, repair."""
 from __future__ import annotations
 
 import json
@@ -7,10 +7,12 @@ from pathlib import Path
 import numpy as np
 
 from ...core import contract as ifc
+from ...core.logs.mcap_log import repair_log
 from ...core.logs.runlog import recorded_trajectory, write_rerun_log
 from ...core.sim.metrics import run_metrics
 from ...core.sim.rerun import rerun_controller
 from ...core.sim.scenario import build_scenario
+from ...core.sim.parameters import ConfigError
 from ..summary import format_metrics
 from .common import check_output, load_run, output_folder, overrides
 
@@ -36,7 +38,8 @@ def cmd_report(args) -> int:
                           'differing_parameters': differing}, indent=2, ensure_ascii=False))
         return 0
     for path, _, scenario, metrics in reports:
-        note = ' (truncated: partial results)' if metrics['truncated'] else ''
+        note = (f" (log ends at t = {metrics['duration_s']:.3f} s (truncated): judged on what "
+                'it holds)' if metrics['truncated'] or not metrics['complete'] else '')
         print(f"{path}  [{metrics['source']} run]{note}")
         print(format_metrics(metrics, ifc.joint_names(scenario.model.n)))
     if len(reports) > 1:
@@ -82,6 +85,21 @@ def cmd_plot(args) -> int:
     return 0
 
 
+def cmd_repair(args) -> int:
+    source = Path(args.log)
+    output = Path(args.output) if args.output else source.with_name(source.stem + '_repaired.mcap')
+    if output.exists() and output.resolve() == source.resolve():
+        raise ConfigError(f'{output}: the repaired log must go to another file than its source')
+    check_output(output)
+    report = repair_log(source, output)
+    state = (f'truncated ({report.reason})' if report.was_truncated else 'complete already')
+    print(f'{source}: {state}')
+    print(f'  kept {report.messages} messages ({report.bytes_read} bytes read); '
+          f'lost {report.bytes_lost} bytes after the last complete record')
+    print(f'  repaired log: {output}')
+    return 0
+
+
 def register(sub) -> None:
     text = 'summary metrics of one or more logs, and the parameters that differ between them'
     p = sub.add_parser('report', help=text, description=text)
@@ -106,3 +124,11 @@ def register(sub) -> None:
     p.add_argument('-o', '--output', metavar='DIR', help='folder for the PNGs (default .)')
     p.add_argument('--name', help='file name prefix of the comparison figure')
     p.set_defaults(func=cmd_plot)
+    text = ('rewrite a log cut short (a killed recorder, a full disk) as a complete MCAP file '
+            'with summary, indexes and footer, keeping every complete message, so that '
+            'rosbags and the mcap tools read it; prints what was kept and lost')
+    p = sub.add_parser('repair', help='rewrite a truncated log as a complete MCAP file',
+                       description=text)
+    p.add_argument('log', metavar='LOG')
+    p.add_argument('-o', '--output', metavar='FILE.mcap', help='default LOG_repaired.mcap')
+    p.set_defaults(func=cmd_repair)

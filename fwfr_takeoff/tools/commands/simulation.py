@@ -180,6 +180,7 @@ def register(sub) -> None:
     p.add_argument('--seed', type=int, default=0, help='seed of every draw (default 0)')
     p.add_argument('--vary', action='append', metavar='KEY=VALUE',
                    help='vary: ' + '; '.join(f'{k} ({v})' for k, v in mc.VARIATIONS.items())
+                   .replace('%', '%%')
                    + ', e.g. --vary masses=10%% --vary offset_deg=2 (repeatable)')
     p.add_argument('--modes', help='comma-separated leg controllers (default: the scenario\'s)')
     p.add_argument('--max-excursion', type=float, default=12.0, metavar='DEG',
