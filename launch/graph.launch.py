@@ -11,8 +11,14 @@ so the log holds the run from its first sample. When the plant ends its run it p
 sample), and the launch shuts down once the recorder has closed its log (without
 recording: 10 s after the plant exited, stopping any node still running). Nodes other
 than the plant run on the plant's /clock (use_sim_time).
+
+Faults, as `fwfr-takeoff run` handles them (README, Faults): a recorder that dies is
+respawned and records into the next segment (<stem>.2.mcap, ...) while the loop goes on; a
+dead observer or controller stalls a lockstep plant (it reports the missing node and gives
+up after its retries) and, in real time, the plant's command timeout zeroes the torques.
 """
 import os
+import time
 
 from launch import LaunchDescription
 from launch.actions import (DeclareLaunchArgument, EmitEvent, OpaqueFunction,
@@ -56,8 +62,10 @@ def _nodes(context):
         output = value['output'] or os.path.join('runs', stem, f'{stem}.mcap')
         os.makedirs(os.path.dirname(os.path.abspath(output)), exist_ok=True)
         nodes.append(Node(package='fwfr_takeoff', executable='recorder', name='recorder',
-                          output='screen',
-                          parameters=[dict(sim_time, output=os.path.abspath(output))]))
+                          output='screen', respawn=True, respawn_delay=0.5,
+                          respawn_max_retries=3,
+                          parameters=[dict(sim_time, output=os.path.abspath(output),
+                                           segment_after=time.time())]))
     for name in ('gpi_observer', 'controller', 'trajectory'):
         nodes.append(Node(package='fwfr_takeoff', executable=name, name=name,
                           output='screen', parameters=[sim_time]))
@@ -68,8 +76,9 @@ def _nodes(context):
     nodes.append(RegisterEventHandler(OnProcessExit(
         target_action=plant, on_exit=[TimerAction(period=10.0, actions=[over])])))
     if record:   # the recorder is the last to finish its work: the run is over with it
-        nodes.append(RegisterEventHandler(OnProcessExit(target_action=nodes[0],
-                                                        on_exit=[over])))
+        nodes.append(RegisterEventHandler(OnProcessExit(
+            target_action=nodes[0],   # a recorder that died is respawned instead
+            on_exit=lambda event, _: [over] if event.returncode == 0 else [])))
     return nodes
 
 

@@ -99,6 +99,8 @@ class PlantNode(FwfrNode):
         self.counts = {'refused_commands': 0, 'stale_commands': 0, 'late_commands': 0,
                        'timeouts': 0, 'resent_samples': 0, 'zeroed_samples': 0}
         self.latencies = []
+        self.timed_out = False
+        self.last_fault = ''
         self.last_command = None          # (stamp, effort, steady time received)
         self.clock_pub = self.create_publisher(ClockMsg, ifc.CLOCK, qos(ifc.CLOCK))
         self.state_pub = self.create_publisher(JointState, ifc.JOINT_STATES,
@@ -278,11 +280,20 @@ class PlantNode(FwfrNode):
         if command is None or command[0] != self.current_stamp:
             self.counts['late_commands'] += 1
         timeout_ns = self.node_parameters['command_timeout'] * 1e9
-        if command is None or now - command[2] > timeout_ns:
+        timed_out = command is not None and now - command[2] > timeout_ns
+        if command is None or timed_out:
             self.counts['zeroed_samples'] += 1
             effort = [0.0] * (self.n - 1)
         else:
             effort = command[1]
+        if timed_out != self.timed_out:   # report each change at once, not at the next 1 s
+            self.timed_out = timed_out
+            if timed_out:
+                self.last_fault = (f'command timeout at t = {self.k * self.period_ns / 1e9:.3f}'
+                                   f" s: no command for {self.node_parameters['command_timeout']}"
+                                   ' s, torques zero')
+                self.get_logger().error(self.last_fault)
+            self.publish_diagnostics(self.last_fault if timed_out else 'commands again')
         self.advance(effort)
         self.publish_sample()
 
@@ -290,12 +301,14 @@ class PlantNode(FwfrNode):
         values = [('sample', str(self.k)), ('steps', str(self.steps)),
                   ('fell', str(self.fell).lower())]
         values += [(k, str(v)) for k, v in self.counts.items()]
+        values += [('command_timeout', str(self.timed_out).lower()),
+                   ('last_fault', self.last_fault)]
         if self.latencies:
             lat = np.array(self.latencies) / 1e6
             values += [('latency_p50_ms', f'{np.percentile(lat, 50):.4f}'),
                        ('latency_p99_ms', f'{np.percentile(lat, 99):.4f}'),
                        ('latency_max_ms', f'{lat.max():.4f}')]
-        level = DiagnosticStatus.ERROR if self.fell else DiagnosticStatus.OK
+        level = DiagnosticStatus.ERROR if self.fell or self.timed_out else DiagnosticStatus.OK
         status = DiagnosticStatus(level=level, name='fwfr_takeoff/plant', message=message,
                                   hardware_id=self.node_parameters['backend'],
                                   values=[KeyValue(key=k, value=v) for k, v in values])

@@ -13,15 +13,18 @@ it is matched for. It offers /fwfr/recorder/ready once it has discovered a publi
 every topic, and a plant with wait_for_recorder starts only then. When the plant
 publishes the end of its run (/fwfr/plant/run_end: N samples), the recorder keeps
 listening until it holds the N samples of /clock and /joint_states and their N commands
-and references; where commands are missing (real time), until nothing came for
-`drain_quiet` seconds. It then closes the file and exits 0: `run` waits for that, so
-nothing the graph published is lost to a stop signal.
+and references (a recorder restarted mid-run: those from its first sample on); where
+commands are missing (real time), until nothing came for `drain_quiet` seconds. It then
+closes the file and exits 0: `run` waits for that, so nothing the graph published is lost
+to a stop signal.
+
+Restarted during a run (by `run` with a new `output`, by the launch file's respawn with
+`segment_after`), it writes the next segment of the log instead of replacing the first.
 """
 from __future__ import annotations
 
 import sys
 import time
-from pathlib import Path
 
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.clock import Clock, ClockType
@@ -30,7 +33,8 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, UInt64
 
 from ..core import contract as ifc
-from ..core.logs.runlog import open_run_log
+from ..core.logs import cdr
+from ..core.logs.runlog import open_run_log, segment_path
 from .common import FwfrNode, NodeStartError, qos, run
 
 MESSAGE_CLASSES = {'rosgraph_msgs/msg/Clock': ClockMsg, 'sensor_msgs/msg/JointState': JointState,
@@ -43,6 +47,10 @@ PARAMETERS = [
     ('output', '', 'MCAP file to write (its folder must exist)',
      lambda v: None if isinstance(v, str) and v else 'must be a file path'),
     ('source', 'graph', 'written into the log metadata (who produced the run)', None),
+    ('segment_after', 0.0, 'restarted during a run: if `output` was written at or after this '
+     'time (s since the epoch), write the next segment <stem>.<k>.mcap instead of replacing '
+     'it (the launch file sets the launch time; 0 = always write `output`)',
+     lambda v: None if isinstance(v, (int, float)) and v >= 0 else 'must be a number >= 0'),
     ('drain_quiet', 0.5, 'after the end of the run: close once no message came for this long '
      '(s)', lambda v: None if isinstance(v, (int, float)) and v > 0 else 'must be a number > 0'),
 ]
@@ -53,7 +61,8 @@ class RecorderNode(FwfrNode):
         super().__init__('recorder', 'recorder', extra_parameters=PARAMETERS,
                          needs_sim_time='log times are wall-clock receive times, so a replay '
                                         'paces the run by them', **node_options)
-        path = Path(self.node_parameters['output'])
+        path = segment_path(self.node_parameters['output'],
+                            self.node_parameters['segment_after'])
         if not path.parent.is_dir():
             raise NodeStartError(f'recorder: output folder {path.parent} does not exist')
         try:
@@ -64,6 +73,7 @@ class RecorderNode(FwfrNode):
         self.count = 0
         self.per_topic = dict.fromkeys(ifc.TYPES, 0)
         self.expected_samples = None
+        self.first_sample = None   # index of the first /clock sample this file holds
         self.last_message = time.monotonic()
         for topic, msgtype in ifc.TYPES.items():
             self.create_subscription(MESSAGE_CLASSES[msgtype], topic,
@@ -80,6 +90,11 @@ class RecorderNode(FwfrNode):
             self.get_logger().info('every topic has a publisher: ready')
 
     def on_message(self, topic: str, data: bytes):
+        if topic == ifc.CLOCK and self.first_sample is None:
+            try:
+                self.first_sample = round(cdr.decode_clock(data) / self.scenario.sample_period_ns)
+            except cdr.CdrError:
+                self.first_sample = 0
         self.log.write(topic, self.get_clock().now().nanoseconds, data)
         self.count += 1
         self.per_topic[topic] += 1
@@ -91,7 +106,8 @@ class RecorderNode(FwfrNode):
             self.create_timer(0.05, self.drain, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     def drain(self):
-        count, wanted = self.per_topic, self.expected_samples
+        # a recorder restarted during the run holds the samples from its first one on
+        count, wanted = self.per_topic, self.expected_samples - (self.first_sample or 0)
         states_in = count[ifc.JOINT_STATES] >= wanted and count[ifc.CLOCK] >= wanted
         answers_in = count[ifc.JOINT_COMMANDS] >= wanted and count[ifc.REFERENCE] >= wanted
         quiet = time.monotonic() - self.last_message >= self.node_parameters['drain_quiet']

@@ -102,14 +102,20 @@ class Graph:
     processes: dict = field(default_factory=dict)
 
     def start(self, name: str, *ros_args: str, capture_stdout: bool = False) -> GraphProcess:
-        """Start node `name` with the graph's parameter file (then ros_args, e.g. -p k:=v)."""
+        """
+        Start node `name` with the graph's parameter file (then ros_args, e.g. -p k:=v).
+
+        Its output goes to `<log_dir>/<name>.log`, its process id to `<log_dir>/<name>.pid`.
+        """
         log_path = self.log_dir / f'{name}.log'
-        log = open(log_path, 'w')
+        log = open(log_path, 'a' if name in self.processes else 'w')   # a restart appends
         command = [sys.executable, '-m', NODES[name], '--ros-args', '--params-file',
                    str(self.parameter_file), *ros_args]
         process = subprocess.Popen(command, env=self.env, stdin=subprocess.DEVNULL,
                                    stdout=subprocess.PIPE if capture_stdout else log,
                                    stderr=log, text=True, start_new_session=True)
+        # beside the node's log, so that a user (or a fault test) can signal one node
+        (self.log_dir / f'{name}.pid').write_text(f'{process.pid}\n')
         self.processes[name] = GraphProcess(name, process, log_path)
         return self.processes[name]
 
@@ -125,11 +131,6 @@ class Graph:
                 return True
             time.sleep(0.1)
         return False
-
-    def failed_early(self) -> list:
-        """Nodes (other than the plant) that exited on their own."""
-        return [p for name, p in self.processes.items()
-                if name != 'plant' and p.process.poll() is not None]
 
     def stop(self, timeout: float = 5.0) -> dict:
         """

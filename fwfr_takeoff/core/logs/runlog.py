@@ -13,11 +13,32 @@ writes its true state on /fwfr/plant/true_state, which metrics and the physical 
 """
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 
 from .. import contract as ifc
 from . import cdr
 from .mcap_log import LogError, LogWriter
+
+
+def segment_path(path, run_started: float) -> Path:
+    """
+    Return the file a recorder (re)started during a run writes to.
+
+    `path` itself unless it already holds a segment of this run (a file modified at or
+    after `run_started`, epoch seconds): then the first free `<stem>.<k>.mcap`, k = 2, 3...
+    A file older than the run is a previous run's and is replaced. run_started <= 0: `path`.
+    """
+    path = Path(path)
+    if run_started <= 0 or not path.exists() or path.stat().st_mtime < run_started:
+        return path
+    k = 2
+    while True:
+        candidate = path.with_name(f'{path.stem}.{k}{path.suffix}')
+        if not candidate.exists() or candidate.stat().st_mtime < run_started:
+            return candidate
+        k += 1
 
 
 def open_run_log(path, scenario, mode: str, source: str, chunk_size: int = 64 * 1024,

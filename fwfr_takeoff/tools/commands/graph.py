@@ -2,16 +2,18 @@
 from __future__ import annotations
 
 import importlib
+import queue
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
 from ...core import contract as ifc
 from ...core.control.balancers import MODES
 from ...core.logs.mcap_log import read_log
-from ...core.logs.runlog import series_from_log
+from ...core.logs.runlog import segment_path, series_from_log
 from ...core.sim.metrics import run_metrics
 from ...core.sim.scenario import scenario_path
 from ..launch import NODES, DomainLock, Graph, graph_environment, log_tail, write_parameter_file
@@ -23,21 +25,79 @@ def _raise_interrupt(*_):
     raise KeyboardInterrupt
 
 
+# What `run` does when a node other than the plant exits during the run (README, Faults;
+# the launch file applies the same): (lockstep, real time) -> 'restart', 'stop' or 'go on'.
+DEATH_POLICY = {
+    'recorder': ('restart', 'restart'),      # into a new segment; the loop never waits for it
+    'gpi_observer': ('stop', 'go on'),       # real time: the plant's command timeout zeroes
+    'controller': ('stop', 'go on'),         # the torques and reports it on /diagnostics
+    'trajectory': ('go on', 'go on'),        # the controller keeps the trajectory it holds
+}
+RECORDER_RESTARTS = 3
+
+
+def _plant_lines(stream, lines: queue.Queue) -> None:
+    """Forward the plant's stdout lines to `lines`; None once it is closed."""
+    for line in stream:
+        lines.put(line)
+    lines.put(None)
+
+
+class _RunWatch:
+    """The nodes of a running graph against DEATH_POLICY: restarts and what to report."""
+
+    def __init__(self, graph: Graph, log_path: Path, realtime: bool, started: float):
+        self.graph, self.realtime, self.started = graph, realtime, started
+        self.segments = [log_path]
+        self.events: list = []
+        self.handled: set = set()
+        self.sample = 0
+
+    def check(self):
+        """Apply the policy to every node that exited since the last call; a failure or None."""
+        for name, proc in list(self.graph.processes.items()):
+            code = proc.process.poll()
+            # exit 0: the node saw the end of the run (or the recorder closed its log)
+            if name == 'plant' or code in (None, 0) or id(proc) in self.handled:
+                continue
+            self.handled.add(id(proc))
+            action = DEATH_POLICY[name][1 if self.realtime else 0]
+            what = f'node {name} exited (code {code}) near sample {self.sample}'
+            if action == 'stop':
+                return f'{what}: lockstep cannot advance without it'
+            if action == 'restart' and len(self.segments) <= RECORDER_RESTARTS:
+                # the same command: its segment_after makes it write the next segment
+                path = segment_path(self.segments[0], self.started)
+                self.segments.append(path)
+                self.graph.start(name)
+                what += f'; restarted, recording into {path}'
+            elif action == 'restart':
+                what += f'; not restarted again (after {RECORDER_RESTARTS} restarts)'
+            elif name in ('gpi_observer', 'controller'):
+                what += '; the plant\'s command timeout zeroes the torques'
+            else:
+                what += '; the controller keeps the trajectory it holds'
+            self.events.append(what)
+            print(f'fwfr-takeoff: warning: {what}', file=sys.stderr)
+        return None
+
+
 def cmd_run(args) -> int:
     extra = {'controller.mode': args.mode} if args.mode else None
     scenario = scenario_from_args(args, extra)
     out_dir = output_folder(args.output or f'runs/{scenario.name}')
     (out_dir / 'nodes').mkdir(exist_ok=True)
     log_path = out_dir / f'{scenario.name}.mcap'
+    for old in out_dir.glob(f'{scenario.name}.[0-9]*.mcap'):   # a previous run's segments
+        old.unlink()
     parameter_file = out_dir / 'parameters.yaml'
+    graph_parameters = {
+        'plant': {'use_sim_time': False, 'realtime': bool(args.realtime), 'progress': True,
+                  'wait_for_subscribers': 3, 'wait_for_recorder': True,
+                  'lockstep_timeout': 5.0},
+        'recorder': {'output': str(log_path.resolve()), 'segment_after': time.time()}}
     write_parameter_file(parameter_file, str(scenario_path(args.scenario).resolve()),
-                         scenario.params, {
-                             'plant': {'use_sim_time': False,
-                                       'realtime': bool(args.realtime), 'progress': True,
-                                       'wait_for_subscribers': 3,
-                                       'wait_for_recorder': True,
-                                       'lockstep_timeout': 5.0},
-                             'recorder': {'output': str(log_path.resolve())}})
+                         scenario.params, graph_parameters)
     domain = DomainLock()
     env = graph_environment(domain.domain)
     graph = Graph(env, parameter_file, out_dir / 'nodes')
@@ -46,29 +106,37 @@ def cmd_run(args) -> int:
           f"DDS {env['ROS_AUTOMATIC_DISCOVERY_RANGE'].lower()})")
     started = time.monotonic()
     progress = Progress('samples')
+    watch = _RunWatch(graph, log_path, bool(args.realtime),
+                      graph_parameters['recorder']['segment_after'])
     failure = None
     previous = signal.signal(signal.SIGTERM, _raise_interrupt)
     try:
         for name in ('recorder', 'gpi_observer', 'controller', 'trajectory'):
             graph.start(name)
         plant = graph.start('plant', capture_stdout=True)
-        for line in plant.process.stdout:
+        lines: queue.Queue = queue.Queue()
+        threading.Thread(target=_plant_lines, args=(plant.process.stdout, lines),
+                         daemon=True).start()
+        while failure is None:
+            try:
+                line = lines.get(timeout=0.05)
+            except queue.Empty:
+                line = ''
+            if line is None:   # the plant closed its output: it has ended
+                break
             parts = line.split()
             if len(parts) == 3 and parts[0] == 'progress':
+                watch.sample = int(parts[1])
                 progress(int(parts[1]), int(parts[2]))
-            early = graph.failed_early()
-            if early:
-                failure = f'node {early[0].name} exited early'
-                break
-            if time.monotonic() - started > args.timeout:
+            failure = watch.check()
+            if failure is None and time.monotonic() - started > args.timeout:
                 failure = f'run exceeded --timeout {args.timeout} s'
-                break
         if failure is None:   # the recorder closes itself once the graph is quiet
-            recorder = graph.processes['recorder'].process
             try:
-                recorder.wait(timeout=30)
+                graph.processes['recorder'].process.wait(timeout=30)
             except subprocess.TimeoutExpired:
                 failure = 'the recorder did not finish within 30 s of the plant'
+        watch.check()
     except KeyboardInterrupt:
         failure = 'interrupted by the user'
     finally:
@@ -82,7 +150,7 @@ def cmd_run(args) -> int:
         if code == -signal.SIGKILL:   # stateless; only its exit hung after the run
             print(f'fwfr-takeoff: warning: node {name} did not stop on SIGINT/SIGTERM and was '
                   'killed', file=sys.stderr)
-        elif failure is None:
+        elif failure is None and not watch.events:
             failure = f'node {name} failed (exit {code})'
     if plant_code not in (0, 1) and failure is None:
         failure = f'node plant failed (exit {plant_code})'
@@ -105,12 +173,24 @@ def cmd_run(args) -> int:
     print(f'run of {scenario.name} over the graph: {len(series["q"])} samples in {wall:.1f} s '
           f"wall ({scenario.params['timing.duration'] / wall:.2f}x real time incl. start-up)")
     print(format_metrics(metrics, ifc.joint_names(scenario.model.n)))
-    print(f'  log: {log_path}' + (' (truncated)' if log.truncated else ''))
+    print(f'  log: {log_path}' + (' (truncated: `fwfr-takeoff repair` makes it whole)'
+                                  if log.truncated else ''))
+    for segment in watch.segments[1:]:
+        if segment.is_file():
+            stamps = [t for t, _ in read_log(segment).messages.get(ifc.CLOCK, [])]
+            span = (f't = {stamps[0] / 1e9:.3f} .. {stamps[-1] / 1e9:.3f} s' if stamps
+                    else 'no samples')
+            print(f'  log segment after a recorder restart: {segment} ({span})')
+    verdict = {0: 'completed upright', 1: 'fell or stalled'}.get(plant_code, 'did not finish')
+    print(f'  the plant: {verdict} (exit {plant_code})')
+    for event in watch.events:
+        print(f'  fault: {event}')
     if not args.no_plots:
         from ..plots import plot_run
         for path in plot_run(log_path, out_dir):
             print(f'  plot: {path}')
-    return 1 if failure or plant_code != 0 or not metrics['upright'] else 0
+    upright = metrics['upright'] or (not metrics['complete'] and not metrics['fell'])
+    return 1 if failure or watch.events or plant_code != 0 or not upright else 0
 
 
 def cmd_nodes(args) -> int:

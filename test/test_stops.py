@@ -1,0 +1,51 @@
+"""Stops that always work: every node leaves on the first SIGINT or SIGTERM, in any phase."""
+import os
+import random
+import signal
+import time
+
+import pytest
+
+from fwfr_takeoff.core.logs.mcap_log import read_log
+from graph_helpers import close_graph, graph_in_own_domain
+
+pytestmark = pytest.mark.graph
+NODES = ('recorder', 'gpi_observer', 'controller', 'trajectory', 'plant')
+# CI runs 10 cycles; FWFR_STOP_CYCLES=50 is the full study (README, Faults)
+CYCLES = int(os.environ.get('FWFR_STOP_CYCLES', '10'))
+
+
+@pytest.mark.parametrize('realtime', [False, True], ids=['lockstep', 'realtime'])
+def test_every_node_stops_on_the_first_signal(tmp_path, realtime):
+    rng = random.Random(3)
+    slow = []
+    for cycle in range(CYCLES):
+        sig = (signal.SIGINT, signal.SIGTERM)[cycle % 2]
+        folder = tmp_path / f'c{cycle}'
+        folder.mkdir()
+        graph = graph_in_own_domain(folder, {'scenario.name': 'paper_sim',
+                                             'timing.duration': 30.0}, {
+            'plant': {'realtime': realtime, 'wait_for_subscribers': 3,
+                      'wait_for_recorder': True},
+            'recorder': {'output': str(folder / 'r.mcap')}})
+        try:
+            for name in NODES:
+                graph.start(name)
+            # anywhere from start-up (rclpy import, discovery) to the middle of the run
+            time.sleep(rng.uniform(0.2, 6.0))
+            for proc in graph.processes.values():
+                os.kill(proc.process.pid, sig)
+            signalled = time.monotonic()
+            deadline = signalled + 2.0
+            while time.monotonic() < deadline and any(
+                    p.process.poll() is None for p in graph.processes.values()):
+                time.sleep(0.02)
+            alive = [n for n, p in graph.processes.items() if p.process.poll() is None]
+            if alive:
+                slow.append((cycle, sig.name, alive))
+        finally:
+            codes = close_graph(graph)
+        assert all(code != -signal.SIGKILL for code in codes.values()), (cycle, codes)
+        if (folder / 'r.mcap').is_file() and (folder / 'r.mcap').stat().st_size:
+            assert not read_log(folder / 'r.mcap').truncated, cycle   # closed, not cut
+    assert not slow, f'nodes still running 2 s after the signal: {slow}'
