@@ -11,7 +11,8 @@ def _fmt_list(values, digits=4):
 def _verdict(metrics: dict) -> str:
     ends = f"log ends at t = {metrics['duration_s']:.3f} s (truncated)"
     if metrics.get('fell'):
-        return 'NO (fell or diverged)' + ('' if metrics.get('complete', True) else f'; {ends}')
+        # a run ends at its fall by design; only a cut file is called truncated
+        return 'NO (fell or diverged)' + (f'; {ends}' if metrics.get('truncated') else '')
     if not metrics.get('complete', True):
         return f'{ends}; upright in all it holds'
     return 'yes'
