@@ -23,6 +23,16 @@ def test_help_on_every_command():
         assert out.returncode == 0 and 'usage' in out.stdout, command
 
 
+def test_bench_prints_ratios_measured_in_the_same_call():
+    out = run('bench', '--quick', '--offline-only', '--json')
+    assert out.returncode == 0, out.stderr
+    figures = json.loads(out.stdout)
+    assert figures['offline_x_real_time'] == pytest.approx(5.0 / figures['offline_wall_s'])
+    assert figures['batch_speedup'] == pytest.approx(
+        figures['singles_wall_s'] / figures['batch_wall_s'])
+    assert figures['batch_speedup'] > 1.0   # the point of the batch simulator
+
+
 def test_repair_command_makes_a_truncated_log_whole(tmp_path):
     assert run('simulate', 'paper_sim', '--set', 'timing.duration=2', '-o',
                str(tmp_path / 'r.mcap')).returncode == 0

@@ -1,0 +1,148 @@
+"""
+`fwfr-takeoff bench`: every benchmark of the project in one table of ratios.
+
+Each figure is a ratio of two times measured in the same call on the same machine, so a
+busy machine shifts both sides: offline single run against real time; the batch
+simulator against a loop of single runs; lockstep over the graph against real time and
+against offline; start-up from `run` to the plant's first sample; real time at the
+sample rate (latency p50 / p99 / max from the plant's /diagnostics, late commands).
+"""
+from __future__ import annotations
+
+import json
+import os
+import re
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from ...core.logs import cdr
+from ...core.logs.mcap_log import read_log
+from ...core.sim.scenario import load_scenario
+from ...core.sim.simulator import simulate, simulate_batch
+
+CLI = [sys.executable, '-m', 'fwfr_takeoff.tools.cli']
+# rcl's console lines carry the wall-clock time in seconds since the epoch
+PLANT_EVENT = re.compile(r'\[(\d+\.\d+)\] \[plant\]: (starting|completed|FELL|stalled)')
+
+
+def _best_wall(job, repeats: int) -> float:
+    """Smallest wall time (s) of `repeats` calls of job() after one warm-up call."""
+    job()
+    best = float('inf')
+    for _ in range(repeats):
+        start = time.perf_counter()
+        job()
+        best = min(best, time.perf_counter() - start)
+    return best
+
+
+def offline(repeats: int) -> dict:
+    scenario = load_scenario('paper_sim')
+    wall = _best_wall(lambda: simulate(scenario), repeats)
+    duration = scenario.params['timing.duration']
+    return {'offline_wall_s': wall, 'offline_x_real_time': duration / wall}
+
+
+def batch(runs: int) -> dict:
+    scenario = load_scenario('paper_sim', {'timing.duration': 1.0}, profile='prototype')
+    seeds = list(range(runs))
+    batched = _best_wall(lambda: simulate_batch(scenario, runs, seeds=seeds), 1)
+    single = _best_wall(lambda: [simulate_batch(scenario, 1, seeds=[s]) for s in seeds], 1)
+    return {'batch_runs': runs, 'batch_wall_s': batched, 'singles_wall_s': single,
+            'batch_speedup': single / batched}
+
+
+def graph_run(folder: Path, *args: str) -> dict:
+    """`fwfr-takeoff run` with args; start-up and loop times from the plant's log."""
+    started = time.time()
+    out = subprocess.run(CLI + ['run', *args, '--no-plots', '-o', str(folder)],
+                         capture_output=True, text=True, timeout=1800)
+    events = dict((kind, float(t)) for t, kind in
+                  PLANT_EVENT.findall((folder / 'nodes' / 'plant.log').read_text()))
+    end = next((events[k] for k in ('completed', 'FELL', 'stalled') if k in events), None)
+    if 'starting' not in events or end is None:
+        raise RuntimeError(f'run {" ".join(args)} failed:\n{out.stdout}\n{out.stderr}')
+    return {'startup_s': events['starting'] - started, 'loop_s': end - events['starting'],
+            'exit': out.returncode}
+
+
+def lockstep(folder: Path, offline_wall: float) -> dict:
+    run = graph_run(folder, 'paper_sim')
+    duration = load_scenario('paper_sim').params['timing.duration']
+    return {'lockstep_x_real_time': duration / run['loop_s'],
+            'lockstep_over_offline': run['loop_s'] / offline_wall,
+            'lockstep_ms_per_sample': 1e3 * run['loop_s'] / (duration / 0.002),
+            'startup_s': run['startup_s']}
+
+
+def realtime(folder: Path, seconds: float) -> dict:
+    run = graph_run(folder, 'paper_experiment', '--realtime', '--mode', 'lqr',
+                    '--set', f'timing.duration={seconds}')
+    log = read_log(folder / 'paper_experiment.mcap')
+    status = cdr.decode_diagnostic_array(log.messages['/diagnostics'][-1][1])[2][0]
+    values = dict(status[4])
+    samples, late = int(values['sample']), int(values['late_commands'])
+    return {'realtime_verdict': status[2], 'realtime_rate_hz': samples / run['loop_s'],
+            'latency_p50_ms': float(values['latency_p50_ms']),
+            'latency_p99_ms': float(values['latency_p99_ms']),
+            'latency_max_ms': float(values['latency_max_ms']),
+            'late_commands_percent': 100.0 * late / samples}
+
+
+ROWS = [  # (key, label, format, goal)
+    ('offline_x_real_time', 'offline paper_sim, single run / real time', '{:.1f}x', '>= 30x'),
+    ('batch_speedup', 'batch simulator / loop of single runs', '{:.1f}x', ''),
+    ('lockstep_x_real_time', 'lockstep over the graph / real time', '{:.2f}x', '>= 3x'),
+    ('lockstep_over_offline', 'lockstep wall / offline wall', '{:.1f}x', '<= 5x'),
+    ('lockstep_ms_per_sample', 'lockstep, ms per sample', '{:.3f}', ''),
+    ('startup_s', 'run: start to first sample (s)', '{:.2f}', '<= 2 s'),
+    ('realtime_rate_hz', 'real time at 500 Hz: rate achieved (Hz)', '{:.0f}', '500'),
+    ('latency_p50_ms', 'real time: state-to-command latency p50 (ms)', '{:.3f}', ''),
+    ('latency_p99_ms', 'real time: latency p99 (ms)', '{:.3f}', '<= 1 ms'),
+    ('latency_max_ms', 'real time: latency max (ms)', '{:.3f}', ''),
+    ('late_commands_percent', 'real time: late commands (%)', '{:.2f}', '<= 0.1 %'),
+]
+
+
+def cmd_bench(args) -> int:
+    folder = Path(tempfile.mkdtemp(prefix='fwfr-bench-'))
+    result = {'cores': os.cpu_count(), 'logs': str(folder)}
+
+    def step(text):
+        print(f'bench: {text}...', file=sys.stderr, flush=True)
+
+    step('offline single runs')
+    result.update(offline(3 if args.quick else 5))
+    step('batch against single runs')
+    result.update(batch(20 if args.quick else 100))
+    if not args.offline_only:
+        step('lockstep run over the graph')
+        result.update(lockstep(folder / 'lockstep', result['offline_wall_s']))
+        seconds = 10.0 if args.quick else 60.0
+        step(f'real-time run of {seconds:g} s at 500 Hz')
+        result.update(realtime(folder / 'realtime', seconds))
+    if args.json:
+        print(json.dumps(result, indent=2))
+        return 0
+    print(f"benchmarks ({result['cores']} cores; logs in {folder}):")
+    for key, label, fmt, goal in ROWS:
+        if key in result:
+            print(f'  {label:<48} {fmt.format(result[key]):>10}  {goal}')
+    if 'realtime_verdict' in result:
+        print(f"  (real-time run: {result['realtime_verdict']}; hanging point, LQR)")
+    return 0
+
+
+def register(sub) -> None:
+    text = ('every benchmark in one table: ratios measured in the same call (offline, '
+            'batch, lockstep, start-up, real-time latency)')
+    p = sub.add_parser('bench', help=text, description=text)
+    p.add_argument('--quick', action='store_true',
+                   help='fewer repeats and a 10 s real-time run (default 60 s)')
+    p.add_argument('--offline-only', action='store_true',
+                   help='skip the runs over the graph')
+    p.add_argument('--json', action='store_true', help='print the figures as JSON')
+    p.set_defaults(func=cmd_bench)
