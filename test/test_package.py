@@ -66,3 +66,25 @@ def test_installed_node_starts_and_finds_its_config(colcon_install, tmp_path):
         os.killpg(proc.pid, signal.SIGINT)
         assert proc.wait(timeout=10) == 0
         lock.close()
+
+
+# rosdep keys of system Python packages, as rosdep's rosdistro/rosdep/python.yaml defines
+# them for Debian and Ubuntu (looked up by hand: rosdep needs the network); mcap and rosbags
+# have no key and come from pip (package.xml says so)
+ROSDEP_PYTHON_KEYS = {'python3-numpy', 'python3-scipy', 'python3-yaml', 'python3-matplotlib',
+                      'python3-serial', 'python3-pytest'}
+
+
+# Jazzy packages that the PyPI wheels of this venv do not register in its ament index
+# (launch and launch_ros come with ../shared/ros-tools; the linters as plain Python)
+ROS_PACKAGES_OUTSIDE_THE_INDEX = {'launch', 'launch_ros', 'ament_flake8', 'ament_pep257'}
+
+
+def test_package_xml_names_only_resolvable_rosdep_keys():
+    import xml.etree.ElementTree as ET
+    root = ET.parse(REPO / 'package.xml').getroot()
+    keys = [e.text.strip() for e in root if e.tag.endswith('depend')]
+    index = Path(sys.prefix) / 'share' / 'ament_index' / 'resource_index' / 'packages'
+    unknown = [key for key in keys if key not in ROSDEP_PYTHON_KEYS
+               and key not in ROS_PACKAGES_OUTSIDE_THE_INDEX and not (index / key).is_file()]
+    assert keys and not unknown, f'no rosdep key or ROS package for: {unknown}'
