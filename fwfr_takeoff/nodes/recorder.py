@@ -73,7 +73,10 @@ class RecorderNode(FwfrNode):
         self.count = 0
         self.per_topic = dict.fromkeys(ifc.TYPES, 0)
         self.expected_samples = None
-        self.first_sample = None   # index of the first /clock sample this file holds
+        # a later segment (a restart mid-run) counts the samples from its first one on; the
+        # first segment waits for all: its first /clock may be matched late by discovery
+        self.later_segment = str(path) != str(self.node_parameters['output'])
+        self.first_sample = None   # index of the first /clock sample of a later segment
         self.last_message = time.monotonic()
         for topic, msgtype in ifc.TYPES.items():
             self.create_subscription(MESSAGE_CLASSES[msgtype], topic,
@@ -90,7 +93,7 @@ class RecorderNode(FwfrNode):
             self.get_logger().info('every topic has a publisher: ready')
 
     def on_message(self, topic: str, data: bytes):
-        if topic == ifc.CLOCK and self.first_sample is None:
+        if topic == ifc.CLOCK and self.first_sample is None and self.later_segment:
             try:
                 self.first_sample = round(cdr.decode_clock(data) / self.scenario.sample_period_ns)
             except cdr.CdrError:
