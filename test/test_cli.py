@@ -1,5 +1,6 @@
 """The command line: summaries, exit codes, one-line errors for user mistakes."""
 import json
+import re
 import subprocess
 import sys
 
@@ -53,7 +54,7 @@ def test_repair_command_makes_a_truncated_log_whole(tmp_path):
 def test_simulate_prints_summary_and_writes_log(tmp_path):
     out = run('simulate', 'paper_sim', '-o', str(tmp_path / 'r.mcap'))
     assert out.returncode == 0, out.stderr
-    assert 'stayed upright' in out.stdout and 'yes' in out.stdout
+    assert re.search(r'stayed upright\s+yes\n', out.stdout), out.stdout
     assert (tmp_path / 'r.mcap').stat().st_size > 10000
     js = run('simulate', 'paper_experiment', '--mode', 'lqr', '--json')
     assert json.loads(js.stdout)['mode'] == 'lqr'
@@ -61,7 +62,7 @@ def test_simulate_prints_summary_and_writes_log(tmp_path):
 
 def test_simulate_exit_1_when_robot_falls():
     out = run('simulate', 'paper_sim', '--set', 'controller.mode=none')
-    assert out.returncode == 1 and 'NO' in out.stdout
+    assert out.returncode == 1 and re.search(r'stayed upright\s+NO \(fell', out.stdout)
 
 
 def test_analyze_reports_paper_gains_unstable():

@@ -80,7 +80,9 @@ def test_realtime_run_stays_upright(tmp_path):
     status = cdr.decode_diagnostic_array(final)[2][0]
     values = dict(status[4])
     assert status[2] == 'completed' and values['sample'] == '600'
-    assert 'late_commands' in values and 'latency_p99_ms' in values
+    assert 0 <= int(values['late_commands']) < 600 and int(values['zeroed_samples']) == 0
+    p50, p99 = float(values['latency_p50_ms']), float(values['latency_p99_ms'])
+    assert 0 < p50 <= p99 <= float(values['latency_max_ms'])
 
 
 def test_parallel_runs_do_not_cross_talk(tmp_path):
