@@ -71,9 +71,12 @@ def test_replay_timing(timing_log, tmp_path, rate, offset):
     assert len(arrivals) == expected
     stamps = [s for _, s in arrivals]
     assert stamps == sorted(stamps) and len(set(stamps)) == expected   # in order, no repeats
+    # pacing after the first fifth: the first samples can arrive in a burst once
+    # discovery completes the match, which says nothing about the replay's timing
     times = np.array([t for t, _ in arrivals])
-    span = (expected - 1) * PERIOD / rate
-    assert times[-1] - times[0] == pytest.approx(span, rel=0.15)
+    first = expected // 5
+    span = (expected - 1 - first) * PERIOD / rate
+    assert times[-1] - times[first] == pytest.approx(span, rel=0.15)
     assert np.median(np.diff(times)) == pytest.approx(PERIOD / rate, rel=0.3)
 
 
