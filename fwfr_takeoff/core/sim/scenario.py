@@ -51,46 +51,43 @@ def config_dirs() -> list:
     return [d for d in dirs if d.is_dir()]
 
 
-def available_profiles() -> list:
+def _available(subfolder: str) -> list:
+    """Return the names of the YAML files in <config>/<subfolder> of every config folder."""
     names: set = set()
     for folder in config_dirs():
-        names.update(p.stem for p in (folder / 'profiles').glob('*.yaml'))
+        names.update(p.stem for p in (folder / subfolder).glob('*.yaml'))
     return sorted(names)
+
+
+def _config_file(kind: str, subfolder: str, name_or_path: str) -> Path:
+    """Return a YAML path as given, or the file `name` of `kind` in the config folders."""
+    candidate = Path(name_or_path)
+    if candidate.suffix in ('.yaml', '.yml'):
+        if not candidate.is_file():
+            raise ScenarioError(f'{kind} file {candidate} does not exist')
+        return candidate
+    for folder in config_dirs():
+        path = folder / subfolder / f'{name_or_path}.yaml'
+        if path.is_file():
+            return path
+    known = ', '.join(_available(subfolder)) or 'none found'
+    raise ScenarioError(f"unknown {kind} '{name_or_path}' (available: {known})")
+
+
+def available_profiles() -> list:
+    return _available('profiles')
 
 
 def profile_path(name_or_path: str) -> Path:
-    candidate = Path(name_or_path)
-    if candidate.suffix in ('.yaml', '.yml'):
-        if not candidate.is_file():
-            raise ScenarioError(f'profile file {candidate} does not exist')
-        return candidate
-    for folder in config_dirs():
-        path = folder / 'profiles' / f'{name_or_path}.yaml'
-        if path.is_file():
-            return path
-    known = ', '.join(available_profiles()) or 'none found'
-    raise ScenarioError(f"unknown profile '{name_or_path}' (available: {known})")
+    return _config_file('profile', 'profiles', name_or_path)
 
 
 def available_scenarios() -> list:
-    names: set = set()
-    for folder in config_dirs():
-        names.update(p.stem for p in folder.glob('*.yaml'))
-    return sorted(names)
+    return _available('.')
 
 
 def scenario_path(name_or_path: str) -> Path:
-    candidate = Path(name_or_path)
-    if candidate.suffix in ('.yaml', '.yml'):
-        if not candidate.is_file():
-            raise ScenarioError(f'scenario file {candidate} does not exist')
-        return candidate
-    for folder in config_dirs():
-        path = folder / f'{name_or_path}.yaml'
-        if path.is_file():
-            return path
-    known = ', '.join(available_scenarios()) or 'none found'
-    raise ScenarioError(f"unknown scenario '{name_or_path}' (available: {known})")
+    return _config_file('scenario', '.', name_or_path)
 
 
 @dataclass
