@@ -5,9 +5,10 @@ The fwfr_takeoff graph: recorder, observer, controller, trajectory and plant.
         [profile:=prototype] [backend:=sim|serial] [port:=/dev/ttyACM0] [record:=true]
         [output:=runs/paper_sim/paper_sim.mcap]
 
-The recorder starts first and the plant waits until it has discovered every publisher,
-so the log holds the run from its first sample. When the plant ends its run it publishes
-/fwfr/plant/run_end and exits; every node exits on it (the recorder once it holds every
+The recorder starts first and the plant waits until DDS has matched every endpoint the
+graph knows of (the recorder's readers, the plant's writers), so the log holds the run
+from its first sample. When the plant ends its run it publishes /fwfr/plant/run_end and
+exits; every node exits on it (the recorder once it holds every
 sample), and the launch shuts down once the recorder has closed its log (without
 recording: 10 s after the plant exited, stopping any node still running). Nodes other
 than the plant run on the plant's /clock (use_sim_time).

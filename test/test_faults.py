@@ -71,6 +71,14 @@ def test_killed_recorder_is_restarted_and_the_loop_goes_on(tmp_path, realtime):
     assert not later.truncated and later.messages[ifc.DIAGNOSTICS]
     last_clock = cdr.decode_clock(later.messages[ifc.CLOCK][-1][1])
     assert last_clock == 8_000_000_000   # the second segment runs to the last sample
+    held = sorted(cdr.decode_joint_state(data)[0] for _, data in
+                  later.messages.get(ifc.JOINT_STATES, []))
+    if held:   # run prints what the segment holds, from its /joint_states
+        assert f'{len(held)} samples, t = {held[0] / 1e9:.3f} .. 8.000 s' in stdout, stdout
+    else:
+        assert f'{second} (no samples)' in stdout, stdout
+    if not realtime:   # lockstep: every sample after the restart reaches the new recorder
+        assert held[-1] - held[0] == (len(held) - 1) * 2_000_000   # paper_sim: 500 Hz
     report = repair_log(first, tmp_path / 'repaired.mcap')
     assert report.messages == sum(len(m) for m in cut.messages.values())
     assert rosbags_message_count(tmp_path / 'repaired.mcap') == report.messages

@@ -113,6 +113,10 @@ def test_parallel_runs_do_not_cross_talk(tmp_path):
         offline = simulate(load_scenario('paper_experiment', {'timing.duration': 4.0}), mode)
         graph = series_from_log(log, 3)
         assert np.abs(graph['q'] - offline.record.arrays()['q']).max() <= 1e-9
+        per_sample = (ifc.JOINT_STATES, ifc.TRUE_STATE, ifc.OBSERVER,
+                      ifc.JOINT_COMMANDS, ifc.REFERENCE)
+        counts = {topic: len(log.messages[topic]) for topic in per_sample}
+        assert counts == dict.fromkeys(per_sample, 2001), (mode, counts)
 
 
 def test_run_refuses_unwritable_output_before_starting():

@@ -67,7 +67,10 @@ def test_launch_runs_the_graph_to_a_complete_log_and_clock_is_current(ros_env, t
         while time.monotonic() < deadline and not (
                 log_path.is_file() and read_log(log_path).messages.get(ifc.CLOCK)):
             time.sleep(0.2)
-        echo = ros2(env, 'topic', 'echo', '--once', ifc.CLOCK, timeout=30)
+        # with the type given, echo waits for a sample instead of failing when its own
+        # discovery has not yet seen the publisher (as it did once in CI)
+        echo = ros2(env, 'topic', 'echo', '--once', ifc.CLOCK, ifc.TYPES[ifc.CLOCK],
+                    timeout=30)
         output, _ = launch.communicate(timeout=180)
     finally:
         if launch.poll() is None:

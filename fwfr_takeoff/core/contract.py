@@ -46,9 +46,9 @@ TRUE_STATE = '/fwfr/plant/true_state'
 # published (latched) by the plant when its run ends: std_msgs/UInt64, the number of samples
 # it published; every node of the graph exits on it (the recorder once it holds them all)
 RUN_END = '/fwfr/plant/run_end'
-# offered by the recorder once it has discovered a publisher on every topic of TYPES (its
-# own view of discovery: another node seeing the recorder does not mean the recorder sees
-# it); a plant with wait_for_recorder starts only then
+# offered by the recorder once DDS has matched its reader of every topic of TYPES with every
+# publisher the graph knows (its own view of discovery: another node seeing the recorder
+# does not mean the recorder sees it); a plant with wait_for_recorder starts only then
 RECORDER_READY = '/fwfr/recorder/ready'
 # written by `fwfr-takeoff rerun` beside the recorded topics
 RERUN_COMMANDS = '/fwfr/rerun/joint_commands'
@@ -72,7 +72,11 @@ TYPES = {
 # reader gets no backlog. Their history is deep because a reliable keep-last writer drops
 # what a slow reader (the recorder) has not acknowledged once its history is full; the
 # recorder is matched before the first sample (`run` and the launch file start it first
-# and the plant waits for it), so it sees every sample from the start. Only what a late
+# and the plant waits for it), so it sees every sample from the start. /clock keeps the
+# ROS depth of 10: a recorder lagging by more loses /clock samples (the time of every
+# sample is in the /joint_states stamp), but with a deep /clock the plant's writer, like
+# its other deep writers, took seconds to reach a recorder restarted after a SIGKILL
+# (README, Faults). Only what a late
 # joiner really needs is latched: the trajectory definition and the end of the run.
 DEPTH = 2000
 QOS = {

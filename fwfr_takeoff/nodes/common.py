@@ -21,8 +21,11 @@ middleware.
 from __future__ import annotations
 
 import math
+import os
 import signal
 import sys
+import threading
+import time
 
 from ..ros_env import localhost_by_default
 
@@ -35,6 +38,7 @@ from rcl_interfaces.msg import (FloatingPointRange, IntegerRange,  # noqa: E402
 import rclpy.executors  # noqa: E402
 from rclpy.exceptions import (InvalidParameterTypeException,  # noqa: E402
                               InvalidParameterValueException)
+from rclpy.duration import Duration  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
@@ -48,6 +52,8 @@ from ..core.sim.scenario import (ScenarioError, build_scenario, profile_path,  #
                                  scenario_path)
 
 SPIN_PERIOD = 0.05   # s: the longest a stop request waits for the spin loop
+TEARDOWN_LIMIT = 1.0   # s: the longest the DDS teardown may take once the node's work is saved
+DELIVERY_LIMIT = 0.5   # s: the longest a stopping node waits for its readers to acknowledge
 
 _TYPES = {float: ParameterType.PARAMETER_DOUBLE, int: ParameterType.PARAMETER_INTEGER,
           str: ParameterType.PARAMETER_STRING, bool: ParameterType.PARAMETER_BOOL,
@@ -231,6 +237,29 @@ class FwfrNode(Node):
                 self.on_live_parameter(param.name, param.value)
         return SetParametersResult(successful=True)
 
+    # --- discovery --------------------------------------------------------------------
+    def unmatched(self, writers=(), readers=()) -> list:
+        """
+        Say which of these endpoints DDS has not yet matched with every peer the graph knows.
+
+        count_publishers / count_subscribers come from the ROS graph cache, which is fed by
+        its own discovery topic and may know of a peer before DDS has matched the two
+        endpoints; a volatile writer delivers only to the readers it has matched, so a
+        sample published in between is lost to that reader. Readiness is therefore judged
+        on the matched counts (rcl_publisher_get_subscription_count and its reader twin).
+        """
+        missing = []
+        for pub in writers:
+            matched, known = pub.get_subscription_count(), self.count_subscribers(pub.topic_name)
+            if matched < known:
+                missing.append(f'{pub.topic_name}: {matched} of {known} subscribers matched')
+        for sub in readers:
+            matched, known = sub.get_publisher_count(), self.count_publishers(sub.topic_name)
+            if matched < max(known, 1):
+                missing.append(f'{sub.topic_name}: {matched} of {max(known, 1)} publishers '
+                               'matched')
+        return missing
+
     # --- messages ---------------------------------------------------------------------
     def check_joint_names(self, topic: str, names, expected) -> bool:
         """Return True if names match; else log an error naming both sides (once per topic)."""
@@ -253,6 +282,21 @@ class FwfrNode(Node):
     def shutdown_hook(self) -> None:
         """Close files and report when the node stops (called once)."""
 
+    def deliver_published(self, limit_s: float) -> bool:
+        """
+        Wait up to limit_s (s) until every reader has acknowledged what this node published.
+
+        A volatile writer that is destroyed takes its unacknowledged samples with it: the
+        controller's answer to the last sample, sent just before /fwfr/plant/run_end made it
+        exit, was missing from a log in CI. Return False if the limit was reached.
+        """
+        deadline = time.monotonic() + limit_s
+        for pub in list(self.publishers):
+            left = max(0.0, deadline - time.monotonic())
+            if not pub.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9))):
+                return False
+        return True
+
 
 class _StopRequest:
     """SIGINT / SIGTERM set a flag that the spin loop reads: nothing else runs in a handler."""
@@ -264,6 +308,25 @@ class _StopRequest:
 
     def _handle(self, signum, _frame):
         self.signal = signum
+
+
+def _exit_if_teardown_hangs(code: int) -> None:
+    """
+    Exit with `code` if the DDS teardown and interpreter exit take over TEARDOWN_LIMIT.
+
+    Deleting the participant has been seen to block (1 stop in about 50 under load on two
+    cores, in Fast DDS, reason unknown) until the caller's SIGKILL; the node's work is
+    already saved by then, so waiting gains nothing and a hung exit would hide its code.
+    """
+    def leave():
+        print(f'[WARN] DDS teardown took over {TEARDOWN_LIMIT:g} s: exiting without it',
+              file=sys.stderr, flush=True)
+        sys.stdout.flush()
+        os._exit(code)
+
+    timer = threading.Timer(TEARDOWN_LIMIT, leave)
+    timer.daemon = True
+    timer.start()
 
 
 def run(node_class, args=None) -> int:
@@ -295,7 +358,10 @@ def run(node_class, args=None) -> int:
         code = getattr(node, 'exit_code', 0)
     finally:
         if node is not None:
-            node.shutdown_hook()
+            node.deliver_published(DELIVERY_LIMIT)
+            node.shutdown_hook()   # files closed, results printed: nothing is lost below
+        _exit_if_teardown_hangs(code)
+        if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
         # The node is done: a stop signal from now on (a launch that shuts down while the

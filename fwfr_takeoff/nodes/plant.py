@@ -61,8 +61,8 @@ PARAMETERS = [
     ('lockstep_retries', 3, 'lockstep: resends before giving up', _count),
     ('wait_for_subscribers', 2, 'subscribers of /joint_states to wait for before the '
      'first sample (observer, controller, recorder...)', _count),
-    ('wait_for_recorder', False, 'also wait until the recorder has discovered a publisher on '
-     'every topic (set by fwfr-takeoff run)', _boolean),
+    ('wait_for_recorder', False, 'also wait until DDS has matched the recorder with a '
+     'publisher on every topic (set by fwfr-takeoff run)', _boolean),
     ('start_settle', 1.0, 'once the graph is complete, wait this long for discovery to '
      'match every endpoint before the first sample (s)', _positive),
     ('progress', False, 'print "progress k N" lines on stdout (used by fwfr-takeoff run)',
@@ -110,8 +110,8 @@ class PlantNode(FwfrNode):
         self.diag_pub = self.create_publisher(DiagnosticArray, ifc.DIAGNOSTICS,
                                               qos(ifc.DIAGNOSTICS))
         self.run_end_pub = self.create_publisher(UInt64, ifc.RUN_END, qos(ifc.RUN_END))
-        self.create_subscription(JointState, ifc.JOINT_COMMANDS, self.on_command,
-                                 qos(ifc.JOINT_COMMANDS))
+        self.command_sub = self.create_subscription(JointState, ifc.JOINT_COMMANDS,
+                                                    self.on_command, qos(ifc.JOINT_COMMANDS))
         self.startup_timer = self.create_timer(0.05, self.try_start, clock=self.steady)
         self.last_wait_report = 0.0
         self.complete_since = None
@@ -123,14 +123,17 @@ class PlantNode(FwfrNode):
         if self.count_publishers(ifc.JOINT_COMMANDS) < 1:
             missing.append(f'no publisher on {ifc.JOINT_COMMANDS} (controller not running or '
                            f'not ready)')
-        subscribers = self.count_subscribers(ifc.JOINT_STATES)
+        subscribers = self.state_pub.get_subscription_count()   # matched by DDS, not only known
         wanted = self.node_parameters['wait_for_subscribers']
         if subscribers < wanted:
             missing.append(f'{subscribers} of {wanted} subscribers on {ifc.JOINT_STATES}')
         if self.node_parameters['wait_for_recorder'] and \
                 self.count_publishers(ifc.RECORDER_READY) < 1:
-            missing.append('the recorder has not yet discovered every publisher')
-        return missing
+            missing.append('the recorder has not yet matched a publisher on every topic')
+        # the first sample goes to every reader the graph knows of, or the log misses it
+        return missing + self.unmatched(
+            writers=(self.clock_pub, self.state_pub, self.true_state_pub, self.diag_pub),
+            readers=(self.command_sub,))
 
     def try_start(self):
         missing = self.missing_nodes()

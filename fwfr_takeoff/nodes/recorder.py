@@ -9,11 +9,12 @@ readable up to its last complete chunk; SIGINT / SIGTERM close it properly (summ
 statistics, indexes).
 
 Start it before the plant: the streams are volatile, so it records from the first sample
-it is matched for. It offers /fwfr/recorder/ready once it has discovered a publisher on
-every topic, and a plant with wait_for_recorder starts only then. When the plant
-publishes the end of its run (/fwfr/plant/run_end: N samples), the recorder keeps
-listening until it holds the N samples of /clock and /joint_states and their N commands
-and references (a recorder restarted mid-run: those from its first sample on); where
+it is matched for. It offers /fwfr/recorder/ready once DDS has matched it with every
+publisher the graph knows on every topic (at least one each), and a plant with
+wait_for_recorder starts only then. When the plant publishes the end of its run
+(/fwfr/plant/run_end: N samples), the recorder keeps listening until it holds the N
+samples of /joint_states and their N commands and references (a recorder restarted
+mid-run: those from its first sample on); where
 commands are missing (real time), until nothing came for `drain_quiet` seconds. It then
 closes the file and exits 0: `run` waits for that, so nothing the graph published is lost
 to a stop signal.
@@ -74,28 +75,30 @@ class RecorderNode(FwfrNode):
         self.per_topic = dict.fromkeys(ifc.TYPES, 0)
         self.expected_samples = None
         # a later segment (a restart mid-run) counts the samples from its first one on; the
-        # first segment waits for all: its first /clock may be matched late by discovery
+        # first segment waits for all
         self.later_segment = str(path) != str(self.node_parameters['output'])
-        self.first_sample = None   # index of the first /clock sample of a later segment
+        self.first_sample = None   # index of the first /joint_states of a later segment
         self.last_message = time.monotonic()
-        for topic, msgtype in ifc.TYPES.items():
+        self.streams = [
             self.create_subscription(MESSAGE_CLASSES[msgtype], topic,
                                      lambda data, topic=topic: self.on_message(topic, data),
                                      qos(topic), raw=True)
+            for topic, msgtype in ifc.TYPES.items()]
         self.ready_timer = self.create_timer(0.05, self.announce_when_ready,
                                              clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info(f'recording {len(ifc.TYPES)} topics to {path}')
 
     def announce_when_ready(self):
-        if all(self.count_publishers(topic) >= 1 for topic in ifc.TYPES):
+        if not self.unmatched(readers=self.streams):
             self.ready_pub = self.create_publisher(ClockMsg, ifc.RECORDER_READY, 1)
             self.ready_timer.cancel()
-            self.get_logger().info('every topic has a publisher: ready')
+            self.get_logger().info('every topic has a matched publisher: ready')
 
     def on_message(self, topic: str, data: bytes):
-        if topic == ifc.CLOCK and self.first_sample is None and self.later_segment:
+        if topic == ifc.JOINT_STATES and self.first_sample is None and self.later_segment:
             try:
-                self.first_sample = round(cdr.decode_clock(data) / self.scenario.sample_period_ns)
+                self.first_sample = round(cdr.decode_joint_state(data)[0]
+                                          / self.scenario.sample_period_ns)
             except cdr.CdrError:
                 self.first_sample = 0
         self.log.write(topic, self.get_clock().now().nanoseconds, data)
@@ -111,7 +114,7 @@ class RecorderNode(FwfrNode):
     def drain(self):
         # a recorder restarted during the run holds the samples from its first one on
         count, wanted = self.per_topic, self.expected_samples - (self.first_sample or 0)
-        states_in = count[ifc.JOINT_STATES] >= wanted and count[ifc.CLOCK] >= wanted
+        states_in = count[ifc.JOINT_STATES] >= wanted   # /clock is shallow: it may miss some
         answers_in = count[ifc.JOINT_COMMANDS] >= wanted and count[ifc.REFERENCE] >= wanted
         quiet = time.monotonic() - self.last_message >= self.node_parameters['drain_quiet']
         if states_in and (answers_in or quiet) or quiet and time.monotonic() - \

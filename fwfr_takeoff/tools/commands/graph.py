@@ -12,6 +12,7 @@ from pathlib import Path
 
 from ...core import contract as ifc
 from ...core.control.balancers import MODES
+from ...core.logs import cdr
 from ...core.logs.mcap_log import read_log
 from ...core.logs.runlog import segment_path, series_from_log
 from ...core.sim.metrics import run_metrics
@@ -177,8 +178,9 @@ def cmd_run(args) -> int:
                                   if log.truncated else ''))
     for segment in watch.segments[1:]:
         if segment.is_file():
-            stamps = [t for t, _ in read_log(segment).messages.get(ifc.CLOCK, [])]
-            span = (f't = {stamps[0] / 1e9:.3f} .. {stamps[-1] / 1e9:.3f} s' if stamps
+            held = [cdr.decode_joint_state(data)[0] / 1e9 for _, data in
+                    read_log(segment).messages.get(ifc.JOINT_STATES, [])]
+            span = (f'{len(held)} samples, t = {min(held):.3f} .. {max(held):.3f} s' if held
                     else 'no samples')
             print(f'  log segment after a recorder restart: {segment} ({span})')
     verdict = {0: 'completed upright', 1: 'fell or stalled'}.get(plant_code, 'did not finish')
