@@ -1,0 +1,1 @@
+"""The serial protocol to the Nucleo, calibration and the command-hold policy (no I/O)."""
