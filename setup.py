@@ -22,6 +22,7 @@ setup(
         (f'share/{PACKAGE}', ['package.xml']),
         (f'share/{PACKAGE}/config', glob('config/*.yaml')),
         (f'share/{PACKAGE}/config/profiles', glob('config/profiles/*.yaml')),
+        (f'share/{PACKAGE}/config/hardware', glob('config/hardware/*.yaml')),
         (f'share/{PACKAGE}/launch', glob('launch/*.launch.py')),
         (f'share/{PACKAGE}/firmware', ['firmware/PROTOCOL.md', 'firmware/Makefile']),
         (f'share/{PACKAGE}/firmware/include', glob('firmware/include/*.h')),

@@ -126,12 +126,6 @@ def test_a_million_random_and_mutated_frames_never_crash_the_decoder():
     assert len(frames) < 200
 
 
-def test_torques_in_counts_refuse_non_finite_values():
-    assert pr.torque_counts(0.12345) == 1234 or pr.torque_counts(0.12345) == 1235
-    assert pr.torque_counts(float('nan')) is None and pr.torque_counts(float('inf')) is None
-    assert pr.torque_counts(10.0) == 32767 and pr.torque_counts(-10.0) == -32768
-
-
 def test_link_budget_is_at_most_half_of_230400_baud_each_way():
     budget = pr.link_budget(baud=230400, rate_hz=500)
     assert budget['nucleo_to_pc'] <= 0.5 and budget['pc_to_nucleo'] <= 0.5

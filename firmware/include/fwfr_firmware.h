@@ -51,5 +51,7 @@ void fwfr_fw_receive(fwfr_firmware *fw, const uint8_t *bytes, size_t n);
 void fwfr_fw_cycle(fwfr_firmware *fw);
 /* the size of fwfr_firmware, for bindings that allocate it (the emulator, via ctypes) */
 size_t fwfr_fw_size(void);
+/* frames_ok, crc_errors, cobs_errors, other_errors, watchdog_trips, flags (for bindings) */
+void fwfr_fw_counters(const fwfr_firmware *fw, uint16_t out[6]);
 
 #endif

@@ -16,6 +16,16 @@ fwfr_config fwfr_default_config(void)
 
 size_t fwfr_fw_size(void) { return sizeof(fwfr_firmware); }
 
+void fwfr_fw_counters(const fwfr_firmware *fw, uint16_t out[6])
+{
+    out[0] = fw->frames_ok;
+    out[1] = fw->crc_errors;
+    out[2] = fw->cobs_errors;
+    out[3] = fw->other_errors;
+    out[4] = fw->watchdog_trips;
+    out[5] = fw->flags;
+}
+
 void fwfr_fw_init(fwfr_firmware *fw, const fwfr_hal *hal, const fwfr_config *config)
 {
     memset(fw, 0, sizeof *fw);

@@ -20,7 +20,7 @@ CFLAGS = ['-std=c99', '-O2', '-Wall', '-Wextra', '-Werror', '-pedantic', '-Wconv
 
 def firmware_dir() -> Path:
     """Return the firmware folder of the source tree, or of the installed share folder."""
-    candidates = [Path(__file__).resolve().parents[2] / "firmware"]
+    candidates = [Path(__file__).resolve().parents[2] / 'firmware']
     for prefix in os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep) + [sys.prefix]:
         if prefix:
             candidates.append(Path(prefix) / 'share' / PACKAGE / 'firmware')

@@ -30,9 +30,12 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import UInt64
 
 from ..core import contract as ifc
+from ..core.bridge.calibration import Calibration
+from ..core.bridge.hold import CommandHold
 from ..core.sim.loop import PlantStage
 from ..core.sim.metrics import fallen
 from .common import FwfrNode, NodeStartError, qos, run, stamp_ns, to_time
+from .serial_bridge import SerialBridge
 
 
 def _positive(value):
@@ -50,7 +53,8 @@ def _boolean(value):
 
 # (name, default, description, check) of the plant's own parameters
 PARAMETERS = [
-    ('backend', 'sim', 'sim: simulated chain; serial: STM32 Nucleo bridge (planned)',
+    ('backend', 'sim', 'sim: simulated chain; serial: the STM32 Nucleo over serial.port '
+     '(always real time: the Nucleo keeps the time)',
      lambda v: None if v in ('sim', 'serial') else 'must be sim or serial'),
     ('realtime', False, 'publish at the sample rate on a steady clock instead of '
      'lockstep', _boolean),
@@ -67,6 +71,21 @@ PARAMETERS = [
      'match every endpoint before the first sample (s)', _positive),
     ('progress', False, 'print "progress k N" lines on stdout (used by fwfr-takeoff run)',
      _boolean),
+    # the serial bridge (backend serial): firmware/PROTOCOL.md, config/hardware/prototype.yaml
+    ('serial.port', '', 'serial port of the Nucleo, e.g. /dev/ttyACM0 (backend serial)',
+     lambda v: None if isinstance(v, str) else 'must be a path'),
+    ('serial.baud', 230400, 'UART speed of the link (bit/s, 8N1)',
+     lambda v: None if isinstance(v, int) and v > 0 else 'must be an integer > 0'),
+    ('serial.handshake_s', 2.0, 'give up when the Nucleo has not answered HELLO by then (s)',
+     _positive),
+    ('serial.stale_s', 0.2, 'no STATE frame for this long: the link is down and is reopened '
+     '(s)', _positive),
+    ('calibration.offsets', [float(v) for v in Calibration().offsets], 'counts at θ = 0 of '
+     'θ1, θ2 (AS5047, 0..16383) and θ3 (hip ADC, 0..4095)', None),
+    ('calibration.scales', list(Calibration().scales), 'rad per count of θ1, θ2, θ3', None),
+    ('calibration.directions', [1.0, 1.0, 1.0], 'sign of each sensor (1 or -1)', None),
+    ('calibration.torque_gains', [1.0, 1.0], 'N·m sent to the Nucleo per N·m commanded, knee '
+     'and hip (the actuators\' scale error, once measured)', None),
 ]
 
 
@@ -75,9 +94,6 @@ class PlantNode(FwfrNode):
         super().__init__('plant', 'plant', extra_parameters=PARAMETERS, exit_with_run=False,
                          **node_options)
         p = self.node_parameters
-        if p['backend'] == 'serial':
-            raise NodeStartError('plant: backend "serial" (the STM32 Nucleo bridge) is not '
-                                 'implemented yet; use backend:=sim')
         if self.get_parameter('use_sim_time').value:
             raise NodeStartError('plant: owns the time and publishes /clock; it cannot run '
                                  'with use_sim_time:=true')
@@ -101,7 +117,7 @@ class PlantNode(FwfrNode):
         self.latencies = []
         self.timed_out = False
         self.last_fault = ''
-        self.last_command = None          # (stamp, effort, steady time received)
+        self.hold = CommandHold(self.n - 1, self.node_parameters['command_timeout'])
         self.clock_pub = self.create_publisher(ClockMsg, ifc.CLOCK, qos(ifc.CLOCK))
         self.state_pub = self.create_publisher(JointState, ifc.JOINT_STATES,
                                                qos(ifc.JOINT_STATES))
@@ -112,6 +128,7 @@ class PlantNode(FwfrNode):
         self.run_end_pub = self.create_publisher(UInt64, ifc.RUN_END, qos(ifc.RUN_END))
         self.command_sub = self.create_subscription(JointState, ifc.JOINT_COMMANDS,
                                                     self.on_command, qos(ifc.JOINT_COMMANDS))
+        self.bridge = SerialBridge(self) if p['backend'] == 'serial' else None
         self.startup_timer = self.create_timer(0.05, self.try_start, clock=self.steady)
         self.last_wait_report = 0.0
         self.complete_since = None
@@ -150,6 +167,9 @@ class PlantNode(FwfrNode):
             return
         self.startup_timer.cancel()
         self.started = True
+        if self.bridge is not None:
+            self.bridge.start()
+            return
         mode = 'real time' if self.node_parameters['realtime'] else 'lockstep'
         self.get_logger().info(f'starting {self.scenario.name} ({mode}, {self.steps} steps of '
                                f'{self.period_ns / 1e6:g} ms)')
@@ -219,6 +239,10 @@ class PlantNode(FwfrNode):
     def stop(self):
         self.done = True
 
+    def shutdown_hook(self):
+        if self.bridge is not None:
+            self.bridge.close()   # enable 0: the actuators off before the node goes
+
     def command_effort(self, msg: JointState):
         """Return the command's Γ2..Γn in this node's joint order, or None if it does not fit."""
         if not self.check_joint_names(ifc.JOINT_COMMANDS, msg.name, self.actuated):
@@ -236,14 +260,15 @@ class PlantNode(FwfrNode):
         if effort is None:
             return
         stamp = stamp_ns(msg.header.stamp)
+        if self.bridge is not None:
+            self.bridge.on_command(stamp, effort)
+            return
         if self.node_parameters['realtime']:
-            newest = self.last_command[0] if self.last_command else -1
-            if stamp < newest or stamp > self.current_stamp:
-                self.counts['stale_commands'] += 1
-                return
-            if stamp == self.current_stamp:
-                self.latencies.append(self.steady.now().nanoseconds - self.published_at)
-            self.last_command = (stamp, effort, self.steady.now().nanoseconds)
+            now = self.steady.now().nanoseconds
+            if not self.hold.offer(stamp, effort, now / 1e9, self.current_stamp):
+                self.counts['stale_commands'] = self.hold.stale
+            elif stamp == self.current_stamp:
+                self.latencies.append(now - self.published_at)
             return
         if stamp != self.current_stamp:
             self.counts['stale_commands'] += 1
@@ -279,16 +304,11 @@ class PlantNode(FwfrNode):
         if self.end_after_this_sample():
             self.finish()
             return
-        command = self.last_command
-        if command is None or command[0] != self.current_stamp:
-            self.counts['late_commands'] += 1
-        timeout_ns = self.node_parameters['command_timeout'] * 1e9
-        timed_out = command is not None and now - command[2] > timeout_ns
-        if command is None or timed_out:
-            self.counts['zeroed_samples'] += 1
-            effort = [0.0] * (self.n - 1)
-        else:
-            effort = command[1]
+        applied = self.hold.apply(now / 1e9, self.current_stamp)
+        timed_out = applied.timed_out
+        self.counts['late_commands'] += applied.late
+        self.counts['zeroed_samples'] += applied.missing or applied.timed_out
+        effort = applied.effort
         if timed_out != self.timed_out:   # report each change at once, not at the next 1 s
             self.timed_out = timed_out
             if timed_out:
@@ -311,6 +331,8 @@ class PlantNode(FwfrNode):
             values += [('latency_p50_ms', f'{np.percentile(lat, 50):.4f}'),
                        ('latency_p99_ms', f'{np.percentile(lat, 99):.4f}'),
                        ('latency_max_ms', f'{lat.max():.4f}')]
+        if self.bridge is not None:
+            values += [(k, str(v)) for k, v in self.bridge.link_counters().items()]
         level = DiagnosticStatus.ERROR if self.fell or self.timed_out else DiagnosticStatus.OK
         status = DiagnosticStatus(level=level, name='fwfr_takeoff/plant', message=message,
                                   hardware_id=self.node_parameters['backend'],

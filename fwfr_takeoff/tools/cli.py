@@ -14,7 +14,7 @@ import sys
 
 from ..core.logs.mcap_log import LogError
 from ..core.sim.parameters import ConfigError
-from .commands import analysis, bench, graph, logs, simulation
+from .commands import analysis, bench, graph, hardware, logs, simulation
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -23,7 +23,7 @@ def build_parser() -> argparse.ArgumentParser:
         description='Balance a flapping-wing robot on a branch before take-off: simulate, '
                     'analyse and compare the leg controllers, run the ROS graph, study logs.')
     sub = parser.add_subparsers(dest='command', required=True, metavar='COMMAND')
-    for module in (simulation, analysis, graph, logs, bench):
+    for module in (simulation, analysis, graph, hardware, logs, bench):
         module.register(sub)
     return parser
 

@@ -11,7 +11,7 @@ from __future__ import annotations
 import binascii
 import struct
 from dataclasses import dataclass
-from typing import Optional, Union
+from typing import Union
 
 VERSION = 1
 MAX_FRAME = 64          # bytes between delimiters a receiver collects before giving up
@@ -212,13 +212,6 @@ class FrameReader:
             self._overflow, tail = True, b''
         self._pending = tail
         return out
-
-
-def torque_counts(torque_nm: float) -> Optional[int]:
-    """N·m -> COMMAND counts, or None if not finite (never sent)."""
-    if torque_nm != torque_nm or torque_nm in (float('inf'), float('-inf')):
-        return None
-    return max(-32768, min(32767, round(torque_nm / TORQUE_UNIT)))
 
 
 STATUS_EVERY = 50   # cycles between two STATUS frames (10 Hz at 500 Hz)

@@ -90,6 +90,11 @@ def scenario_path(name_or_path: str) -> Path:
     return _config_file('scenario', '.', name_or_path)
 
 
+def hardware_config_path(name_or_path: str) -> Path:
+    """Return a serial bridge's configuration file: config/hardware/<name>.yaml or a path."""
+    return _config_file('hardware configuration', 'hardware', name_or_path)
+
+
 @dataclass
 class Scenario:
     """A resolved scenario. Angles in rad, times in s, torques in N·m."""

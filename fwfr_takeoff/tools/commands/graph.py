@@ -16,8 +16,10 @@ from ...core.logs import cdr
 from ...core.logs.mcap_log import read_log
 from ...core.logs.runlog import segment_path, series_from_log
 from ...core.sim.metrics import run_metrics
-from ...core.sim.scenario import scenario_path
-from ..launch import NODES, DomainLock, Graph, graph_environment, log_tail, write_parameter_file
+from ...core.sim import parameters as P
+from ...core.sim.scenario import hardware_config_path, scenario_path
+from ..launch import (NODES, DomainLock, Graph, graph_environment, log_tail, nest,
+                      write_parameter_file)
 from ..summary import format_metrics
 from .common import Progress, add_scenario_arguments, output_folder, scenario_from_args
 
@@ -97,6 +99,11 @@ def cmd_run(args) -> int:
                   'wait_for_subscribers': 3, 'wait_for_recorder': True,
                   'lockstep_timeout': 5.0},
         'recorder': {'output': str(log_path.resolve()), 'segment_after': time.time()}}
+    if args.hardware:   # the same graph with the Nucleo (or its emulator) as the plant
+        bridge = P.read_parameter_file(hardware_config_path(args.bridge_config))
+        graph_parameters['plant'].update(nest(bridge), backend='serial', realtime=True)
+        graph_parameters['plant']['serial']['port'] = args.hardware
+        args.realtime = True
     write_parameter_file(parameter_file, str(scenario_path(args.scenario).resolve()),
                          scenario.params, graph_parameters)
     domain = DomainLock()
@@ -132,6 +139,8 @@ def cmd_run(args) -> int:
             failure = watch.check()
             if failure is None and time.monotonic() - started > args.timeout:
                 failure = f'run exceeded --timeout {args.timeout} s'
+        if failure is None and plant.process.wait() == 2:
+            failure = 'the plant could not start (its reason is below)'
         if failure is None:   # the recorder closes itself once the graph is quiet
             try:
                 graph.processes['recorder'].process.wait(timeout=30)
@@ -164,6 +173,8 @@ def cmd_run(args) -> int:
             tail = log_tail(proc.log_path)
             if tail:
                 print(f'    {name} ({proc.log_path}):\n{tail}', file=sys.stderr)
+    if plant_code == 2:   # it never ran: nothing to judge (its reason is printed above)
+        return 2
     if not log_path.is_file():
         print('fwfr-takeoff: no log was written', file=sys.stderr)
         return 1
@@ -238,6 +249,11 @@ def register(sub) -> None:
                    help='output folder (default runs/SCENARIO): log, plots, node logs')
     p.add_argument('--timeout', type=float, default=600.0, help='give up after this many s')
     p.add_argument('--no-plots', action='store_true', help='skip the PNG plots')
+    p.add_argument('--hardware', metavar='PORT',
+                   help='the plant is the Nucleo on this serial port (or the port '
+                        '`fwfr-takeoff nucleo-emulator` printed): real time, backend serial')
+    p.add_argument('--bridge-config', default='prototype', metavar='NAME|FILE',
+                   help='serial and calibration parameters (config/hardware/NAME.yaml)')
     p.set_defaults(func=cmd_run)
     text = 'republish a log\'s topics with the recorded timing'
     p = sub.add_parser('replay', help=text, description=text + ' and QoS (DDS on loopback '

@@ -1,0 +1,262 @@
+"""
+A Nucleo on a pseudo-terminal: the firmware core (C, via ctypes) on a simulated robot.
+
+Each 2 ms cycle, on a steady clock: the bytes the PC wrote reach the firmware's UART
+receive path; the firmware reads the sensors (the true plant's angles, with the profile's
+noise, as counts through the calibration's mounting), applies its command (watchdog,
+limits, enable) and writes STATE (and STATUS); the torques it applies act on the plant
+through the profile's actuators (the ESCON's 200 Hz loop, the hip's clearance) over the
+cycle. The claw holds the robot at the scenario's initial pose until the first session
+(the PC's first accepted HELLO) starts the cycle. The delay of the real link is the
+link's own: the profile's modelled delays are not added again.
+
+Faults (for the bridge's tests and rehearsals): corrupt bytes either way, dropped frames
+from the Nucleo, added latency, a freeze of the link (no bytes either way while the
+firmware runs on, so its watchdog acts), and the port closed and reopened (a new
+pseudo-terminal; `link` always points at the current one).
+"""
+from __future__ import annotations
+
+import math
+import os
+import termios
+import time
+import tty
+from collections import deque
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..core.bridge.calibration import Calibration
+from ..core.bridge.protocol import TORQUE_UNIT
+from ..core.sim.loop import PlantStage
+from ..core.sim.scenario import Scenario
+from .firmware_core import Board, FirmwareCore
+
+
+@dataclass
+class Faults:
+    """Fault injection; rates are probabilities, times in s, durations in ms."""
+
+    corrupt_rate: float = 0.0     # per byte, either way
+    drop_rate: float = 0.0        # per frame sent by the Nucleo
+    latency_ms: float = 0.0       # added to each direction
+    freeze_at: float = -1.0       # the link stops at this time (s after the first HELLO)
+    freeze_ms: float = 0.0
+    reopen_at: float = -1.0       # the port closes at this time and reopens 0.3 s later
+
+    def __post_init__(self):
+        for name in ('corrupt_rate', 'drop_rate'):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise ValueError(f'{name} must be within 0..1, got {getattr(self, name)}')
+        if self.latency_ms < 0 or self.freeze_ms < 0:
+            raise ValueError('latency and freeze durations must be >= 0 ms')
+
+
+class NucleoEmulator:
+    """The emulated board; `run()` serves the port until stopped."""
+
+    REOPEN_AFTER_S = 0.3
+
+    def __init__(self, scenario: Scenario, calibration: Calibration = Calibration(),
+                 faults: Faults = Faults(), link: Path | None = None, seed: int = 0,
+                 report=print):
+        if scenario.model.n != 3:
+            raise ValueError(f'the prototype has 3 joints; scenario {scenario.name} has '
+                             f'{scenario.model.n}')
+        self.scenario = scenario.with_overrides({'actuators.delay_samples': 0})
+        self.calibration = calibration
+        self.faults = faults
+        self.link = link
+        self.report = report
+        self.rng = np.random.default_rng(seed)
+        self.noise_std = math.radians(scenario.params['sensors.noise_std_deg'])
+        self.period = scenario.sample_period
+        limits = [round(limit / TORQUE_UNIT) for limit in scenario.torque_limits]
+        self.board = Board()
+        self.core = FirmwareCore(self.board, period_us=round(self.period * 1e6),
+                                 knee_limit=limits[0], hip_limit=limits[1])
+        self.stage = PlantStage(scenario.plant_model, self.period,
+                                scenario.params['timing.substeps'], [scenario.initial_q])
+        self.actuators = self.scenario.make_actuators()
+        self.k = 0                 # cycles since the claw opened
+        self.released = False
+        self.master = -1
+        self.path = ''
+        self.to_nucleo: deque = deque()    # (due time, bytes) with the added latency
+        self.to_pc: deque = deque()
+        self.started_at = None             # steady time of the first byte from the PC
+        self.frozen_since = None
+        self.zeroed_after_freeze = None
+        self.closed_since = None
+        self.events: list = []
+        self.open_port()
+
+    # --- the port --------------------------------------------------------------------
+    def open_port(self) -> None:
+        """Open a new pseudo-terminal in raw mode and point `link` at it atomically."""
+        master, slave = os.openpty()
+        tty.setraw(slave, termios.TCSANOW)
+        os.set_blocking(master, False)
+        self.master, self.path = master, os.ttyname(slave)
+        self._slave = slave   # held open so the master never sees a hang-up between users
+        if self.link:
+            temporary = self.link.with_name(self.link.name + '.new')
+            temporary.unlink(missing_ok=True)
+            temporary.symlink_to(self.path)
+            temporary.replace(self.link)
+        self.report(f'nucleo-emulator: serial port {self.path}'
+                    + (f' (link {self.link})' if self.link else ''))
+
+    def close_port(self) -> None:
+        for fd in (self.master, self._slave):
+            if fd >= 0:
+                os.close(fd)
+        self.master = self._slave = -1
+
+    # --- one cycle -------------------------------------------------------------------
+    def _corrupt(self, data: bytes) -> bytes:
+        rate = self.faults.corrupt_rate
+        if not rate or not data:
+            return data
+        hits = self.rng.random(len(data)) < rate
+        if not hits.any():
+            return data
+        out = np.frombuffer(data, dtype=np.uint8).copy()
+        out[hits] ^= self.rng.integers(1, 256, hits.sum()).astype(np.uint8)
+        return out.tobytes()
+
+    def _drop_frames(self, data: bytes) -> bytes:
+        if not self.faults.drop_rate or not data:
+            return data
+        frames = data.split(b'\x00')[:-1]
+        kept = [f for f in frames if self.rng.random() >= self.faults.drop_rate]
+        return b''.join(f + b'\x00' for f in kept)
+
+    def _read_pc(self, now: float) -> None:
+        while self.master >= 0:
+            try:
+                data = os.read(self.master, 4096)
+            except (BlockingIOError, InterruptedError):
+                break
+            except OSError:   # nobody has the port open: nothing to read
+                break
+            if not data:
+                break
+            if self.started_at is None:
+                self.started_at = now
+            self.to_nucleo.append((now + self.faults.latency_ms / 1e3, data))
+
+    def _deliver(self, now: float) -> None:
+        while self.to_nucleo and self.to_nucleo[0][0] <= now:
+            self.core.receive(self._corrupt(self.to_nucleo.popleft()[1]))
+
+    def _flush(self, now: float) -> None:
+        while self.to_pc and self.to_pc[0][0] <= now and self.master >= 0:
+            data = self.to_pc[0][1]
+            try:
+                written = os.write(self.master, data)
+            except OSError:     # the PC is not reading and its buffer is full, or the
+                self.to_pc.clear()  # port is gone: a UART's bytes are lost, not queued
+                break
+            if written < len(data):
+                self.to_pc[0] = (self.to_pc[0][0], data[written:])
+                break
+            self.to_pc.popleft()
+
+    def _sense(self) -> None:
+        q = self.stage.q[0] + (self.noise_std * self.rng.standard_normal(3)
+                               if self.noise_std else 0.0)
+        self.board.theta1, self.board.theta2, self.board.hip = self.calibration.counts(q)
+
+    def _faults_at(self, now: float) -> bool:
+        """Apply the timed faults; return True while the link carries bytes."""
+        if self.started_at is None:
+            return True
+        t = now - self.started_at
+        f = self.faults
+        if f.reopen_at >= 0 and self.closed_since is None and t >= f.reopen_at:
+            self.closed_since = now
+            self.close_port()
+            self.to_pc.clear()
+            self.to_nucleo.clear()
+            self.event(f'port closed at t = {t:.3f} s')
+            f.reopen_at = -1.0
+        if self.closed_since is not None:
+            if now - self.closed_since < self.REOPEN_AFTER_S:
+                return False
+            self.closed_since = None
+            self.open_port()
+            self.event(f'port reopened at t = {t:.3f} s')
+        if f.freeze_at >= 0 and t >= f.freeze_at:
+            if self.frozen_since is None:
+                self.frozen_since = now
+                self.event(f'link frozen at t = {t:.3f} s for {f.freeze_ms:g} ms')
+            if self.zeroed_after_freeze is None and not self.board.enabled:
+                self.zeroed_after_freeze = now - self.frozen_since
+                self.event(f'torques zero {self.zeroed_after_freeze * 1e3:.1f} ms after the '
+                           'freeze (watchdog)')
+            if now - self.frozen_since < f.freeze_ms / 1e3:
+                return False
+            f.freeze_at = -1.0
+            self.event(f'link back at t = {t:.3f} s')
+        return True
+
+    def event(self, text: str) -> None:
+        self.events.append(text)
+        self.report(f'nucleo-emulator: {text}')
+
+    def step(self, now: float) -> None:
+        """One 2 ms cycle of the board at steady time `now` (s)."""
+        self.board.time_us = int(now * 1e6)
+        link_up = self._faults_at(now)
+        if link_up:
+            self._read_pc(now)
+        else:   # bytes written into a frozen link are lost, not delayed
+            self._read_pc(now)
+            self.to_nucleo.clear()
+        self._deliver(now)
+        self._sense()
+        before = len(self.board.output)
+        self.core.cycle()
+        # the claw holds the robot at its initial pose until the first session's first cycle
+        self.released = self.released or len(self.board.output) > before
+        if self.released:
+            torque = (np.array([[self.board.knee, self.board.hip_torque]]) * TORQUE_UNIT
+                      if self.board.enabled else np.zeros((1, 2)))
+            self.stage.advance(self.actuators.apply(self.k, torque))
+            self.k += 1
+        output = bytes(self.board.output)   # HELLO_ACK from receive(), STATE from cycle()
+        self.board.output.clear()
+        if link_up and output:
+            sent = self._corrupt(self._drop_frames(output))
+            self.to_pc.append((now + self.faults.latency_ms / 1e3, sent))
+        self._flush(now)   # the UART sends STATE in the cycle it was read
+
+    def run(self, duration: float | None = None, stop=lambda: False) -> dict:
+        """Serve the port at the cycle rate until `duration` (s) or stop(); return counters."""
+        start = time.monotonic()
+        next_tick = start
+        try:
+            while not stop() and (duration is None or time.monotonic() - start < duration):
+                now = time.monotonic()
+                if now < next_tick:
+                    time.sleep(next_tick - now)
+                    now = next_tick
+                self.step(now)
+                next_tick += self.period
+                if now - next_tick > 0.1:   # far behind (a stalled machine): do not race
+                    next_tick = now
+        finally:
+            self.close_port()
+            if self.link and self.link.is_symlink() and os.readlink(self.link) == self.path:
+                self.link.unlink()   # only our own: another emulator may have taken the name
+        return self.summary()
+
+    def summary(self) -> dict:
+        out = dict(self.core.counters(), cycles=self.k, events=list(self.events),
+                   theta_deg=[round(math.degrees(v), 3) for v in self.stage.q[0]])
+        if self.zeroed_after_freeze is not None:
+            out['zeroed_after_freeze_ms'] = round(self.zeroed_after_freeze * 1e3, 1)
+        return out

@@ -1,0 +1,197 @@
+"""
+The plant's serial backend: the Nucleo's STATE frames in, COMMAND frames out.
+
+The Nucleo keeps the time (500 Hz): every STATE becomes /clock and /joint_states stamped
+`sample · period` (the sample counter unwrapped), with the angles from the calibration and
+the rates as the filtered differences of the sensor model (the Nucleo sends angles only).
+A command answering the newest sample is sent at once; the command-hold policy of the core
+(`CommandHold`) says when the torques must go to zero: then `enable = 0` is sent every
+cycle until commands come back. A NaN or infinite torque is never sent (counted). The
+run ends after the scenario's duration or a fall, with `enable = 0`.
+"""
+from __future__ import annotations
+
+import threading
+from collections import deque
+
+import numpy as np
+from rosgraph_msgs.msg import Clock as ClockMsg
+
+from ..core.bridge.calibration import Calibration, CalibrationError
+from ..core.bridge.protocol import ENABLED
+from ..core.control.limits import saturate
+from ..core.sim.metrics import fallen
+from ..core.sim.sensors import SensorModel
+from ..hardware.link import LinkError, NucleoLink
+from .common import NodeStartError, to_time
+
+
+class SerialBridge:
+    """The serial backend of one PlantNode (it publishes through the node's publishers)."""
+
+    def __init__(self, node):
+        self.node = node
+        p, scenario = node.node_parameters, node.scenario
+        if scenario.model.n != 3:
+            raise NodeStartError(f'plant: the Nucleo protocol carries 3 joints; scenario '
+                                 f'{scenario.name} has {scenario.model.n}')
+        if not p['serial.port']:
+            raise NodeStartError('plant: backend serial needs serial.port (e.g. /dev/ttyACM0)')
+        try:
+            self.calibration = Calibration(
+                offsets=tuple(p['calibration.offsets']), scales=tuple(p['calibration.scales']),
+                directions=tuple(p['calibration.directions']),
+                torque_gains=tuple(p['calibration.torque_gains']))
+        except CalibrationError as exc:
+            raise NodeStartError(f'plant: {exc}') from None
+        self.rates = SensorModel(3, scenario.sample_period, velocity='difference',
+                                 velocity_cutoff_hz=scenario.params['sensors.velocity_cutoff_hz'])
+        self.link = NucleoLink(p['serial.port'], p['serial.baud'], self._on_state,
+                               p['serial.handshake_s'], p['serial.stale_s'], self._on_event)
+        try:
+            self.link.open()   # a port that cannot be opened stops the node now, named
+        except LinkError as exc:
+            raise NodeStartError(f'plant: {exc}') from None
+        self.incoming: deque = deque()
+        self.events: deque = deque()
+        self.wake = node.create_guard_condition(self._drain)
+        self.lock = threading.Lock()
+        self.base = None          # unwrapping of the 16-bit sample counter
+        self.last_raw = 0
+        self.last_time_us = 0
+        self.new_session = False  # a reconnect: the next STATE starts a new session
+        node.current_stamp = -1
+        self.k = -1
+        self.zeroing = False
+        self.sent: dict = {}            # COMMAND seq -> the torques it asked for (N·m)
+        self.acting = np.zeros(2)       # the torques acting over the current cycle (N·m)
+        self.answered: dict = {}        # COMMAND seq -> the sample it answered
+        self.delays = [0] * 6           # cycles from a sample to the cycle applying its answer
+
+    # --- the link's thread -----------------------------------------------------------
+    def _on_state(self, state, steady_s):
+        self.incoming.append((state, steady_s))
+        self.wake.trigger()
+
+    def _on_event(self, text):
+        if text.startswith('link up') and self.base is not None:
+            self.new_session = True
+        self.events.append(text)
+        self.wake.trigger()
+
+    # --- the node's thread -----------------------------------------------------------
+    def start(self):
+        node = self.node
+        try:
+            self.link.start()
+        except LinkError as exc:
+            node.get_logger().error(str(exc))
+            node.exit_code = 2
+            node.done = True
+            return
+        node.get_logger().info(f'starting {node.scenario.name} on the Nucleo at '
+                               f"{node.node_parameters['serial.port']} (real time, "
+                               f'{node.steps} steps of {node.period_ns / 1e6:g} ms)')
+
+    def _drain(self):
+        node = self.node
+        while self.events:
+            text = self.events.popleft()
+            node.last_fault = text if text.startswith('link down') else node.last_fault
+            (node.get_logger().error if text.startswith('link down')
+             else node.get_logger().info)(text)
+            node.publish_diagnostics(text)
+        while self.incoming and not node.finished:
+            self._publish(*self.incoming.popleft())
+
+    def _publish(self, state, steady_s):
+        node = self.node
+        if self.base is None:
+            self.base, self.k = state.sample, 0
+        elif self.new_session:   # the Nucleo counts from 0 again: bridge the gap by its clock
+            elapsed_us = (state.time_us - self.last_time_us) % 2 ** 32
+            self.k += max(1, round(elapsed_us * 1000 / node.period_ns))
+        else:
+            step = (state.sample - self.last_raw) % 65536
+            if step == 0:
+                return   # the same sample twice: nothing new
+            self.k += step
+        self.new_session = False
+        self.last_raw, self.last_time_us = state.sample, state.time_us
+        previous = node.current_stamp if node.started else None
+        node.started = True
+        node.k = self.k
+        stamp = self.k * node.period_ns
+        if previous is not None and not node.hold.answers(previous):
+            node.counts['late_commands'] += 1
+        angles = self.calibration.angles(state)
+        if not self.calibration.in_range(state):
+            node.counts.setdefault('out_of_range', 0)
+            node.counts['out_of_range'] += 1
+        _, rates, _ = self.rates.measure(angles[None], np.zeros((1, 3)), np.zeros((1, 3)))
+        # /joint_states carries the torque that acted over the last period: the command the
+        # Nucleo applied in the previous cycle (its command_seq), within the limits
+        effort = np.concatenate(([0.0], self.acting))
+        answered = self.answered.get(state.command_seq)
+        if state.flags & ENABLED and answered is not None:   # as the Nucleo saw it
+            self.delays[min(self.k - answered, len(self.delays) - 1)] += 1
+        self.acting = (saturate(self.sent.get(state.command_seq, np.zeros(2)),
+                                node.scenario.torque_limits)
+                       if state.flags & ENABLED else np.zeros(2))
+        node.current_stamp = stamp
+        node.clock_pub.publish(ClockMsg(clock=to_time(stamp)))
+        msg = node.joint_state(stamp, angles, rates[0], effort)
+        node.current_message = msg
+        node.state_pub.publish(msg)
+        node.published_at = node.steady.now().nanoseconds
+        applied = node.hold.apply(steady_s, stamp)
+        if applied.timed_out or (applied.missing and self.k > 0):
+            node.counts['zeroed_samples'] += 1
+            self.link.send_command(state.sample, False, 0, 0)
+            if applied.timed_out and not node.timed_out:
+                node.timed_out = True
+                node.last_fault = (f'command timeout at t = {stamp / 1e9:.3f} s: no command '
+                                   f"for {node.node_parameters['command_timeout']} s, "
+                                   'actuators disabled')
+                node.get_logger().error(node.last_fault)
+                node.publish_diagnostics(node.last_fault)
+        elif node.timed_out:
+            node.timed_out = False
+            node.publish_diagnostics('commands again')
+        if fallen(angles[None], node.scenario.q0, node.scenario.fall_threshold)[0]:
+            node.fell = True
+        if node.node_parameters['progress'] and self.k % 100 == 0:
+            print(f'progress {self.k} {node.steps}', flush=True)
+        if self.k % 500 == 0:
+            node.publish_diagnostics('running')
+        if node.fell or self.k >= node.steps:
+            self.link.send_command(state.sample, False, 0, 0)
+            node.finish()
+
+    def on_command(self, stamp, effort):
+        node = self.node
+        now = node.steady.now().nanoseconds
+        if not node.hold.offer(stamp, effort, now / 1e9, node.current_stamp):
+            node.counts['stale_commands'] = node.hold.stale
+            return
+        if stamp != node.current_stamp:
+            return   # an answer to an older sample: held, but the Nucleo has moved on
+        counts = self.calibration.torques_to_counts(effort)
+        if counts is None:
+            node.counts['refused_commands'] += 1
+            node.get_logger().warning(f'command {list(effort)} refused (not finite): not sent')
+            return
+        node.latencies.append(now - node.published_at)
+        seq = self.link.send_command(self.last_raw, True, *counts)
+        if seq is not None:
+            self.sent[seq] = self.calibration.counts_to_torques(*counts)
+            self.answered[seq] = self.k
+
+    def link_counters(self) -> dict:
+        """Return the link's counters, and how many samples after its sample answers acted."""
+        return dict(self.link.counters(), applied_after_samples=' '.join(
+            f'{k}{"+" if k == len(self.delays) - 1 else ""}:{n}'
+            for k, n in enumerate(self.delays) if n))
+
+    def close(self):
+        self.link.close()

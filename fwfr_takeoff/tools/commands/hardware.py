@@ -1,0 +1,91 @@
+"""Commands for the serial bridge: the protocol's link budget and the Nucleo emulator."""
+from __future__ import annotations
+
+import json
+import signal
+import sys
+from pathlib import Path
+
+from ...core.bridge import protocol as pr
+from ...core.bridge.calibration import CalibrationError, calibration_from_parameters
+from ...core.sim import parameters as P
+from ...core.sim.parameters import ConfigError
+from ...core.sim.scenario import hardware_config_path
+from .common import add_scenario_arguments, scenario_from_args
+
+
+def cmd_protocol(args) -> int:
+    budget = pr.link_budget(args.baud, args.rate)
+    print(f'protocol version {pr.VERSION} (firmware/PROTOCOL.md) at {args.baud} bit/s 8N1 '
+          f"({budget['bytes_per_s']:.0f} bytes/s each way) and {args.rate:g} Hz:")
+    print(f'  STATE {pr.wire_length(pr.STATE)} bytes, STATUS {pr.wire_length(pr.STATUS)} '
+          f'bytes every {pr.STATUS_EVERY} cycles, COMMAND {pr.wire_length(pr.COMMAND)} bytes '
+          '(payload + CRC + COBS + delimiter)')
+    for name, key in (('Nucleo -> PC', 'nucleo_to_pc'), ('PC -> Nucleo', 'pc_to_nucleo')):
+        print(f'  {name}: {budget[key + "_bytes"]:.0f} bytes/s = {100 * budget[key]:.1f} % of '
+              'the link')
+    worst = max(budget['nucleo_to_pc'], budget['pc_to_nucleo'])
+    print(f"  {'within' if worst <= 0.5 else 'OVER'} the budget of 50 % each way")
+    return 0 if worst <= 0.5 else 1
+
+
+def cmd_emulator(args) -> int:
+    from ...hardware.emulator import Faults, NucleoEmulator
+    from ...hardware.firmware import FirmwareBuildError
+    scenario = scenario_from_args(args)
+    try:
+        calibration = calibration_from_parameters(
+            P.read_parameter_file(hardware_config_path(args.bridge_config)))
+        faults = Faults(args.corrupt_rate, args.drop_rate, args.latency_ms, args.freeze_at,
+                        args.freeze_ms, args.reopen_at)
+        emulator = NucleoEmulator(scenario, calibration, faults,
+                                  Path(args.link) if args.link else None, args.seed,
+                                  report=lambda text: print(text, flush=True))
+    except (CalibrationError, ValueError) as exc:
+        raise ConfigError(str(exc)) from None
+    except FirmwareBuildError as exc:
+        print(f'fwfr-takeoff: error: the firmware core does not build: {exc}', file=sys.stderr)
+        return 2
+    stopping = []
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stopping.append(True))
+    print(f'nucleo-emulator: running {scenario.name} at {1 / scenario.sample_period:g} Hz '
+          '(the firmware core of firmware/src through ctypes); Ctrl-C stops', flush=True)
+    summary = emulator.run(args.duration, stop=lambda: bool(stopping))
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        counters = ', '.join(f'{k} {v}' for k, v in summary.items() if k != 'events')
+        print(f'nucleo-emulator: {counters}')
+    return 0
+
+
+def register(sub) -> None:
+    text = 'print the serial protocol\'s frame sizes and link budget'
+    p = sub.add_parser('protocol', help=text, description=text)
+    p.add_argument('--baud', type=int, default=230400, help='UART speed (bit/s, 8N1)')
+    p.add_argument('--rate', type=float, default=500.0, help='control cycle (Hz)')
+    p.set_defaults(func=cmd_protocol)
+    text = ('emulate the Nucleo on a pseudo-terminal: the firmware core (C) on the simulated '
+            'robot in real time, with fault injection; prints the port for '
+            '`fwfr-takeoff run SCENARIO --hardware PORT`')
+    p = sub.add_parser('nucleo-emulator', help=text, description=text)
+    add_scenario_arguments(p)
+    p.add_argument('--bridge-config', default='prototype', metavar='NAME|FILE',
+                   help='calibration by which the sensors are mounted (config/hardware/)')
+    p.add_argument('--link', metavar='PATH',
+                   help='keep a symlink to the current port here (it changes on --reopen-at)')
+    p.add_argument('--duration', type=float, metavar='S', help='stop after S s (default: never)')
+    p.add_argument('--corrupt-rate', type=float, default=0.0, metavar='P',
+                   help='probability that a byte is corrupted, either way')
+    p.add_argument('--drop-rate', type=float, default=0.0, metavar='P',
+                   help='probability that a frame from the Nucleo is dropped')
+    p.add_argument('--latency-ms', type=float, default=0.0, help='added latency each way (ms)')
+    p.add_argument('--freeze-at', type=float, default=-1.0, metavar='S',
+                   help='freeze the link at S s after the first byte from the PC')
+    p.add_argument('--freeze-ms', type=float, default=0.0, help='length of the freeze (ms)')
+    p.add_argument('--reopen-at', type=float, default=-1.0, metavar='S',
+                   help='close the port at S s and reopen it 0.3 s later')
+    p.add_argument('--seed', type=int, default=0, help='seed of the sensor noise and faults')
+    p.add_argument('--json', action='store_true', help='print the final counters as JSON')
+    p.set_defaults(func=cmd_emulator)
