@@ -2,13 +2,13 @@
 The fwfr_takeoff graph: recorder, observer, controller, trajectory and plant.
 
     ros2 launch fwfr_takeoff graph.launch.py scenario:=paper_sim [mode:=lqg]
-        [profile:=prototype] [backend:=sim|serial] [port:=/dev/ttyACM0] [record:=true]
-        [output:=runs/paper_sim/paper_sim.mcap]
+        [profile:=prototype] [backend:=sim|serial] [port:=/dev/ttyACM0]
+        [bridge_config:=prototype] [record:=true] [output:=runs/paper_sim/paper_sim.mcap]
 
-The recorder starts first and the plant waits until DDS has matched every endpoint the
-graph knows of (the recorder's readers, the plant's writers), so the log holds the run
-from its first sample. When the plant ends its run it publishes /fwfr/plant/run_end and
-exits; every node exits on it (the recorder once it holds every
+The recorder starts first and the plant waits until DDS has matched the endpoints that
+must see the first sample (the recorder's readers, the plant's writers), so the log holds
+the run from its first sample. When the plant ends its run it publishes
+/fwfr/plant/run_end and exits; every node exits on it (the recorder once it holds every
 sample), and the launch shuts down once the recorder has closed its log (without
 recording: 10 s after the plant exited, stopping any node still running). Nodes other
 than the plant run on the plant's /clock (use_sim_time).
@@ -34,6 +34,8 @@ ARGUMENTS = {
     'profile': ('', 'robot profile laid over the scenario, e.g. prototype ("" = none)'),
     'backend': ('sim', 'plant backend: sim (software in the loop) or serial (the Nucleo)'),
     'port': ('', 'serial port of the Nucleo (backend serial)'),
+    'bridge_config': ('prototype', 'backend serial: config/hardware/<name>.yaml or a file '
+                      '(port speed, calibration)'),
     'record': ('true', 'record every topic to MCAP'),
     'output': ('', 'MCAP file ("" = runs/<scenario>/<scenario>.mcap)'),
     'realtime': ('false', 'plant at the sample rate on a steady clock instead of lockstep'),
@@ -57,6 +59,11 @@ def _nodes(context):
                             wait_for_recorder=record)
     if value['port']:
         plant_parameters['serial.port'] = value['port']
+    plant_files = []
+    if value['backend'] == 'serial':   # the Nucleo keeps the time: always real time
+        from fwfr_takeoff.core.sim.scenario import hardware_config_path
+        plant_files.append(str(hardware_config_path(value['bridge_config'])))
+        plant_parameters['realtime'] = True
     nodes = []
     if record:
         stem = os.path.splitext(os.path.basename(scenario))[0]
@@ -71,7 +78,7 @@ def _nodes(context):
         nodes.append(Node(package='fwfr_takeoff', executable=name, name=name,
                           output='screen', parameters=[sim_time]))
     plant = Node(package='fwfr_takeoff', executable='plant', name='plant', output='screen',
-                 parameters=[plant_parameters])
+                 parameters=[*plant_files, plant_parameters])
     nodes.append(plant)
     over = EmitEvent(event=Shutdown(reason='the run is over'))
     nodes.append(RegisterEventHandler(OnProcessExit(

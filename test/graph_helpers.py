@@ -1,5 +1,6 @@
 """Tests that start node processes: the package's own launcher in a domain of their own."""
 import os
+import sys
 from pathlib import Path
 
 import yaml
@@ -7,6 +8,7 @@ import yaml
 from fwfr_takeoff.tools.launch import DomainLock, Graph, graph_environment, nest
 
 REPO = Path(__file__).resolve().parents[1]
+CLI = [sys.executable, '-m', 'fwfr_takeoff.tools.cli']   # the front end, as a process
 
 
 def graph_in_own_domain(tmp_path, shared: dict, per_node: dict = None) -> Graph:

@@ -2,13 +2,11 @@
 import json
 import re
 import subprocess
-import sys
 
 import pytest
+from graph_helpers import CLI
 
 pytestmark = pytest.mark.unit
-
-CLI = [sys.executable, '-m', 'fwfr_takeoff.tools.cli']
 
 
 def run(*args):

@@ -2,7 +2,6 @@
 import os
 import signal
 import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -12,11 +11,11 @@ from rosbags.typesys import Stores, get_typestore
 
 from fwfr_takeoff.core import contract as ifc
 from fwfr_takeoff.core.logs import cdr
-from fwfr_takeoff.core.logs.mcap_log import read_log, repair_log
+from fwfr_takeoff.core.logs.mcap_log import LogError, read_log, repair_log
 from fwfr_takeoff.ros_env import localhost_by_default
+from graph_helpers import CLI
 
 pytestmark = pytest.mark.graph
-CLI = [sys.executable, '-m', 'fwfr_takeoff.tools.cli']
 
 
 # Real time runs the hanging point at 200 Hz with LQR, as test_graph's real-time test does:
@@ -40,7 +39,10 @@ def run_and_kill(tmp_path, node, realtime, at_time=2.4, duration=5.0):
         pid_file = out / 'nodes' / f'{node}.pid'
         if not (pid_file.is_file() and log.is_file()):
             continue
-        clocks = read_log(log).messages.get(ifc.CLOCK, [])
+        try:
+            clocks = read_log(log).messages.get(ifc.CLOCK, [])
+        except LogError:   # the recorder has created the file but not yet written its head
+            continue
         if clocks and cdr.decode_clock(clocks[-1][1]) >= at_time * 1e9:
             os.kill(int(pid_file.read_text()), signal.SIGKILL)
             killed_at = time.monotonic()

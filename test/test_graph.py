@@ -3,7 +3,6 @@ import os
 import re
 import signal
 import subprocess
-import sys
 import time
 
 import numpy as np
@@ -18,11 +17,9 @@ from fwfr_takeoff.core.sim.scenario import load_scenario
 from fwfr_takeoff.core.sim.simulator import simulate
 from fwfr_takeoff.core.dynamics.verification import JacobianChain, one_step_errors
 from fwfr_takeoff.nodes.common import qos
-from graph_helpers import close_graph, graph_in_own_domain
+from graph_helpers import CLI, close_graph, graph_in_own_domain
 
 pytestmark = pytest.mark.graph
-
-CLI = [sys.executable, '-m', 'fwfr_takeoff.tools.cli']
 
 
 def run_cli(*args, timeout=300):

@@ -115,8 +115,16 @@ def test_plant_refuses_nan_and_stale_commands(context):
 def test_bad_parameters_stop_the_node(context):
     with pytest.raises(NodeStartError, match='controller.mode'):
         make(ControllerNode, context, **{'controller.mode': 'pid'})
-    with pytest.raises(NodeStartError, match='not implemented yet'):
+    with pytest.raises(NodeStartError, match='needs serial.port'):
         make(PlantNode, context, backend='serial')
+    with pytest.raises(NodeStartError, match='cannot open serial port /no/such/tty'):
+        make(PlantNode, context, backend='serial', **{'serial.port': '/no/such/tty'})
+    with pytest.raises(NodeStartError, match='calibration.directions must each be 1 or -1'):
+        make(PlantNode, context, backend='serial', **{'serial.port': '/no/such/tty',
+                                                      'calibration.directions': [1.0, 2.0, 1.0]})
+    with pytest.raises(NodeStartError, match='carries 3 joints'):
+        make(PlantNode, context, backend='serial', **{'scenario.name': 'bird5',
+                                                      'serial.port': '/dev/null'})
     with pytest.raises(NodeStartError, match='backend'):
         make(PlantNode, context, backend='usb')
     with pytest.raises(NodeStartError, match="unknown scenario 'nope'"):

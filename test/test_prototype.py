@@ -2,7 +2,6 @@
 import json
 import math
 import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -15,9 +14,9 @@ from fwfr_takeoff.core.sim.actuators import ActuatorModel
 from fwfr_takeoff.core.sim.scenario import ScenarioError, load_scenario
 from fwfr_takeoff.core.sim.sensors import SensorModel, quantization_step
 from fwfr_takeoff.core.sim.simulator import simulate, simulate_batch
+from graph_helpers import CLI
 
 pytestmark = pytest.mark.unit
-CLI = [sys.executable, '-m', 'fwfr_takeoff.tools.cli']
 
 
 def test_sensor_quantizes_delays_and_differences():

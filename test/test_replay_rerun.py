@@ -1,6 +1,5 @@
 """Replay timing over DDS and the offline re-run of a controller on a log."""
 import subprocess
-import sys
 import time
 
 import numpy as np
@@ -16,11 +15,9 @@ from fwfr_takeoff.core.logs.runlog import write_simulation
 from fwfr_takeoff.core.sim.scenario import load_scenario
 from fwfr_takeoff.core.sim.simulator import simulate
 from fwfr_takeoff.nodes.replay import recorded_qos
-from graph_helpers import close_graph, graph_in_own_domain
+from graph_helpers import CLI, close_graph, graph_in_own_domain
 
 pytestmark = pytest.mark.graph
-
-CLI = [sys.executable, '-m', 'fwfr_takeoff.tools.cli']
 
 
 @pytest.fixture(scope='module')

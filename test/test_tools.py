@@ -1,7 +1,6 @@
 """Log tools: report, plot (figure contents through matplotlib objects), bad inputs."""
 import json
 import subprocess
-import sys
 
 import matplotlib
 import pytest
@@ -10,11 +9,11 @@ from fwfr_takeoff.core.logs.runlog import write_simulation
 from fwfr_takeoff.core.sim.scenario import load_scenario
 from fwfr_takeoff.core.sim.simulator import simulate
 from fwfr_takeoff.tools.plots import comparison_figure, load_run, run_figure
+from graph_helpers import CLI
 
 pytestmark = pytest.mark.unit
 
 matplotlib.use('Agg')
-CLI = [sys.executable, '-m', 'fwfr_takeoff.tools.cli']
 
 
 @pytest.fixture(scope='module')

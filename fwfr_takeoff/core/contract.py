@@ -46,9 +46,9 @@ TRUE_STATE = '/fwfr/plant/true_state'
 # published (latched) by the plant when its run ends: std_msgs/UInt64, the number of samples
 # it published; every node of the graph exits on it (the recorder once it holds them all)
 RUN_END = '/fwfr/plant/run_end'
-# offered by the recorder once DDS has matched its reader of every topic of TYPES with every
-# publisher the graph knows (its own view of discovery: another node seeing the recorder
-# does not mean the recorder sees it); a plant with wait_for_recorder starts only then
+# offered by the recorder once DDS has matched its reader of every topic of TYPES with a
+# publisher (its own view of discovery: another node seeing the recorder does not mean the
+# recorder sees it); a plant with wait_for_recorder starts only then
 RECORDER_READY = '/fwfr/recorder/ready'
 # written by `fwfr-takeoff rerun` beside the recorded topics
 RERUN_COMMANDS = '/fwfr/rerun/joint_commands'

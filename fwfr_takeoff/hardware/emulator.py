@@ -6,9 +6,10 @@ receive path; the firmware reads the sensors (the true plant's angles, with the 
 noise, as counts through the calibration's mounting), applies its command (watchdog,
 limits, enable) and writes STATE (and STATUS); the torques it applies act on the plant
 through the profile's actuators (the ESCON's 200 Hz loop, the hip's clearance) over the
-cycle. The claw holds the robot at the scenario's initial pose until the first session
-(the PC's first accepted HELLO) starts the cycle. The delay of the real link is the
-link's own: the profile's modelled delays are not added again.
+cycle. The claw holds the robot at the scenario's initial pose until the firmware first
+applies torques (an enabled command): the graph's first answers can take tens of ms
+while its endpoints warm up, and a robot released before would start to fall unheld. The
+delay of the real link is the link's own: the profile's modelled delays are not added.
 
 Faults (for the bridge's tests and rehearsals): corrupt bytes either way, dropped frames
 from the Nucleo, added latency, a freeze of the link (no bytes either way while the
@@ -33,6 +34,9 @@ from ..core.bridge.protocol import TORQUE_UNIT
 from ..core.sim.loop import PlantStage
 from ..core.sim.scenario import Scenario
 from .firmware_core import Board, FirmwareCore
+
+
+WATCHDOG_S = 0.05   # the firmware's watchdog_ms (PROTOCOL.md), in cycles of the scenario
 
 
 @dataclass
@@ -76,6 +80,7 @@ class NucleoEmulator:
         limits = [round(limit / TORQUE_UNIT) for limit in scenario.torque_limits]
         self.board = Board()
         self.core = FirmwareCore(self.board, period_us=round(self.period * 1e6),
+                                 watchdog_cycles=max(1, round(WATCHDOG_S / self.period)),
                                  knee_limit=limits[0], hip_limit=limits[1])
         self.stage = PlantStage(scenario.plant_model, self.period,
                                 scenario.params['timing.substeps'], [scenario.initial_q])
@@ -218,10 +223,9 @@ class NucleoEmulator:
             self.to_nucleo.clear()
         self._deliver(now)
         self._sense()
-        before = len(self.board.output)
         self.core.cycle()
-        # the claw holds the robot at its initial pose until the first session's first cycle
-        self.released = self.released or len(self.board.output) > before
+        # the claw holds the robot at its initial pose until the first torques are applied
+        self.released = self.released or self.board.enabled
         if self.released:
             torque = (np.array([[self.board.knee, self.board.hip_torque]]) * TORQUE_UNIT
                       if self.board.enabled else np.zeros((1, 2)))

@@ -13,10 +13,11 @@ with the rule. Scenario parameters are read at start-up only: a later change is 
 
 The end of a run. The plant publishes /fwfr/plant/run_end (std_msgs/UInt64: the samples it
 published; latched) when its run completes, falls or stalls, and exits. Every other node
-of the graph exits when that arrives (node parameter `exit_with_run`, default true; the
-recorder first drains what is still in flight). A node also exits on the first SIGINT or
-SIGTERM: its spin loop checks a flag every 50 ms, so no signal is ever lost in the
-middleware.
+of the graph exits when that arrives (node parameter `exit_with_run`, default true), once
+it has handled as many samples (the observer and the controller count theirs; at most
+1 s later); the recorder first drains what is still in flight. A node also exits on the
+first SIGINT or SIGTERM: its spin loop checks a flag every 50 ms, so no signal is ever
+lost in the middleware.
 """
 from __future__ import annotations
 
@@ -38,6 +39,7 @@ from rcl_interfaces.msg import (FloatingPointRange, IntegerRange,  # noqa: E402
 import rclpy.executors  # noqa: E402
 from rclpy.exceptions import (InvalidParameterTypeException,  # noqa: E402
                               InvalidParameterValueException)
+from rclpy.clock import Clock, ClockType  # noqa: E402
 from rclpy.duration import Duration  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
@@ -54,6 +56,7 @@ from ..core.sim.scenario import (ScenarioError, build_scenario, profile_path,  #
 SPIN_PERIOD = 0.05   # s: the longest a stop request waits for the spin loop
 TEARDOWN_LIMIT = 1.0   # s: the longest the DDS teardown may take once the node's work is saved
 DELIVERY_LIMIT = 0.5   # s: the longest a stopping node waits for its readers to acknowledge
+RUN_END_GRACE_S = 1.0  # s: the longest a node handles queued samples after the run's end
 
 _TYPES = {float: ParameterType.PARAMETER_DOUBLE, int: ParameterType.PARAMETER_INTEGER,
           str: ParameterType.PARAMETER_STRING, bool: ParameterType.PARAMETER_BOOL,
@@ -119,6 +122,8 @@ class FwfrNode(Node):
         self._startup_done = False
         self.done = False        # the spin loop ends once this is set
         self.exit_code = 0
+        self.samples_handled = None   # a per-sample node counts here what it handled
+        self._end_samples = None
         self._promote_integer_overrides(stage, extra_parameters)
         file_values = self._scenario_defaults()
         values = dict(file_values)   # another stage's groups come from the scenario file
@@ -240,24 +245,25 @@ class FwfrNode(Node):
     # --- discovery --------------------------------------------------------------------
     def unmatched(self, writers=(), readers=()) -> list:
         """
-        Say which of these endpoints DDS has not yet matched with every peer the graph knows.
+        Say which endpoints DDS has not yet matched with as many peers as they need.
 
-        count_publishers / count_subscribers come from the ROS graph cache, which is fed by
-        its own discovery topic and may know of a peer before DDS has matched the two
-        endpoints; a volatile writer delivers only to the readers it has matched, so a
-        sample published in between is lost to that reader. Readiness is therefore judged
-        on the matched counts (rcl_publisher_get_subscription_count and its reader twin).
+        writers / readers: (publisher or subscription, the peers it needs). The ROS graph
+        (count_publishers / count_subscribers) is fed by its own discovery topic and may
+        know of a peer before DDS has matched the two endpoints; a volatile writer
+        delivers only to the readers it has matched, so a sample published in between is
+        lost to that reader. Readiness is therefore judged on the matched counts
+        (rcl_publisher_get_subscription_count and its reader twin). A peer the graph
+        knows but DDS never matches (incompatible QoS, a user's tool) does not block.
         """
         missing = []
-        for pub in writers:
-            matched, known = pub.get_subscription_count(), self.count_subscribers(pub.topic_name)
-            if matched < known:
-                missing.append(f'{pub.topic_name}: {matched} of {known} subscribers matched')
-        for sub in readers:
-            matched, known = sub.get_publisher_count(), self.count_publishers(sub.topic_name)
-            if matched < max(known, 1):
-                missing.append(f'{sub.topic_name}: {matched} of {max(known, 1)} publishers '
-                               'matched')
+        for pub, needed in writers:
+            matched = pub.get_subscription_count()
+            if matched < needed:
+                missing.append(f'{pub.topic_name}: {matched} of {needed} subscribers matched')
+        for sub, needed in readers:
+            matched = sub.get_publisher_count()
+            if matched < needed:
+                missing.append(f'{sub.topic_name}: {matched} of {needed} publishers matched')
         return missing
 
     # --- messages ---------------------------------------------------------------------
@@ -275,8 +281,22 @@ class FwfrNode(Node):
 
     # --- the end ----------------------------------------------------------------------
     def on_run_end(self, msg: UInt64) -> None:
-        """Stop when the plant has ended its run (subclasses may finish work first)."""
-        self.get_logger().info(f'the run ended after {msg.data} samples: exiting')
+        """Stop once this node has handled the run's samples (at most RUN_END_GRACE_S)."""
+        if self._end_samples is not None:
+            return
+        self._end_samples = int(msg.data)
+        self._end_deadline = time.monotonic() + RUN_END_GRACE_S
+        self.create_timer(0.02, self._exit_when_caught_up,
+                          clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    def _exit_when_caught_up(self) -> None:
+        # samples still queued when the end arrives (it comes on its own topic) are
+        # handled first, so that their outputs reach the recorder
+        if self.done or (self.samples_handled is not None
+                         and self.samples_handled < self._end_samples
+                         and time.monotonic() < self._end_deadline):
+            return
+        self.get_logger().info(f'the run ended after {self._end_samples} samples: exiting')
         self.done = True
 
     def shutdown_hook(self) -> None:

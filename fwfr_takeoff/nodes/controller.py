@@ -33,6 +33,7 @@ class ControllerNode(FwfrNode):
         self.states, self.estimates, self.answers = {}, {}, {}
         self.trajectory_received = False
         self.command_pub = None
+        self.samples_handled = 0
         self.reference_pub = self.create_publisher(JointState, ifc.REFERENCE, qos(ifc.REFERENCE))
         self.create_subscription(JointState, ifc.JOINT_STATES, self.on_joint_states,
                                  qos(ifc.JOINT_STATES))
@@ -103,6 +104,7 @@ class ControllerNode(FwfrNode):
             ifc.seconds(stamp), np.array([q]), np.array([dq]), np.array([effort_knee]),
             None if estimate is None else np.array([estimate]))
         self.answers = {stamp: (commanded[0], derivatives[0], derivatives[1])}
+        self.samples_handled += 1
         for table in (self.states, self.estimates):
             for old in [s for s in table if s < stamp]:
                 del table[old]

@@ -28,6 +28,7 @@ class GpiObserverNode(FwfrNode):
                                  qos(ifc.JOINT_STATES))
         self.last_stamp = -1
         self.last_message = None
+        self.samples_handled = 0
         self.get_logger().info(f'waiting for {ifc.JOINT_STATES} ({self.scenario.name}, '
                                f'K0 = {self.scenario.linearization.k0:+.6g})')
 
@@ -51,6 +52,7 @@ class GpiObserverNode(FwfrNode):
         out.data = data
         self.last_stamp, self.last_message = stamp, out
         self.publisher.publish(out)
+        self.samples_handled += 1
 
 
 def main(args=None):

@@ -1,7 +1,8 @@
 """
-plant: the robot, simulated (backend `sim`) or, later, the Nucleo bridge (`serial`).
+plant: the robot, simulated (backend `sim`) or the Nucleo over a serial port (`serial`).
 
-The serial backend is planned and refused with a clear message until it lands.
+The serial backend (nodes/serial_bridge.py, firmware/PROTOCOL.md) runs in real time on
+the Nucleo's clock and publishes the same topics, but no /fwfr/plant/true_state.
 
 Lockstep (default): the plant owns time. For sample k it publishes /clock and
 /joint_states at t_k, waits for /fwfr/joint_commands stamped t_k, applies it over
@@ -107,6 +108,7 @@ class PlantNode(FwfrNode):
         self.steps = scenario.steps
         self.actuated = ifc.actuated_joint_names(self.n)
         self.k = 0
+        self.published = 0        # samples published (the bridge's may skip lost frames)
         self.waiting_since = None
         self.started = False
         self.finished = False
@@ -147,10 +149,13 @@ class PlantNode(FwfrNode):
         if self.node_parameters['wait_for_recorder'] and \
                 self.count_publishers(ifc.RECORDER_READY) < 1:
             missing.append('the recorder has not yet matched a publisher on every topic')
-        # the first sample goes to every reader the graph knows of, or the log misses it
+        # the first sample must reach the recorder, or the log misses it: every node that
+        # reads /joint_states also reads /clock, and only the recorder the plant's own topics
+        recorder = 1 if self.node_parameters['wait_for_recorder'] else 0
         return missing + self.unmatched(
-            writers=(self.clock_pub, self.state_pub, self.true_state_pub, self.diag_pub),
-            readers=(self.command_sub,))
+            writers=((self.clock_pub, wanted), (self.true_state_pub, recorder),
+                     (self.diag_pub, recorder)),
+            readers=((self.command_sub, 1),))
 
     def try_start(self):
         missing = self.missing_nodes()
@@ -194,6 +199,7 @@ class PlantNode(FwfrNode):
         self.current_stamp = stamp
         stage = self.stage
         q_m, dq_m, effort_m = self.sensors.measure(stage.q, stage.dq, stage.effort)
+        self.published += 1
         self.clock_pub.publish(ClockMsg(clock=to_time(stamp)))
         self.true_state_pub.publish(self.joint_state(stamp, stage.q[0], stage.dq[0],
                                                      stage.effort[0]))
@@ -229,7 +235,7 @@ class PlantNode(FwfrNode):
             self.node_parameters['lockstep_retries'] else 0
         verdict = 'FELL' if self.fell else ('stalled' if self.exit_code else 'completed')
         self.publish_diagnostics(verdict)
-        self.run_end_pub.publish(UInt64(data=self.k + 1))
+        self.run_end_pub.publish(UInt64(data=self.published))
         if self.node_parameters['progress']:
             print(f'progress {self.k} {self.steps}', flush=True)
         self.get_logger().info(f'{verdict} after {self.k} steps; ' + ', '.join(

@@ -9,12 +9,11 @@ readable up to its last complete chunk; SIGINT / SIGTERM close it properly (summ
 statistics, indexes).
 
 Start it before the plant: the streams are volatile, so it records from the first sample
-it is matched for. It offers /fwfr/recorder/ready once DDS has matched it with every
-publisher the graph knows on every topic (at least one each), and a plant with
-wait_for_recorder starts only then. When the plant publishes the end of its run
-(/fwfr/plant/run_end: N samples), the recorder keeps listening until it holds the N
-samples of /joint_states and their N commands and references (a recorder restarted
-mid-run: those from its first sample on); where
+it is matched for. It offers /fwfr/recorder/ready once DDS has matched each of its readers
+with a publisher, and a plant with wait_for_recorder starts only then. When the plant
+publishes the end of its run (/fwfr/plant/run_end: N samples), the recorder keeps
+listening until it holds the N samples of /joint_states and their N commands and
+references (a recorder restarted mid-run: those from its first sample on); where
 commands are missing (real time), until nothing came for `drain_quiet` seconds. It then
 closes the file and exits 0: `run` waits for that, so nothing the graph published is lost
 to a stop signal.
@@ -89,7 +88,7 @@ class RecorderNode(FwfrNode):
         self.get_logger().info(f'recording {len(ifc.TYPES)} topics to {path}')
 
     def announce_when_ready(self):
-        if not self.unmatched(readers=self.streams):
+        if not self.unmatched(readers=[(stream, 1) for stream in self.streams]):
             self.ready_pub = self.create_publisher(ClockMsg, ifc.RECORDER_READY, 1)
             self.ready_timer.cancel()
             self.get_logger().info('every topic has a matched publisher: ready')

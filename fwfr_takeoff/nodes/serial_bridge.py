@@ -60,6 +60,8 @@ class SerialBridge:
         self.last_raw = 0
         self.last_time_us = 0
         self.new_session = False  # a reconnect: the next STATE starts a new session
+        self.final_stamp = None   # the last sample of the run, once it has come
+        self.end_timer = None
         node.current_stamp = -1
         self.k = -1
         self.zeroing = False
@@ -101,11 +103,12 @@ class SerialBridge:
             (node.get_logger().error if text.startswith('link down')
              else node.get_logger().info)(text)
             node.publish_diagnostics(text)
-        while self.incoming and not node.finished:
+        while self.incoming and self.final_stamp is None:
             self._publish(*self.incoming.popleft())
 
     def _publish(self, state, steady_s):
         node = self.node
+        previous_k = self.k
         if self.base is None:
             self.base, self.k = state.sample, 0
         elif self.new_session:   # the Nucleo counts from 0 again: bridge the gap by its clock
@@ -128,17 +131,21 @@ class SerialBridge:
         if not self.calibration.in_range(state):
             node.counts.setdefault('out_of_range', 0)
             node.counts['out_of_range'] += 1
-        _, rates, _ = self.rates.measure(angles[None], np.zeros((1, 3)), np.zeros((1, 3)))
+        _, rates, _ = self.rates.measure(angles[None], np.zeros((1, 3)), np.zeros((1, 3)),
+                                         periods=max(1, self.k - previous_k))
         # /joint_states carries the torque that acted over the last period: the command the
-        # Nucleo applied in the previous cycle (its command_seq), within the limits
-        effort = np.concatenate(([0.0], self.acting))
+        # Nucleo applied in the previous cycle (its command_seq), within the limits. After
+        # a lost STATE no answer to it was sent, so that cycle held what this one applies.
+        applying = (saturate(self.sent.get(state.command_seq, np.zeros(2)),
+                             node.scenario.torque_limits)
+                    if state.flags & ENABLED else np.zeros(2))
+        effort = np.concatenate(([0.0], applying if self.k - previous_k > 1 else self.acting))
+        self.acting = applying
         answered = self.answered.get(state.command_seq)
         if state.flags & ENABLED and answered is not None:   # as the Nucleo saw it
             self.delays[min(self.k - answered, len(self.delays) - 1)] += 1
-        self.acting = (saturate(self.sent.get(state.command_seq, np.zeros(2)),
-                                node.scenario.torque_limits)
-                       if state.flags & ENABLED else np.zeros(2))
         node.current_stamp = stamp
+        node.published += 1
         node.clock_pub.publish(ClockMsg(clock=to_time(stamp)))
         msg = node.joint_state(stamp, angles, rates[0], effort)
         node.current_message = msg
@@ -165,11 +172,23 @@ class SerialBridge:
         if self.k % 500 == 0:
             node.publish_diagnostics('running')
         if node.fell or self.k >= node.steps:
+            # actuators off; the run ends with the answer to this last sample (so that the
+            # log holds it, as a simulated run's does) or after command_timeout
             self.link.send_command(state.sample, False, 0, 0)
-            node.finish()
+            self.final_stamp = stamp
+            self.end_timer = node.create_timer(node.node_parameters['command_timeout'],
+                                               self._end, clock=node.steady)
+
+    def _end(self):
+        self.end_timer.cancel()
+        self.node.finish()
 
     def on_command(self, stamp, effort):
         node = self.node
+        if self.final_stamp is not None:   # the run is over: nothing more is sent
+            if stamp == self.final_stamp:
+                self._end()
+            return
         now = node.steady.now().nanoseconds
         if not node.hold.offer(stamp, effort, now / 1e9, node.current_stamp):
             node.counts['stale_commands'] = node.hold.stale

@@ -248,6 +248,7 @@ class LqgBalancer(Balancer):
         self.integrator = np.zeros(0)
         self.sent = np.zeros((0, delay))   # Γ2δ already sent, oldest first
         self._started = False
+        self._last_t = None                # time of the last sample (s); None: one step
 
     def reset(self, runs: int) -> None:
         super().reset(runs)
@@ -255,6 +256,7 @@ class LqgBalancer(Balancer):
         self.integrator = np.zeros(runs)
         self.sent = np.zeros((runs, self.delay))
         self._started = False
+        self._last_t = None
 
     def _exogenous(self, trajectory, t: float) -> np.ndarray:
         """Ed (r, r̈) of the hip reference held over the sample starting at t."""
@@ -264,15 +266,22 @@ class LqgBalancer(Balancer):
     def knee_torque(self, t, q, dq, effort_knee, estimate, target, trajectory):
         lin, h = self.linearization, self.sample_period
         measured = q[:, :2] - lin.q0[:2]
+        steps = 1
         if not self._started:   # start at the measured angles, at rest
             self.estimate = np.zeros((q.shape[0], 4))
             self.estimate[:, :2] = measured
             self._started = True
         else:
-            predicted = (rows(self.estimate, self._ad_t)
-                         + np.multiply.outer(effort_knee - self.knee_torque0, self.bd)
-                         + self._exogenous(trajectory, t - h))
+            # samples lost on a link (a bridge's dropped frames) are predicted over, with
+            # the torque reported as acting; without losses this is one step
+            steps = 1 if self._last_t is None else max(1, round((t - self._last_t) / h))
+            predicted = self.estimate
+            for back in range(steps, 0, -1):
+                predicted = (rows(predicted, self._ad_t)
+                             + np.multiply.outer(effort_knee - self.knee_torque0, self.bd)
+                             + self._exogenous(trajectory, t - back * h))
             self.estimate = predicted + rows(measured - predicted[:, :2], self._kalman_t)
+        self._last_t = t
         ahead = self.estimate
         for j in range(self.delay):
             ahead = (rows(ahead, self._ad_t) + np.multiply.outer(self.sent[:, j], self.bd)
@@ -284,7 +293,7 @@ class LqgBalancer(Balancer):
         error[:, 2:] = ahead[:, 2:] - later.dq12
         knee = (self.knee_torque0 + later.knee_torque - rowdot(error, self.gain)
                 - self.integral_gain * self.integrator)
-        self.integrator = self.integrator + h * (self.estimate[:, 0] - target.q12[0])
+        self.integrator = self.integrator + steps * h * (self.estimate[:, 0] - target.q12[0])
         return knee
 
     def commit(self, knee) -> None:
@@ -302,6 +311,7 @@ class LqgBalancer(Balancer):
         self.integrator = value[:, 4].copy()
         self.sent = value[:, 5:].copy()
         self._started = True
+        self._last_t = None
 
 
 def make_balancer(mode: str, model: ChainModel, linearization: LegLinearization,

@@ -46,7 +46,9 @@ def run_metrics(scenario, series: dict, mode: str) -> dict:
     balanced = scenario.leg_reference.balanced_posture(series['reference'])
     leg_error = np.degrees(np.sqrt(np.mean(np.sum((q[:, :2] - balanced) ** 2, axis=1))))
     fell = bool(np.any(fallen(q, q0, scenario.fall_threshold)))
-    complete = len(q) >= scenario.steps + 1
+    # complete: it reaches the end of the run (over a serial link some frames may be lost
+    # on the way; `samples` says how many it holds)
+    complete = series['stamps_ns'][-1] >= scenario.steps * scenario.sample_period_ns
     applied = series['effort'][:, 1:]   # what acted on the links over each period
     return {
         'scenario': scenario.name,

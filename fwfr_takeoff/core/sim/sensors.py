@@ -89,8 +89,13 @@ class SensorModel:
         self.rates = np.zeros((runs, self.n))
         self.frames: list = []             # the last `delay` frames, oldest first
 
-    def measure(self, q, dq, effort):
-        """(angles, rates, effort) reported for the true state of this sample (runs, ...)."""
+    def measure(self, q, dq, effort, periods: int = 1):
+        """
+        (angles, rates, effort) reported for the true state of this sample (runs, ...).
+
+        periods: sample periods since the previous call (a bridge that lost frames: the
+        difference spans them, and the low-pass decays over them).
+        """
         if self.ideal:
             return q.copy(), dq.copy(), effort.copy()
         angles = q
@@ -102,8 +107,9 @@ class SensorModel:
                               * self.step, angles)
         if self.velocity == 'difference':
             previous = angles if self.previous is None else self.previous
-            self.rates = (self.smoothing * self.rates
-                          + (1.0 - self.smoothing) * (angles - previous) / self.sample_period)
+            smoothing = self.smoothing ** periods
+            self.rates = (smoothing * self.rates + (1.0 - smoothing) * (angles - previous)
+                          / (periods * self.sample_period))
             rates = self.rates.copy()
         else:
             rates = dq.copy()
