@@ -150,3 +150,8 @@ def split_stamp(stamp_ns: int):
 def seconds(stamp_ns: int) -> float:
     """Sample time in s from integer ns: the one conversion every node and the simulator use."""
     return stamp_ns / 1e9
+
+
+# A node prints this and its exit code on stderr before its DDS teardown; if the teardown
+# hangs, a watchdog ends the process with status 1 and the launcher reads the code here
+NODE_EXIT_MARK = '[fwfr] exit code '

@@ -21,11 +21,10 @@ lost in the middleware.
 """
 from __future__ import annotations
 
+import faulthandler
 import math
-import os
 import signal
 import sys
-import threading
 import time
 
 from ..ros_env import localhost_by_default
@@ -54,7 +53,7 @@ from ..core.sim.scenario import (ScenarioError, build_scenario, profile_path,  #
                                  scenario_path)
 
 SPIN_PERIOD = 0.05   # s: the longest a stop request waits for the spin loop
-TEARDOWN_LIMIT = 1.0   # s: the longest the DDS teardown may take once the node's work is saved
+TEARDOWN_LIMIT = 2.0   # s: the longest the DDS teardown may take once the node's work is saved
 DELIVERY_LIMIT = 0.5   # s: the longest a stopping node waits for its readers to acknowledge
 RUN_END_GRACE_S = 1.0  # s: the longest a node handles queued samples after the run's end
 
@@ -330,23 +329,19 @@ class _StopRequest:
         self.signal = signum
 
 
-def _exit_if_teardown_hangs(code: int) -> None:
+def _exit_if_teardown_hangs(name: str, code: int) -> None:
     """
-    Exit with `code` if the DDS teardown and interpreter exit take over TEARDOWN_LIMIT.
+    Exit (status 1, after a traceback on stderr) if the DDS teardown takes over TEARDOWN_LIMIT.
 
-    Deleting the participant has been seen to block (1 stop in about 50 under load on two
-    cores, in Fast DDS, reason unknown) until the caller's SIGKILL; the node's work is
-    already saved by then, so waiting gains nothing and a hung exit would hide its code.
+    Deleting the node or the participant has been seen to block for minutes, holding the
+    GIL (1 stop in about 50 under load on two cores; once a serial plant in
+    destroy_when_not_in_use), so no Python thread could end it: faulthandler's watchdog
+    is a C thread. The node's work is saved by then; the line printed first gives its
+    real exit code to `fwfr-takeoff run` (tools/launch.py `exit_code`).
     """
-    def leave():
-        print(f'[WARN] DDS teardown took over {TEARDOWN_LIMIT:g} s: exiting without it',
-              file=sys.stderr, flush=True)
-        sys.stdout.flush()
-        os._exit(code)
-
-    timer = threading.Timer(TEARDOWN_LIMIT, leave)
-    timer.daemon = True
-    timer.start()
+    print(f'{ifc.NODE_EXIT_MARK}{code} ({name}); DDS teardown', file=sys.stderr, flush=True)
+    sys.stdout.flush()
+    faulthandler.dump_traceback_later(TEARDOWN_LIMIT, exit=True)
 
 
 def run(node_class, args=None) -> int:
@@ -380,7 +375,7 @@ def run(node_class, args=None) -> int:
         if node is not None:
             node.deliver_published(DELIVERY_LIMIT)
             node.shutdown_hook()   # files closed, results printed: nothing is lost below
-        _exit_if_teardown_hangs(code)
+        _exit_if_teardown_hangs(getattr(node, 'get_name', lambda: '?')(), code)
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()

@@ -25,6 +25,7 @@ from pathlib import Path
 
 import yaml
 
+from ..core.contract import NODE_EXIT_MARK
 from ..executables import NODES
 from ..ros_env import localhost_by_default
 
@@ -151,7 +152,28 @@ class Graph:
             deadline = time.monotonic() + timeout
             while time.monotonic() < deadline and any(p.process.poll() is None for p in alive):
                 time.sleep(0.05)
-        return {name: p.process.wait() for name, p in self.processes.items()}
+        return {name: exit_code(p) for name, p in self.processes.items()}
+
+
+TEARDOWN_WATCHDOG = 'Timeout ('   # faulthandler's first line when it ended a hung teardown
+
+
+def exit_code(proc: GraphProcess) -> int:
+    """
+    A node's exit code: the one it printed before its DDS teardown if the teardown hung and
+    faulthandler's watchdog ended the process (status 1; nodes/common.py), else its own.
+    """
+    code = proc.process.wait()
+    if code != 1:
+        return code
+    try:
+        text = proc.log_path.read_text(errors='replace')
+    except OSError:
+        return code
+    marks = [line for line in text.splitlines() if line.startswith(NODE_EXIT_MARK)]
+    if not marks or TEARDOWN_WATCHDOG not in text.split(marks[-1], 1)[1]:
+        return code
+    return int(marks[-1][len(NODE_EXIT_MARK):].split()[0])
 
 
 def log_tail(path: Path, lines: int = 8) -> str:

@@ -18,7 +18,7 @@ from ...core.logs.runlog import segment_path, series_from_log
 from ...core.sim.metrics import run_metrics
 from ...core.sim import parameters as P
 from ...core.sim.scenario import hardware_config_path, scenario_path
-from ..launch import (NODES, DomainLock, Graph, graph_environment, log_tail, nest,
+from ..launch import (NODES, DomainLock, Graph, exit_code, graph_environment, log_tail, nest,
                       write_parameter_file)
 from ..summary import format_metrics
 from .common import Progress, add_scenario_arguments, output_folder, scenario_from_args
@@ -60,6 +60,8 @@ class _RunWatch:
         """Apply the policy to every node that exited since the last call; a failure or None."""
         for name, proc in list(self.graph.processes.items()):
             code = proc.process.poll()
+            if code is not None:   # the node's own code, even if its teardown hung
+                code = exit_code(proc)
             # exit 0: the node saw the end of the run (or the recorder closed its log)
             if name == 'plant' or code in (None, 0) or id(proc) in self.handled:
                 continue
@@ -139,7 +141,7 @@ def cmd_run(args) -> int:
             failure = watch.check()
             if failure is None and time.monotonic() - started > args.timeout:
                 failure = f'run exceeded --timeout {args.timeout} s'
-        if failure is None and plant.process.wait() == 2:
+        if failure is None and exit_code(plant) == 2:
             failure = 'the plant could not start (its reason is below)'
         if failure is None:   # the recorder closes itself once the graph is quiet
             try:
