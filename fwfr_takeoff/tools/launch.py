@@ -160,7 +160,9 @@ TEARDOWN_WATCHDOG = 'Timeout ('   # faulthandler's first line when it ended a hu
 
 def exit_code(proc: GraphProcess) -> int:
     """
-    A node's exit code: the one it printed before its DDS teardown if the teardown hung and
+    Return a node's exit code, waiting for it.
+
+    That is the code it printed before its DDS teardown if the teardown hung and
     faulthandler's watchdog ended the process (status 1; nodes/common.py), else its own.
     """
     code = proc.process.wait()
