@@ -152,7 +152,7 @@ def test_a_frozen_link_zeroes_the_torques_within_the_watchdog_and_is_reported(be
     b.link.start()
     b.answer(1.5, torques=(100, 0))
     zeroed = b.emulator.summary()['zeroed_after_freeze_ms']
-    assert zeroed <= 50 + 1e3 * BENCH['timing.sample_period'], zeroed   # 50 ms, one cycle
+    assert zeroed <= 50.0, zeroed   # the firmware's watchdog_ms
     assert any('link down: no STATE' in e for e in b.events), b.events
     assert b.link.counters()['reconnects'] == 1 and b.link.up   # back after the freeze
     assert b.emulator.board.enabled                              # and torques again

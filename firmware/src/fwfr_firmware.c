@@ -117,7 +117,9 @@ void fwfr_fw_cycle(fwfr_firmware *fw)
     hip = fw->hal.read_hip(fw->hal.context);
     if (fw->have_command && fw->command_age < 0xFFFFu)
         ++fw->command_age;
-    if (fw->have_command && fw->command_age > fw->config.watchdog_cycles) {
+    /* the command arrived during the cycle before its age 1: at age watchdog_cycles it is
+     * at most watchdog_ms old, and no older command is ever applied */
+    if (fw->have_command && fw->command_age >= fw->config.watchdog_cycles) {
         if (!fw->watchdog)
             ++fw->watchdog_trips;
         fw->watchdog = 1;

@@ -256,7 +256,7 @@ static void logic(void)
     CHECK(b.knee == 1234 && fw.crc_errors + fw.cobs_errors + fw.other_errors == 1,
           "a bad frame holds the last valid command");
 
-    /* the watchdog: 25 cycles of 2 ms hold the command, the 26th zeroes it */
+    /* the watchdog: 24 more cycles of 2 ms hold the command, the 25th (50 ms) zeroes it */
     for (i = 0; i < 30; ++i)
         fwfr_fw_cycle(&fw);
     n = sent(&b, frames, 64);
