@@ -42,11 +42,12 @@ BENCH_ARGS = ['--profile', 'prototype'] + [a for k, v in BENCH.items() for a in
 class Bench:
     """An emulator serving a pty in a thread, and a link to it; stopped on exit."""
 
-    def __init__(self, tmp_path, scenario='paper_experiment', faults=Faults(), stale_s=0.2):
+    def __init__(self, tmp_path, scenario='paper_experiment', faults=Faults(), stale_s=0.2,
+                 firmware='c'):
         self.events, self.states = [], []
         self.emulator = NucleoEmulator(load_scenario(scenario, BENCH, 'prototype'),
                                        faults=faults, link=tmp_path / 'nucleo',
-                                       report=self.events.append)
+                                       report=self.events.append, firmware=firmware)
         self.stop = threading.Event()
         self.thread = threading.Thread(target=self.emulator.run,
                                        kwargs={'stop': self.stop.is_set}, daemon=True)
@@ -83,8 +84,10 @@ def bench(tmp_path):
 
 
 @pytest.mark.node
-def test_handshake_then_states_read_the_emulated_angles_through_the_calibration(bench):
-    b = bench()
+@pytest.mark.parametrize('firmware', ['c', 'python'])
+def test_handshake_then_states_read_the_emulated_angles_through_the_calibration(bench,
+                                                                                firmware):
+    b = bench(firmware=firmware)
     b.link.start()
     b.answer(0.5)
     assert any('link up' in e for e in b.events)

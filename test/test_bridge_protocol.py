@@ -136,3 +136,39 @@ def test_the_c_core_passes_the_shared_vectors_its_logic_and_a_million_frame_fuzz
     result = build_host_tests(tmp_path)(VECTORS, 1_000_000)
     assert result.returncode == 0, result.stdout + result.stderr
     assert 'all passed' in result.stdout and 'fuzz: 1000000' in result.stdout
+
+
+def test_the_python_twin_of_the_firmware_answers_byte_for_byte_like_the_c_core():
+    """Random streams of good, corrupt and foreign frames, sensor faults and cycles."""
+    from fwfr_takeoff.hardware.firmware_core import Board, FirmwareCore
+    from fwfr_takeoff.hardware.firmware_twin import FirmwareTwin
+    rng = random.Random(11)
+    boards = (Board(), Board())
+    cores = (FirmwareCore(boards[0], watchdog_cycles=5),
+             FirmwareTwin(boards[1], watchdog_cycles=5))
+    frames = [pr.Hello(0), pr.Hello(1, version=2), pr.State(1, 2, 3, 4, 5, 6, 7, 8)]
+    for step in range(20_000):
+        data = b''
+        if rng.random() < 0.3:
+            frame = (rng.choice(frames) if rng.random() < 0.05 else pr.Command(
+                rng.randrange(256), rng.randrange(65536), rng.random() < 0.9,
+                rng.randrange(-9000, 9000), rng.randrange(-3000, 3000)))
+            data = bytearray(pr.encode_frame(frame))
+            if rng.random() < 0.1:
+                data[rng.randrange(len(data))] ^= rng.randrange(1, 256)
+        if rng.random() < 0.01:
+            data = bytes(data) + rng.randbytes(rng.randrange(1, 90))
+        readings = (rng.randrange(16384), rng.randrange(16384), rng.randrange(4096),
+                    rng.random() < 0.02, step * 2000)
+        for core, board in zip(cores, boards):
+            board.theta1, board.theta2, board.hip, board.encoder_fault, board.time_us = readings
+            core.receive(bytes(data))
+            if step % 3:
+                core.cycle()
+        assert boards[0].output == boards[1].output, step
+        assert (boards[0].knee, boards[0].hip_torque, boards[0].enabled) == \
+            (boards[1].knee, boards[1].hip_torque, boards[1].enabled), step
+        for board in boards:
+            board.output.clear()
+    assert cores[0].counters() == cores[1].counters()
+    assert cores[0].counters()['watchdog_trips'] > 0 and cores[0].counters()['crc_errors'] > 0

@@ -1,6 +1,9 @@
 """
 A Nucleo on a pseudo-terminal: the firmware core (C, via ctypes) on a simulated robot.
 
+Where no C compiler is present, the Python twin of the firmware logic (firmware_twin.py,
+tested byte for byte against the C core) runs instead, and the emulator says so.
+
 Each 2 ms cycle, on a steady clock: the bytes the PC wrote reach the firmware's UART
 receive path; the firmware reads the sensors (the true plant's angles, with the profile's
 noise, as counts through the calibration's mounting), applies its command (watchdog,
@@ -33,7 +36,9 @@ from ..core.bridge.calibration import Calibration
 from ..core.bridge.protocol import TORQUE_UNIT
 from ..core.sim.loop import PlantStage
 from ..core.sim.scenario import Scenario
+from .firmware import FirmwareBuildError
 from .firmware_core import Board, FirmwareCore
+from .firmware_twin import FirmwareTwin
 
 
 WATCHDOG_S = 0.05   # the firmware's watchdog_ms (PROTOCOL.md), in cycles of the scenario
@@ -65,7 +70,7 @@ class NucleoEmulator:
 
     def __init__(self, scenario: Scenario, calibration: Calibration = Calibration(),
                  faults: Faults = Faults(), link: Path | None = None, seed: int = 0,
-                 report=print):
+                 report=print, firmware: str = 'auto'):
         if scenario.model.n != 3:
             raise ValueError(f'the prototype has 3 joints; scenario {scenario.name} has '
                              f'{scenario.model.n}')
@@ -79,9 +84,10 @@ class NucleoEmulator:
         self.period = scenario.sample_period
         limits = [round(limit / TORQUE_UNIT) for limit in scenario.torque_limits]
         self.board = Board()
-        self.core = FirmwareCore(self.board, period_us=round(self.period * 1e6),
-                                 watchdog_cycles=max(1, round(WATCHDOG_S / self.period)),
-                                 knee_limit=limits[0], hip_limit=limits[1])
+        config = dict(period_us=round(self.period * 1e6),
+                      watchdog_cycles=max(1, round(WATCHDOG_S / self.period)),
+                      knee_limit=limits[0], hip_limit=limits[1])
+        self.core = self._firmware(firmware, config)
         self.stage = PlantStage(scenario.plant_model, self.period,
                                 scenario.params['timing.substeps'], [scenario.initial_q])
         self.actuators = self.scenario.make_actuators()
@@ -97,6 +103,20 @@ class NucleoEmulator:
         self.closed_since = None
         self.events: list = []
         self.open_port()
+
+    def _firmware(self, choice: str, config: dict):
+        """Build the C core (`c`), its Python twin (`python`), or the C core if it can (`auto`)."""
+        if choice not in ('auto', 'c', 'python'):
+            raise ValueError(f'firmware must be auto, c or python, got {choice!r}')
+        if choice != 'python':
+            try:
+                return FirmwareCore(self.board, **config)
+            except FirmwareBuildError as exc:
+                if choice == 'c':
+                    raise
+                self.report(f'nucleo-emulator: the C core does not build here ({exc}); '
+                            'the Python twin of the firmware runs instead')
+        return FirmwareTwin(self.board, **config)
 
     # --- the port --------------------------------------------------------------------
     def open_port(self) -> None:

@@ -40,7 +40,8 @@ def cmd_emulator(args) -> int:
                         args.freeze_ms, args.reopen_at)
         emulator = NucleoEmulator(scenario, calibration, faults,
                                   Path(args.link) if args.link else None, args.seed,
-                                  report=lambda text: print(text, flush=True))
+                                  report=lambda text: print(text, flush=True),
+                                  firmware=args.firmware)
     except (CalibrationError, ValueError) as exc:
         raise ConfigError(str(exc)) from None
     except FirmwareBuildError as exc:
@@ -49,8 +50,10 @@ def cmd_emulator(args) -> int:
     stopping = []
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stopping.append(True))
+    which = ('the firmware core of firmware/src through ctypes'
+             if type(emulator.core).__name__ == 'FirmwareCore' else 'the firmware\'s Python twin')
     print(f'nucleo-emulator: running {scenario.name} at {1 / scenario.sample_period:g} Hz '
-          '(the firmware core of firmware/src through ctypes); Ctrl-C stops', flush=True)
+          f'({which}); Ctrl-C stops', flush=True)
     summary = emulator.run(args.duration, stop=lambda: bool(stopping))
     if args.json:
         print(json.dumps(summary))
@@ -87,5 +90,8 @@ def register(sub) -> None:
     p.add_argument('--reopen-at', type=float, default=-1.0, metavar='S',
                    help='close the port at S s and reopen it 0.3 s later')
     p.add_argument('--seed', type=int, default=0, help='seed of the sensor noise and faults')
+    p.add_argument('--firmware', choices=('auto', 'c', 'python'), default='auto',
+                   help='the firmware logic: the C core (auto: if a C compiler builds it) or '
+                        'its Python twin')
     p.add_argument('--json', action='store_true', help='print the final counters as JSON')
     p.set_defaults(func=cmd_emulator)
