@@ -11,7 +11,6 @@ run ends after the scenario's duration or a fall, with `enable = 0`.
 """
 from __future__ import annotations
 
-import threading
 from collections import deque
 
 import numpy as np
@@ -55,7 +54,6 @@ class SerialBridge:
         self.incoming: deque = deque()
         self.events: deque = deque()
         self.wake = node.create_guard_condition(self._drain)
-        self.lock = threading.Lock()
         self.base = None          # unwrapping of the 16-bit sample counter
         self.last_raw = 0
         self.last_time_us = 0
