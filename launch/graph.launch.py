@@ -10,8 +10,10 @@ must see the first sample (the recorder's readers, the plant's writers), so the 
 the run from its first sample. When the plant ends its run it publishes
 /fwfr/plant/run_end and exits; every node exits on it (the recorder once it holds every
 sample), and the launch shuts down once the recorder has closed its log (without
-recording: 10 s after the plant exited, stopping any node still running). Nodes other
-than the plant run on the plant's /clock (use_sim_time).
+recording: 10 s after the plant exited, stopping any node still running). The recorder and
+the trajectory run on the plant's /clock (use_sim_time); the observer and the controller
+answer by the stamps their inputs carry, and run with the plant under SCHED_FIFO
+(rt_priority) where the OS allows it.
 
 Faults, as `fwfr-takeoff run` handles them (README, Faults): a recorder that dies is
 respawned and records into the next segment (<stem>.2.mcap, ...) while the loop goes on; a
@@ -39,6 +41,8 @@ ARGUMENTS = {
     'record': ('true', 'record every topic to MCAP'),
     'output': ('', 'MCAP file ("" = runs/<scenario>/<scenario>.mcap)'),
     'realtime': ('false', 'plant at the sample rate on a steady clock instead of lockstep'),
+    'rt_priority': ('40', 'SCHED_FIFO priority of plant, gpi_observer and controller (0 = '
+                    'the ordinary scheduler; refused by the OS: a warning, ordinary)'),
 }
 
 
@@ -53,7 +57,10 @@ def _nodes(context):
         shared['controller.mode'] = value['mode']
     record = value['record'].lower() in ('true', '1', 'yes')
     sim_time = dict(shared, use_sim_time=True)
-    plant_parameters = dict(shared, backend=value['backend'],
+    priority = int(value['rt_priority'])
+    # the control path answers by the stamps it carries: no /clock to wake it
+    control = dict(shared, use_sim_time=False, realtime_priority=priority)
+    plant_parameters = dict(shared, backend=value['backend'], realtime_priority=priority,
                             realtime=value['realtime'].lower() in ('true', '1', 'yes'),
                             wait_for_subscribers=3 if record else 2,
                             wait_for_recorder=record)
@@ -76,7 +83,8 @@ def _nodes(context):
                                            segment_after=time.time())]))
     for name in ('gpi_observer', 'controller', 'trajectory'):
         nodes.append(Node(package='fwfr_takeoff', executable=name, name=name,
-                          output='screen', parameters=[sim_time]))
+                          output='screen',
+                          parameters=[sim_time if name == 'trajectory' else control]))
     plant = Node(package='fwfr_takeoff', executable='plant', name='plant', output='screen',
                  parameters=[*plant_files, plant_parameters])
     nodes.append(plant)

@@ -6,7 +6,8 @@ import pytest
 from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
 
-from fwfr_takeoff.core.logs import cdr
+from fwfr_takeoff.core import contract as ifc
+from fwfr_takeoff.core.logs import cdr, cdr_fixed
 from fwfr_takeoff.core.logs.mcap_log import LogError, read_log, repair_log
 from fwfr_takeoff.core.logs.runlog import series_from_log, write_simulation
 from fwfr_takeoff.core.sim.scenario import load_scenario
@@ -35,6 +36,33 @@ def test_cdr_roundtrip():
         cdr.decode_joint_state(data[:-5])
     with pytest.raises(cdr.CdrError):
         cdr.decode_joint_state(b'\x01\x00\x00\x00' + data[4:])
+
+
+@pytest.mark.parametrize('n', [3, 5])
+@pytest.mark.parametrize('fields', [('position', 'velocity', 'effort'), ('effort',),
+                                    ('position', 'velocity'), ()])
+def test_fixed_layouts_are_the_bytes_rosbags_writes(n, fields):
+    names = ifc.joint_names(n)
+    layout = cdr_fixed.JointStateLayout(names, fields)
+    rng = np.random.default_rng(n)
+    arrays = [rng.normal(size=n).tolist() for _ in fields]
+    stamp = 3_000_000_005 + n
+    data = layout.pack(stamp, *arrays)
+    full = {f: a for f, a in zip(fields, arrays)}
+    assert data == cdr.encode_joint_state(stamp, names, full.get('position', []),
+                                          full.get('velocity', []), full.get('effort', []))
+    assert layout.unpack(data) == (stamp, [tuple(a) for a in arrays])
+    # another layout of the same type is not misread: the caller decodes it in full
+    other = cdr.encode_joint_state(stamp, names, *([[0.0] * n] * 3), frame_id='x')
+    assert layout.unpack(other) is None
+    assert layout.unpack(data[:-1]) is None and layout.unpack(b'') is None
+    wire = ifc.OBSERVER_WIRE.pack(list(range(7)))
+    assert wire == cdr.encode_float64_array(list(range(7)), [(ifc.OBSERVER_LABEL, 7, 1)])
+    assert ifc.OBSERVER_WIRE.unpack(wire) == tuple(float(v) for v in range(7))
+    assert ifc.OBSERVER_WIRE.unpack(cdr.encode_float64_array(
+        list(range(7)), [('y,dy,ddy,dddy,z,stamp_sec,stamp_nanosec_', 7, 1)])) is None
+    assert cdr_fixed.pack_clock(stamp) == cdr.encode_clock(stamp)
+    assert cdr_fixed.unpack_clock(cdr_fixed.pack_clock(stamp)) == stamp
 
 
 def test_rosbags_reads_every_message(log_path):

@@ -5,10 +5,8 @@ import numpy as np
 import pytest
 import rclpy
 from rclpy.parameter import Parameter
-from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray, MultiArrayDimension
-
 from fwfr_takeoff.core import contract as ifc
+from fwfr_takeoff.core.logs import cdr
 from fwfr_takeoff.core.sim.loop import ControllerStage, ObserverStage
 from fwfr_takeoff.core.sim.scenario import load_scenario
 from fwfr_takeoff.nodes.common import NodeStartError
@@ -41,10 +39,12 @@ def capture(publisher):
 
 
 def joint_states(stamp_ns, q, dq, effort, names=('ankle', 'knee', 'hip')):
-    msg = JointState()
-    msg.header.stamp.sec, msg.header.stamp.nanosec = ifc.split_stamp(stamp_ns)
-    msg.name, msg.position, msg.velocity, msg.effort = list(names), list(q), list(dq), list(effort)
-    return msg
+    """The raw CDR a node's subscription gets (the nodes take the control path raw)."""
+    return cdr.encode_joint_state(stamp_ns, names, q, dq, effort)
+
+
+def command(stamp_ns, effort, frame_id=''):
+    return cdr.encode_joint_state(stamp_ns, ['knee', 'hip'], effort=effort, frame_id=frame_id)
 
 
 def test_observer_node_equals_core_stage_and_is_idempotent(context):
@@ -56,8 +56,10 @@ def test_observer_node_equals_core_stage_and_is_idempotent(context):
         q = q0 + 0.001 * k
         node.on_joint_states(joint_states(k * 2_000_000, q, [0, 0, 0], [0, 0.05, 0.03]))
         expected = stage.process(np.array([q]), np.array([0.05]))[0]
-        assert sent[-1].data[:5].tolist() == expected.tolist()
-        assert sent[-1].data[5:].tolist() == [0.0, float(k * 2_000_000)]
+        dims, _, data = cdr.decode_float64_array(sent[-1])
+        assert dims == [(ifc.OBSERVER_LABEL, 7, 1)]
+        assert data[:5] == expected.tolist()
+        assert data[5:] == [0.0, float(k * 2_000_000)]
     node.on_joint_states(joint_states(4_000_000, q0, [0, 0, 0], [0, 0.05, 0.03]))
     assert len(sent) == 4 and sent[-1] is sent[-2]   # repeated stamp: same answer again
     node.destroy_node()
@@ -75,17 +77,17 @@ def test_controller_pairs_by_stamp_and_rejects_mismatched_joints(context, caplog
     q = node.scenario.q0
     node.on_joint_states(joint_states(0, q, [0, 0, 0], [0, 0, 0]))
     assert commands == []                       # adrc waits for the estimate of this stamp
-    estimate = Float64MultiArray()
-    estimate.layout.dim = [MultiArrayDimension(label=ifc.OBSERVER_LABEL, size=7, stride=1)]
-    estimate.data = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
-    node.on_observer(estimate)
+    node.on_observer(cdr.encode_float64_array([0.0] * 7, [(ifc.OBSERVER_LABEL, 7, 1)]))
     stage = ControllerStage(load_scenario('paper_sim'))
     stage.reset(1)
     expected, _, _ = stage.process(0.0, q[None], np.zeros((1, 3)), np.zeros(1), np.zeros((1, 5)))
-    assert commands[-1].effort.tolist() == expected[0].tolist()
-    assert commands[-1].name == ['knee', 'hip'] and references[-1].name == ['hip']
+    stamp, _, names, _, _, effort = cdr.decode_joint_state(commands[-1])
+    assert (stamp, effort) == (0, expected[0].tolist()) and names == ['knee', 'hip']
+    assert cdr.decode_joint_state(references[-1])[2] == ['hip']
     node.on_joint_states(joint_states(2_000_000, q, [0, 0, 0], [0, 0, 0],
                                       names=('a', 'b', 'c')))
+    node.on_joint_states(b'\x00\x01\x00\x00garbage')         # not a JointState: logged
+    node.on_observer(cdr.encode_float64_array([0.0] * 7, [('y,z', 7, 1)]))   # wrong layout
     assert len(commands) == 1
     node.destroy_node()
     traj.destroy_node()
@@ -96,19 +98,14 @@ def test_plant_refuses_nan_and_stale_commands(context):
     states = capture(node.state_pub)
     node.started = True
     node.publish_sample()
-    cmd = JointState()
-    cmd.name = ['knee', 'hip']
-    cmd.effort = [math.nan, 0.0]
-    node.on_command(cmd)                        # stamp 0: accepted, but not finite
+    node.on_command(command(0, [math.nan, 0.0]))   # stamp 0: accepted, but not finite
     assert node.counts['refused_commands'] == 1
-    assert states[-1].effort.tolist() == [0.0, 0.0, 0.0] and node.k == 1
-    cmd.effort = [0.1, 0.1]
-    node.on_command(cmd)                        # stamp 0 again: stale now
+    assert cdr.decode_joint_state(states[-1])[5] == [0.0, 0.0, 0.0] and node.k == 1
+    node.on_command(command(0, [0.1, 0.1]))         # stamp 0 again: stale now
     assert node.counts['stale_commands'] == 1 and node.k == 1
-    cmd.header.stamp.nanosec = 2_000_000
-    cmd.effort = [5.0, -5.0]
-    node.on_command(cmd)                        # limited to the torque limits
-    assert states[-1].effort.tolist() == [0.0, 0.6, -0.2]
+    # another node's layout (a frame_id): read in full; limited to the torque limits
+    node.on_command(command(2_000_000, [5.0, -5.0], frame_id='base'))
+    assert cdr.decode_joint_state(states[-1])[5] == [0.0, 0.6, -0.2]
     node.destroy_node()
 
 

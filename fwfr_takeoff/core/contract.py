@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from .control.bezier import PiecewiseBezier, TrajectoryError
 from .control.observer import FIELDS as OBSERVER_FIELDS
+from .logs.cdr_fixed import Float64ArrayLayout, JointStateLayout
 from .logs.mcap_log import qos_profile_yaml
 
 
@@ -107,6 +108,26 @@ TRAJECTORY_LABEL_PREFIX = 'piecewise_bezier:joints,segments,[start,duration,degr
 
 def trajectory_label(n: int) -> str:
     return TRAJECTORY_LABEL_PREFIX + ','.join(reference_joint_names(n))
+
+
+# The wire layouts of the control path (core/logs/cdr_fixed.py): what the nodes publish as
+# raw CDR and read first; a message of another layout is decoded in full (core/logs/cdr.py)
+OBSERVER_WIRE = Float64ArrayLayout(OBSERVER_LABEL, len(OBSERVER_LAYOUT))
+
+
+def joint_states_layout(n: int) -> JointStateLayout:
+    """/joint_states and /fwfr/plant/true_state: every joint, position, velocity, effort."""
+    return JointStateLayout(joint_names(n), ('position', 'velocity', 'effort'))
+
+
+def commands_layout(n: int) -> JointStateLayout:
+    """/fwfr/joint_commands: the actuated joints, effort only."""
+    return JointStateLayout(actuated_joint_names(n), ('effort',))
+
+
+def reference_layout(n: int) -> JointStateLayout:
+    """/fwfr/reference: joints 3..n, position q* and velocity q̇*."""
+    return JointStateLayout(reference_joint_names(n), ('position', 'velocity'))
 
 
 def pack_observer(stamp_ns: int, estimate) -> tuple:

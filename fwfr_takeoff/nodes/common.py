@@ -22,10 +22,13 @@ lost in the middleware.
 from __future__ import annotations
 
 import faulthandler
+import gc
 import math
+import os
 import signal
 import sys
 import time
+from typing import Optional
 
 from ..ros_env import localhost_by_default
 
@@ -47,11 +50,14 @@ from rclpy.signals import SignalHandlerOptions  # noqa: E402
 from std_msgs.msg import UInt64  # noqa: E402
 
 from ..core import contract as ifc  # noqa: E402
+from ..core.logs import cdr  # noqa: E402
 from ..core.logs.mcap_log import LogError  # noqa: E402
 from ..core.sim import parameters as P  # noqa: E402
 from ..core.sim.scenario import (ScenarioError, build_scenario, profile_path,  # noqa: E402
                                  scenario_path)
+from .spin import LeanSpin  # noqa: E402
 
+STEADY = Clock(clock_type=ClockType.STEADY_TIME)   # timers that must not follow sim time
 SPIN_PERIOD = 0.05   # s: the longest a stop request waits for the spin loop
 TEARDOWN_LIMIT = 2.0   # s: the longest the DDS teardown may take once the node's work is saved
 DELIVERY_LIMIT = 0.5   # s: the longest a stopping node waits for its readers to acknowledge
@@ -145,6 +151,10 @@ class FwfrNode(Node):
         if exit_with_run:
             self.declare_parameter('exit_with_run', True, descriptor(
                 bool, 'exit when the plant publishes the end of the run'))
+        self._declare('realtime_priority', 0, descriptor(
+            int, 'SCHED_FIFO priority of every thread of the node (1-99; 0 = the ordinary '
+            'scheduler); where the OS refuses it, a one-line warning and the ordinary '
+            'scheduler', _priority_check))
         self._refuse_unknown_overrides()
         try:
             self.scenario = build_scenario(values)
@@ -266,6 +276,27 @@ class FwfrNode(Node):
         return missing
 
     # --- messages ---------------------------------------------------------------------
+    def read_joint_state(self, topic: str, data: bytes, layout) -> Optional[tuple]:
+        """
+        (stamp_ns, names, position, velocity, effort) of a raw sensor_msgs/JointState.
+
+        The graph's own layout (core/contract.py) is read by one struct; anything else
+        (another node's frame_id or arrays) by the full decoder. Bytes that are no
+        JointState are logged and give None.
+        """
+        fast = layout.unpack(data)
+        if fast is not None:
+            stamp, arrays = fast
+            values = dict(zip(layout.fields, arrays))
+            return (stamp, layout.names, values.get('position', ()),
+                    values.get('velocity', ()), values.get('effort', ()))
+        try:
+            stamp, _, names, position, velocity, effort = cdr.decode_joint_state(data)
+        except cdr.CdrError as exc:
+            self.get_logger().error(f'{topic}: {exc}; ignored')
+            return None
+        return stamp, names, position, velocity, effort
+
     def check_joint_names(self, topic: str, names, expected) -> bool:
         """Return True if names match; else log an error naming both sides (once per topic)."""
         if list(names) == list(expected):
@@ -317,6 +348,34 @@ class FwfrNode(Node):
         return True
 
 
+def _priority_check(value):
+    return None if isinstance(value, int) and 0 <= value <= 99 else 'must be 0..99'
+
+
+_priority_check.bounds = (0, 99)
+
+
+def apply_realtime_priority(node) -> None:
+    """
+    Put every thread of this process (DDS's too) under SCHED_FIFO at the node's priority.
+
+    Threads are set one by one (/proc/self/task): on Linux a scheduling policy is a thread's,
+    and the middleware's threads exist by now. Refused (no CAP_SYS_NICE, no RT budget):
+    one warning line, and the node runs on the ordinary scheduler.
+    """
+    priority = node.get_parameter('realtime_priority').value
+    if not priority:
+        return
+    try:
+        for tid in os.listdir('/proc/self/task'):
+            os.sched_setscheduler(int(tid), os.SCHED_FIFO, os.sched_param(priority))
+    except (OSError, AttributeError) as exc:
+        node.get_logger().warning(f'realtime_priority {priority} refused by the OS '
+                                  f'({getattr(exc, "strerror", exc)}): ordinary scheduler')
+        return
+    node.get_logger().info(f'SCHED_FIFO priority {priority}')
+
+
 class _StopRequest:
     """SIGINT / SIGTERM set a flag that the spin loop reads: nothing else runs in a handler."""
 
@@ -360,8 +419,14 @@ def run(node_class, args=None) -> int:
         node = node_class()
         executor = rclpy.executors.SingleThreadedExecutor()
         executor.add_node(node)
+        apply_realtime_priority(node)
+        # what start-up allocated is never collected again: a full collection in the loop
+        # would walk it (milliseconds); the young generations stay collected as usual
+        gc.collect()
+        gc.freeze()
+        spin = LeanSpin(node, executor)
         while not node.done and stop.signal is None and rclpy.ok():
-            executor.spin_once(timeout_sec=SPIN_PERIOD)
+            spin.spin_once(SPIN_PERIOD)
         code = node.exit_code
     except NodeStartError as exc:
         print(f'[ERROR] {exc}', file=sys.stderr)

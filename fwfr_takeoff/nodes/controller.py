@@ -13,13 +13,13 @@ from __future__ import annotations
 import sys
 
 import numpy as np
-from rclpy.clock import Clock, ClockType
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from ..core import contract as ifc
+from ..core.logs import cdr
 from ..core.sim.loop import ControllerStage
-from .common import FwfrNode, qos, run, stamp_ns
+from .common import STEADY, FwfrNode, qos, run
 
 
 class ControllerNode(FwfrNode):
@@ -35,15 +35,17 @@ class ControllerNode(FwfrNode):
         self.command_pub = None
         self.samples_handled = 0
         self.reference_pub = self.create_publisher(JointState, ifc.REFERENCE, qos(ifc.REFERENCE))
+        self.state_layout = ifc.joint_states_layout(self.n)
+        self.command_layout = ifc.commands_layout(self.n)
+        self.reference_layout = ifc.reference_layout(self.n)
         self.create_subscription(JointState, ifc.JOINT_STATES, self.on_joint_states,
-                                 qos(ifc.JOINT_STATES))
+                                 qos(ifc.JOINT_STATES), raw=True)
         self.create_subscription(Float64MultiArray, ifc.TRAJECTORY, self.on_trajectory,
                                  qos(ifc.TRAJECTORY))
         if self.stage.needs_observer:
             self.create_subscription(Float64MultiArray, ifc.OBSERVER, self.on_observer,
-                                     qos(ifc.OBSERVER))
-        self.ready_timer = self.create_timer(0.05, self.offer_commands,
-                                             clock=Clock(clock_type=ClockType.STEADY_TIME))
+                                     qos(ifc.OBSERVER), raw=True)
+        self.ready_timer = self.create_timer(0.05, self.offer_commands, clock=STEADY)
         self.get_logger().info(f'mode {self.mode}: waiting for {ifc.TRAJECTORY}'
                                + (f' and {ifc.OBSERVER}' if self.stage.needs_observer else ''))
 
@@ -66,28 +68,36 @@ class ControllerNode(FwfrNode):
             return
         self.trajectory_received = True
 
-    def on_observer(self, msg: Float64MultiArray):
-        label = msg.layout.dim[0].label if msg.layout.dim else ''
+    def on_observer(self, data: bytes):
+        values = ifc.OBSERVER_WIRE.unpack(data)
         try:
-            stamp, estimate = ifc.unpack_observer(label, msg.data)
-        except ifc.ContractError as exc:
-            self.get_logger().error(f'{exc}; ignored')
+            if values is None:   # not the graph's own layout: decode it in full
+                dims, _, values = cdr.decode_float64_array(data)
+                label = dims[0][0] if dims else ''
+            else:
+                label = ifc.OBSERVER_LABEL
+            stamp, estimate = ifc.unpack_observer(label, values)
+        except (ifc.ContractError, cdr.CdrError) as exc:
+            self.get_logger().error(f'{ifc.OBSERVER}: {exc}; ignored')
             return
         self.estimates[stamp] = estimate
         self.try_answer(stamp)
 
-    def on_joint_states(self, msg: JointState):
-        if not self.check_joint_names(ifc.JOINT_STATES, msg.name, self.joint_names):
+    def on_joint_states(self, data: bytes):
+        decoded = self.read_joint_state(ifc.JOINT_STATES, data, self.state_layout)
+        if decoded is None:
             return
-        if len(msg.position) != self.n or len(msg.velocity) != self.n:
+        stamp, names, position, velocity, effort = decoded
+        if not self.check_joint_names(ifc.JOINT_STATES, names, self.joint_names):
+            return
+        if len(position) != self.n or len(velocity) != self.n:
             self.get_logger().error(f'{ifc.JOINT_STATES}: needs {self.n} positions and '
                                     f'velocities; ignored')
             return
-        stamp = stamp_ns(msg.header.stamp)
-        if len(msg.effort) != self.n:
+        if len(effort) != self.n:
             self.get_logger().error(f'{ifc.JOINT_STATES}: needs {self.n} efforts; ignored')
             return
-        self.states[stamp] = (list(msg.position), list(msg.velocity), msg.effort[1])
+        self.states[stamp] = (position, velocity, effort[1])
         self.try_answer(stamp)
 
     def try_answer(self, stamp: int):
@@ -111,17 +121,9 @@ class ControllerNode(FwfrNode):
         self.publish(stamp, *self.answers[stamp])
 
     def publish(self, stamp, commanded, q_ref, dq_ref):
-        cmd = JointState()
-        cmd.header.stamp.sec, cmd.header.stamp.nanosec = ifc.split_stamp(stamp)
-        cmd.name = self.actuated
-        cmd.effort = [float(x) for x in commanded]
-        self.command_pub.publish(cmd)
-        ref = JointState()
-        ref.header.stamp = cmd.header.stamp
-        ref.name = self.referenced
-        ref.position = [float(x) for x in q_ref]
-        ref.velocity = [float(x) for x in dq_ref]
-        self.reference_pub.publish(ref)
+        """The command first (the plant waits for it), then the reference used."""
+        self.command_pub.publish(self.command_layout.pack(stamp, commanded))
+        self.reference_pub.publish(self.reference_layout.pack(stamp, q_ref, dq_ref))
 
 
 def main(args=None):

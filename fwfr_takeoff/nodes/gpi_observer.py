@@ -12,11 +12,11 @@ import sys
 
 import numpy as np
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+from std_msgs.msg import Float64MultiArray
 
 from ..core import contract as ifc
 from ..core.sim.loop import ObserverStage
-from .common import FwfrNode, qos, run, stamp_ns
+from .common import FwfrNode, qos, run
 
 
 class GpiObserverNode(FwfrNode):
@@ -25,31 +25,32 @@ class GpiObserverNode(FwfrNode):
         self.stage = ObserverStage(self.scenario)
         self.publisher = self.create_publisher(Float64MultiArray, ifc.OBSERVER, qos(ifc.OBSERVER))
         self.create_subscription(JointState, ifc.JOINT_STATES, self.on_joint_states,
-                                 qos(ifc.JOINT_STATES))
+                                 qos(ifc.JOINT_STATES), raw=True)
+        self.state_layout = ifc.joint_states_layout(self.n)
         self.last_stamp = -1
         self.last_message = None
         self.samples_handled = 0
         self.get_logger().info(f'waiting for {ifc.JOINT_STATES} ({self.scenario.name}, '
                                f'K0 = {self.scenario.linearization.k0:+.6g})')
 
-    def on_joint_states(self, msg: JointState):
-        stamp = stamp_ns(msg.header.stamp)
+    def on_joint_states(self, data: bytes):
+        decoded = self.read_joint_state(ifc.JOINT_STATES, data, self.state_layout)
+        if decoded is None:
+            return
+        stamp, names, position, _, effort = decoded
         if stamp == self.last_stamp:
             self.publisher.publish(self.last_message)
             return
         if stamp < self.last_stamp:
             return
-        if not self.check_joint_names(ifc.JOINT_STATES, msg.name, self.joint_names):
+        if not self.check_joint_names(ifc.JOINT_STATES, names, self.joint_names):
             return
-        if len(msg.position) != self.n or len(msg.effort) != self.n:
-            self.get_logger().error(f'{ifc.JOINT_STATES}: {len(msg.position)} positions and '
-                                    f'{len(msg.effort)} efforts for {self.n} joints; ignored')
+        if len(position) != self.n or len(effort) != self.n:
+            self.get_logger().error(f'{ifc.JOINT_STATES}: {len(position)} positions and '
+                                    f'{len(effort)} efforts for {self.n} joints; ignored')
             return
-        state = self.stage.process(np.array([msg.position]), np.array([msg.effort[1]]))[0]
-        label, data = ifc.pack_observer(stamp, state)
-        out = Float64MultiArray()
-        out.layout.dim = [MultiArrayDimension(label=label, size=len(data), stride=1)]
-        out.data = data
+        state = self.stage.process(np.array([position]), np.array([effort[1]]))[0]
+        out = ifc.OBSERVER_WIRE.pack(ifc.pack_observer(stamp, state)[1])
         self.last_stamp, self.last_message = stamp, out
         self.publisher.publish(out)
         self.samples_handled += 1

@@ -25,7 +25,6 @@ import time
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rclpy.clock import Clock, ClockType
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 from std_msgs.msg import UInt64
@@ -33,9 +32,10 @@ from std_msgs.msg import UInt64
 from ..core import contract as ifc
 from ..core.bridge.calibration import Calibration
 from ..core.bridge.hold import CommandHold
+from ..core.logs.cdr_fixed import pack_clock
 from ..core.sim.loop import PlantStage
 from ..core.sim.metrics import fallen
-from .common import FwfrNode, NodeStartError, qos, run, stamp_ns, to_time
+from .common import STEADY, FwfrNode, NodeStartError, qos, run, to_time
 from .serial_bridge import SerialBridge
 
 
@@ -98,7 +98,6 @@ class PlantNode(FwfrNode):
         if self.get_parameter('use_sim_time').value:
             raise NodeStartError('plant: owns the time and publishes /clock; it cannot run '
                                  'with use_sim_time:=true')
-        self.steady = Clock(clock_type=ClockType.STEADY_TIME)
         scenario = self.scenario
         self.stage = PlantStage(scenario.plant_model, scenario.sample_period,
                                 scenario.params['timing.substeps'], [scenario.initial_q])
@@ -107,6 +106,10 @@ class PlantNode(FwfrNode):
         self.period_ns = scenario.sample_period_ns
         self.steps = scenario.steps
         self.actuated = ifc.actuated_joint_names(self.n)
+        self.state_layout = ifc.joint_states_layout(self.n)
+        self.command_layout = ifc.commands_layout(self.n)
+        self.deadline_ns = None   # real time: the next tick on the steady clock (LeanSpin)
+        self.overruns = 0         # real time: ticks that came over a period late
         self.k = 0
         self.published = 0        # samples published (the bridge's may skip lost frames)
         self.waiting_since = None
@@ -129,9 +132,10 @@ class PlantNode(FwfrNode):
                                               qos(ifc.DIAGNOSTICS))
         self.run_end_pub = self.create_publisher(UInt64, ifc.RUN_END, qos(ifc.RUN_END))
         self.command_sub = self.create_subscription(JointState, ifc.JOINT_COMMANDS,
-                                                    self.on_command, qos(ifc.JOINT_COMMANDS))
+                                                    self.on_command, qos(ifc.JOINT_COMMANDS),
+                                                    raw=True)
         self.bridge = SerialBridge(self) if p['backend'] == 'serial' else None
-        self.startup_timer = self.create_timer(0.05, self.try_start, clock=self.steady)
+        self.startup_timer = self.create_timer(0.05, self.try_start, clock=STEADY)
         self.last_wait_report = 0.0
         self.complete_since = None
         self.published_at = None
@@ -180,34 +184,27 @@ class PlantNode(FwfrNode):
                                f'{self.period_ns / 1e6:g} ms)')
         self.publish_sample()
         if self.node_parameters['realtime']:
-            self.create_timer(self.period_ns / 1e9, self.realtime_tick, clock=self.steady)
+            # an absolute deadline: a late wake-up never shifts the ticks after it
+            self.deadline_ns = time.monotonic_ns() + self.period_ns
         else:
-            self.create_timer(0.25, self.lockstep_watchdog, clock=self.steady)
+            self.create_timer(0.25, self.lockstep_watchdog, clock=STEADY)
 
     # --- samples ------------------------------------------------------------------
-    def joint_state(self, stamp, q, dq, effort) -> JointState:
-        msg = JointState()
-        msg.header.stamp = to_time(stamp)
-        msg.name = self.joint_names
-        msg.position = [float(x) for x in q]
-        msg.velocity = [float(x) for x in dq]
-        msg.effort = [float(x) for x in effort]
-        return msg
-
     def publish_sample(self):
+        """Publish sample k: /joint_states first (the loop waits for it), then the rest."""
         stamp = self.k * self.period_ns
         self.current_stamp = stamp
         stage = self.stage
         q_m, dq_m, effort_m = self.sensors.measure(stage.q, stage.dq, stage.effort)
         self.published += 1
-        self.clock_pub.publish(ClockMsg(clock=to_time(stamp)))
-        self.true_state_pub.publish(self.joint_state(stamp, stage.q[0], stage.dq[0],
-                                                     stage.effort[0]))
-        msg = self.joint_state(stamp, q_m[0], dq_m[0], effort_m[0])
+        msg = self.state_layout.pack(stamp, q_m[0], dq_m[0], effort_m[0])
         self.current_message = msg
+        self.published_at = time.monotonic_ns()
         self.state_pub.publish(msg)
-        self.published_at = self.steady.now().nanoseconds
         self.waiting_since = time.monotonic()
+        self.clock_pub.publish(pack_clock(stamp))
+        self.true_state_pub.publish(self.state_layout.pack(stamp, stage.q[0], stage.dq[0],
+                                                           stage.effort[0]))
         if fallen(stage.q, self.scenario.q0, self.scenario.fall_threshold)[0]:
             self.fell = True
         if self.node_parameters['progress'] and self.k % 100 == 0:
@@ -240,7 +237,8 @@ class PlantNode(FwfrNode):
             print(f'progress {self.k} {self.steps}', flush=True)
         self.get_logger().info(f'{verdict} after {self.k} steps; ' + ', '.join(
             f'{k} {v}' for k, v in self.counts.items()))
-        self.create_timer(0.2, self.stop, clock=self.steady)   # let /diagnostics go out first
+        self.deadline_ns = None
+        self.create_timer(0.2, self.stop, clock=STEADY)   # let /diagnostics go out first
 
     def stop(self):
         self.done = True
@@ -249,28 +247,32 @@ class PlantNode(FwfrNode):
         if self.bridge is not None:
             self.bridge.close()   # enable 0: the actuators off before the node goes
 
-    def command_effort(self, msg: JointState):
-        """Return the command's Γ2..Γn in this node's joint order, or None if it does not fit."""
-        if not self.check_joint_names(ifc.JOINT_COMMANDS, msg.name, self.actuated):
+    def command_effort(self, data: bytes):
+        """(stamp_ns, Γ2..Γn in this node's joint order) of a raw command, or None if unfit."""
+        decoded = self.read_joint_state(ifc.JOINT_COMMANDS, data, self.command_layout)
+        if decoded is None:
             return None
-        if len(msg.effort) != self.n - 1:
-            self.get_logger().error(f'{ifc.JOINT_COMMANDS}: {len(msg.effort)} efforts for '
+        stamp, names, _, _, effort = decoded
+        if not self.check_joint_names(ifc.JOINT_COMMANDS, names, self.actuated):
+            return None
+        if len(effort) != self.n - 1:
+            self.get_logger().error(f'{ifc.JOINT_COMMANDS}: {len(effort)} efforts for '
                                     f'{self.n - 1} actuated joints; ignored')
             return None
-        return list(msg.effort)
+        return stamp, list(effort)
 
-    def on_command(self, msg: JointState):
+    def on_command(self, data: bytes):
         if not self.started or self.finished:
             return
-        effort = self.command_effort(msg)
-        if effort is None:
+        command = self.command_effort(data)
+        if command is None:
             return
-        stamp = stamp_ns(msg.header.stamp)
+        stamp, effort = command
         if self.bridge is not None:
             self.bridge.on_command(stamp, effort)
             return
         if self.node_parameters['realtime']:
-            now = self.steady.now().nanoseconds
+            now = time.monotonic_ns()
             if not self.hold.offer(stamp, effort, now / 1e9, self.current_stamp):
                 self.counts['stale_commands'] = self.hold.stale
             elif stamp == self.current_stamp:
@@ -303,10 +305,18 @@ class PlantNode(FwfrNode):
         self.state_pub.publish(self.current_message)
         self.waiting_since = time.monotonic()
 
-    def realtime_tick(self):
+    def on_deadline(self):
+        """Real time: the tick of the steady clock (LeanSpin calls it once the deadline passed)."""
+        now = time.monotonic_ns()
+        self.deadline_ns += self.period_ns
+        if now >= self.deadline_ns:   # over a period late (the machine stalled): no burst
+            self.overruns += 1
+            self.deadline_ns = now + self.period_ns
+        self.realtime_tick(now)
+
+    def realtime_tick(self, now: int):
         if self.finished:
             return
-        now = self.steady.now().nanoseconds
         if self.end_after_this_sample():
             self.finish()
             return
@@ -330,7 +340,8 @@ class PlantNode(FwfrNode):
         values = [('sample', str(self.k)), ('steps', str(self.steps)),
                   ('fell', str(self.fell).lower())]
         values += [(k, str(v)) for k, v in self.counts.items()]
-        values += [('command_timeout', str(self.timed_out).lower()),
+        values += [('overruns', str(self.overruns)),
+                   ('command_timeout', str(self.timed_out).lower()),
                    ('last_fault', self.last_fault)]
         if self.latencies:
             lat = np.array(self.latencies) / 1e6

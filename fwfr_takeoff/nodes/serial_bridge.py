@@ -11,18 +11,19 @@ run ends after the scenario's duration or a fall, with `enable = 0`.
 """
 from __future__ import annotations
 
+import time
 from collections import deque
 
 import numpy as np
-from rosgraph_msgs.msg import Clock as ClockMsg
 
 from ..core.bridge.calibration import Calibration, CalibrationError
 from ..core.bridge.protocol import ENABLED
 from ..core.control.limits import saturate
+from ..core.logs.cdr_fixed import pack_clock
 from ..core.sim.metrics import fallen
 from ..core.sim.sensors import SensorModel
 from ..hardware.link import LinkError, NucleoLink
-from .common import NodeStartError, to_time
+from .common import STEADY, NodeStartError
 
 
 class SerialBridge:
@@ -144,11 +145,11 @@ class SerialBridge:
             self.delays[min(self.k - answered, len(self.delays) - 1)] += 1
         node.current_stamp = stamp
         node.published += 1
-        node.clock_pub.publish(ClockMsg(clock=to_time(stamp)))
-        msg = node.joint_state(stamp, angles, rates[0], effort)
+        msg = node.state_layout.pack(stamp, angles, rates[0], effort)
         node.current_message = msg
+        node.published_at = time.monotonic_ns()
         node.state_pub.publish(msg)
-        node.published_at = node.steady.now().nanoseconds
+        node.clock_pub.publish(pack_clock(stamp))
         applied = node.hold.apply(steady_s, stamp)
         if applied.timed_out or (applied.missing and self.k > 0):
             node.counts['zeroed_samples'] += 1
@@ -175,7 +176,7 @@ class SerialBridge:
             self.link.send_command(state.sample, False, 0, 0)
             self.final_stamp = stamp
             self.end_timer = node.create_timer(node.node_parameters['command_timeout'],
-                                               self._end, clock=node.steady)
+                                               self._end, clock=STEADY)
 
     def _end(self):
         self.end_timer.cancel()
@@ -187,7 +188,7 @@ class SerialBridge:
             if stamp == self.final_stamp:
                 self._end()
             return
-        now = node.steady.now().nanoseconds
+        now = time.monotonic_ns()
         if not node.hold.offer(stamp, effort, now / 1e9, node.current_stamp):
             node.counts['stale_commands'] = node.hold.stale
             return

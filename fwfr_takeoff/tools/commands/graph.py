@@ -37,6 +37,8 @@ DEATH_POLICY = {
     'trajectory': ('go on', 'go on'),        # the controller keeps the trajectory it holds
 }
 RECORDER_RESTARTS = 3
+# the nodes a sample crosses before its command is back at the plant (README, Performance)
+CONTROL_PATH = ('plant', 'gpi_observer', 'controller')
 
 
 def _plant_lines(stream, lines: queue.Queue) -> None:
@@ -87,6 +89,13 @@ class _RunWatch:
         return None
 
 
+def _priority(text: str) -> int:
+    value = int(text)
+    if not 0 <= value <= 99:
+        raise ValueError(text)
+    return value
+
+
 def cmd_run(args) -> int:
     extra = {'controller.mode': args.mode} if args.mode else None
     scenario = scenario_from_args(args, extra)
@@ -100,7 +109,11 @@ def cmd_run(args) -> int:
         'plant': {'use_sim_time': False, 'realtime': bool(args.realtime), 'progress': True,
                   'wait_for_subscribers': 3, 'wait_for_recorder': True,
                   'lockstep_timeout': 5.0},
-        'recorder': {'output': str(log_path.resolve()), 'segment_after': time.time()}}
+        'recorder': {'output': str(log_path.resolve()), 'segment_after': time.time()},
+        # the control path answers by the stamps it carries: no /clock to wake it
+        'gpi_observer': {'use_sim_time': False}, 'controller': {'use_sim_time': False}}
+    for name in CONTROL_PATH:   # refused by the OS: each node says so in one line
+        graph_parameters[name]['realtime_priority'] = args.rt_priority
     if args.hardware:   # the same graph with the Nucleo (or its emulator) as the plant
         bridge = P.read_parameter_file(hardware_config_path(args.bridge_config))
         graph_parameters['plant'].update(nest(bridge), backend='serial', realtime=True)
@@ -250,6 +263,10 @@ def register(sub) -> None:
     p.add_argument('-o', '--output', metavar='DIR',
                    help='output folder (default runs/SCENARIO): log, plots, node logs')
     p.add_argument('--timeout', type=float, default=600.0, help='give up after this many s')
+    p.add_argument('--rt-priority', type=_priority, default=40, metavar='P',
+                   help='SCHED_FIFO priority of plant, gpi_observer and controller (1-99; '
+                   '0 = the ordinary scheduler; where the OS refuses it each node warns '
+                   'and runs on the ordinary scheduler; default 40)')
     p.add_argument('--no-plots', action='store_true', help='skip the PNG plots')
     p.add_argument('--hardware', metavar='PORT',
                    help='the plant is the Nucleo on this serial port (or the port '
