@@ -151,6 +151,13 @@ class FwfrNode(Node):
         if exit_with_run:
             self.declare_parameter('exit_with_run', True, descriptor(
                 bool, 'exit when the plant publishes the end of the run'))
+        self._declare('trace_file', '', descriptor(
+            str, 'write the steady-clock time (CLOCK_MONOTONIC, ns) of each sample\'s take '
+            'and publish in this node to this CSV file at exit ("" = off; fwfr-takeoff '
+            'run --trace and bench use it)'))
+        trace_file = self.get_parameter('trace_file').value
+        self._trace = [] if trace_file else None
+        self._trace_file = trace_file
         self._declare('realtime_priority', 0, descriptor(
             int, 'SCHED_FIFO priority of every thread of the node (1-99; 0 = the ordinary '
             'scheduler); where the OS refuses it, a one-line warning and the ordinary '
@@ -274,6 +281,19 @@ class FwfrNode(Node):
             if matched < needed:
                 missing.append(f'{sub.topic_name}: {matched} of {needed} publishers matched')
         return missing
+
+    # --- tracing the path of a sample ---------------------------------------------------
+    def trace(self, event: str, stamp: int) -> None:
+        """Note that `event` (take, publish...) happened now for the sample stamped `stamp`."""
+        if self._trace is not None:
+            self._trace.append((event, stamp, time.monotonic_ns()))
+
+    def write_trace(self) -> None:
+        if self._trace:
+            with open(self._trace_file, 'w') as out:
+                out.write('node,event,stamp_ns,monotonic_ns\n')
+                name = self.get_name()
+                out.writelines(f'{name},{e},{s},{t}\n' for e, s, t in self._trace)
 
     # --- messages ---------------------------------------------------------------------
     def read_joint_state(self, topic: str, data: bytes, layout) -> Optional[tuple]:
@@ -440,6 +460,7 @@ def run(node_class, args=None) -> int:
         if node is not None:
             node.deliver_published(DELIVERY_LIMIT)
             node.shutdown_hook()   # files closed, results printed: nothing is lost below
+            node.write_trace()
         _exit_if_teardown_hangs(getattr(node, 'get_name', lambda: '?')(), code)
         if node is not None:
             node.destroy_node()

@@ -80,6 +80,7 @@ class ControllerNode(FwfrNode):
         except (ifc.ContractError, cdr.CdrError) as exc:
             self.get_logger().error(f'{ifc.OBSERVER}: {exc}; ignored')
             return
+        self.trace('take_estimate', stamp)
         self.estimates[stamp] = estimate
         self.try_answer(stamp)
 
@@ -88,6 +89,7 @@ class ControllerNode(FwfrNode):
         if decoded is None:
             return
         stamp, names, position, velocity, effort = decoded
+        self.trace('take_state', stamp)
         if not self.check_joint_names(ifc.JOINT_STATES, names, self.joint_names):
             return
         if len(position) != self.n or len(velocity) != self.n:
@@ -122,6 +124,7 @@ class ControllerNode(FwfrNode):
 
     def publish(self, stamp, commanded, q_ref, dq_ref):
         """The command first (the plant waits for it), then the reference used."""
+        self.trace('publish', stamp)
         self.command_pub.publish(self.command_layout.pack(stamp, commanded))
         self.reference_pub.publish(self.reference_layout.pack(stamp, q_ref, dq_ref))
 

@@ -38,6 +38,7 @@ class GpiObserverNode(FwfrNode):
         if decoded is None:
             return
         stamp, names, position, _, effort = decoded
+        self.trace('take', stamp)
         if stamp == self.last_stamp:
             self.publisher.publish(self.last_message)
             return
@@ -52,6 +53,7 @@ class GpiObserverNode(FwfrNode):
         state = self.stage.process(np.array([position]), np.array([effort[1]]))[0]
         out = ifc.OBSERVER_WIRE.pack(ifc.pack_observer(stamp, state)[1])
         self.last_stamp, self.last_message = stamp, out
+        self.trace('publish', stamp)
         self.publisher.publish(out)
         self.samples_handled += 1
 

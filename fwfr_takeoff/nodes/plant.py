@@ -32,6 +32,7 @@ from std_msgs.msg import UInt64
 from ..core import contract as ifc
 from ..core.bridge.calibration import Calibration
 from ..core.bridge.hold import CommandHold
+from ..core.bridge.latency import LatencyHistogram
 from ..core.logs.cdr_fixed import pack_clock
 from ..core.sim.loop import PlantStage
 from ..core.sim.metrics import fallen
@@ -110,6 +111,8 @@ class PlantNode(FwfrNode):
         self.command_layout = ifc.commands_layout(self.n)
         self.deadline_ns = None   # real time: the next tick on the steady clock (LeanSpin)
         self.overruns = 0         # real time: ticks that came over a period late
+        self.diagnostics_due = False
+        self.prepared = None      # (stamp, /joint_states, true state) of the next sample
         self.k = 0
         self.published = 0        # samples published (the bridge's may skip lost frames)
         self.waiting_since = None
@@ -119,7 +122,7 @@ class PlantNode(FwfrNode):
         self.fell = False
         self.counts = {'refused_commands': 0, 'stale_commands': 0, 'late_commands': 0,
                        'timeouts': 0, 'resent_samples': 0, 'zeroed_samples': 0}
-        self.latencies = []
+        self.latencies = LatencyHistogram()
         self.timed_out = False
         self.last_fault = ''
         self.hold = CommandHold(self.n - 1, self.node_parameters['command_timeout'])
@@ -191,26 +194,48 @@ class PlantNode(FwfrNode):
 
     # --- samples ------------------------------------------------------------------
     def publish_sample(self):
-        """Publish sample k: /joint_states first (the loop waits for it), then the rest."""
+        """Measure sample k and publish it at once (lockstep, and a run's first sample)."""
+        self.prepare_sample()
+        self.send_sample()
+
+    def prepare_sample(self):
+        """
+        Measure sample k and pack its messages.
+
+        In real time this runs as soon as the command for the previous sample is in (its
+        torque is all the step over the period needs), so that at the deadline the plant
+        only publishes: the loop gets the whole period, not what the integration leaves.
+        """
         stamp = self.k * self.period_ns
-        self.current_stamp = stamp
         stage = self.stage
         q_m, dq_m, effort_m = self.sensors.measure(stage.q, stage.dq, stage.effort)
-        self.published += 1
-        msg = self.state_layout.pack(stamp, q_m[0], dq_m[0], effort_m[0])
+        self.prepared = (stamp, self.state_layout.pack(stamp, q_m[0], dq_m[0], effort_m[0]),
+                         self.state_layout.pack(stamp, stage.q[0], stage.dq[0],
+                                                stage.effort[0]))
+        if fallen(stage.q, self.scenario.q0, self.scenario.fall_threshold)[0]:
+            self.fell = True
+
+    def send_sample(self):
+        """Publish the prepared sample: /joint_states first (the loop waits for it)."""
+        stamp, msg, true_state = self.prepared
+        self.prepared = None
+        self.current_stamp = stamp
         self.current_message = msg
+        self.published += 1
         self.published_at = time.monotonic_ns()
+        self.trace('publish', stamp)
         self.state_pub.publish(msg)
         self.waiting_since = time.monotonic()
         self.clock_pub.publish(pack_clock(stamp))
-        self.true_state_pub.publish(self.state_layout.pack(stamp, stage.q[0], stage.dq[0],
-                                                           stage.effort[0]))
-        if fallen(stage.q, self.scenario.q0, self.scenario.fall_threshold)[0]:
-            self.fell = True
-        if self.node_parameters['progress'] and self.k % 100 == 0:
-            print(f'progress {self.k} {self.steps}', flush=True)
-        if self.k % 500 == 0:
-            self.publish_diagnostics('running')
+        self.true_state_pub.publish(true_state)
+        k = stamp // self.period_ns
+        if self.node_parameters['progress'] and k % 100 == 0:
+            print(f'progress {k} {self.steps}', flush=True)
+        if k % 500 == 0:
+            if self.deadline_ns is None:
+                self.publish_diagnostics('running')
+            else:   # real time: in the slack after this sample's command, not before it
+                self.diagnostics_due = True
 
     def advance(self, command):
         refused = int(self.actuators.refused[0])
@@ -268,6 +293,7 @@ class PlantNode(FwfrNode):
         if command is None:
             return
         stamp, effort = command
+        self.trace('take', stamp)
         if self.bridge is not None:
             self.bridge.on_command(stamp, effort)
             return
@@ -276,7 +302,10 @@ class PlantNode(FwfrNode):
             if not self.hold.offer(stamp, effort, now / 1e9, self.current_stamp):
                 self.counts['stale_commands'] = self.hold.stale
             elif stamp == self.current_stamp:
-                self.latencies.append(now - self.published_at)
+                self.latencies.add(now - self.published_at)
+                if self.prepared is None and not self.end_after_this_sample():
+                    self.step(now)   # in time: the next sample waits for its deadline
+                self._publish_due_diagnostics()
             return
         if stamp != self.current_stamp:
             self.counts['stale_commands'] += 1
@@ -308,23 +337,36 @@ class PlantNode(FwfrNode):
     def on_deadline(self):
         """Real time: the tick of the steady clock (LeanSpin calls it once the deadline passed)."""
         now = time.monotonic_ns()
+        self.trace('tick', (self.k + 1) * self.period_ns)
         self.deadline_ns += self.period_ns
         if now >= self.deadline_ns:   # over a period late (the machine stalled): no burst
             self.overruns += 1
             self.deadline_ns = now + self.period_ns
         self.realtime_tick(now)
 
+    def _publish_due_diagnostics(self) -> None:
+        if self.diagnostics_due:
+            self.diagnostics_due = False
+            self.publish_diagnostics('running')
+
     def realtime_tick(self, now: int):
+        """Publish the next sample; compute it first if its command did not come in time."""
         if self.finished:
             return
-        if self.end_after_this_sample():
-            self.finish()
-            return
+        if self.prepared is None:
+            self._publish_due_diagnostics()   # no command came for the last sample
+            if self.end_after_this_sample():
+                self.finish()
+                return
+            self.step(now)
+        self.send_sample()
+
+    def step(self, now: int):
+        """Apply the held command over the period (late or missing: counted) and prepare."""
         applied = self.hold.apply(now / 1e9, self.current_stamp)
         timed_out = applied.timed_out
         self.counts['late_commands'] += applied.late
         self.counts['zeroed_samples'] += applied.missing or applied.timed_out
-        effort = applied.effort
         if timed_out != self.timed_out:   # report each change at once, not at the next 1 s
             self.timed_out = timed_out
             if timed_out:
@@ -333,8 +375,8 @@ class PlantNode(FwfrNode):
                                    ' s, torques zero')
                 self.get_logger().error(self.last_fault)
             self.publish_diagnostics(self.last_fault if timed_out else 'commands again')
-        self.advance(effort)
-        self.publish_sample()
+        self.advance(applied.effort)
+        self.prepare_sample()
 
     def publish_diagnostics(self, message: str):
         values = [('sample', str(self.k)), ('steps', str(self.steps)),
@@ -343,11 +385,7 @@ class PlantNode(FwfrNode):
         values += [('overruns', str(self.overruns)),
                    ('command_timeout', str(self.timed_out).lower()),
                    ('last_fault', self.last_fault)]
-        if self.latencies:
-            lat = np.array(self.latencies) / 1e6
-            values += [('latency_p50_ms', f'{np.percentile(lat, 50):.4f}'),
-                       ('latency_p99_ms', f'{np.percentile(lat, 99):.4f}'),
-                       ('latency_max_ms', f'{lat.max():.4f}')]
+        values += self.latencies.diagnostics()
         if self.bridge is not None:
             values += [(k, str(v)) for k, v in self.bridge.link_counters().items()]
         level = DiagnosticStatus.ERROR if self.fell or self.timed_out else DiagnosticStatus.OK

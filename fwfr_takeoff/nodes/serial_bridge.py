@@ -148,6 +148,7 @@ class SerialBridge:
         msg = node.state_layout.pack(stamp, angles, rates[0], effort)
         node.current_message = msg
         node.published_at = time.monotonic_ns()
+        node.trace('publish', stamp)
         node.state_pub.publish(msg)
         node.clock_pub.publish(pack_clock(stamp))
         applied = node.hold.apply(steady_s, stamp)
@@ -199,7 +200,7 @@ class SerialBridge:
             node.counts['refused_commands'] += 1
             node.get_logger().warning(f'command {list(effort)} refused (not finite): not sent')
             return
-        node.latencies.append(now - node.published_at)
+        node.latencies.add(now - node.published_at)
         seq = self.link.send_command(self.last_raw, True, *counts)
         if seq is not None:
             self.sent[seq] = self.calibration.counts_to_torques(*counts)

@@ -149,6 +149,7 @@ class PiecewiseBezier:
             raise TrajectoryError('all Bezier segments must have the same number of joints')
         self.segments = tuple(segments)
         self._starts = np.array([seg.start for seg in segments])
+        self._recent: dict = {}   # t -> derivatives(t), the last few times asked for
 
     @property
     def joints(self) -> int:
@@ -170,9 +171,24 @@ class PiecewiseBezier:
         """(q*, q̇*, q̈*) at t."""
         return self.segment_at(t).reference(t)
 
+    _RECENT = 8
+
     def derivatives(self, t: float) -> np.ndarray:
-        """Evaluate the derivatives of orders 0..MAX_ORDER at t: (MAX_ORDER + 1, joints)."""
-        return self.segment_at(t).derivatives(t)
+        """
+        Evaluate the derivatives of orders 0..MAX_ORDER at t: (MAX_ORDER + 1, joints).
+
+        A sample asks for a few neighbouring times, most of them asked already by the
+        sample before (the cascade at t, the LQG's prediction at t - h and t + delay*h), so
+        the last few answers are kept; they are read-only arrays, the same values again.
+        """
+        values = self._recent.get(t)
+        if values is None:
+            if len(self._recent) >= self._RECENT:
+                self._recent.clear()
+            values = self.segment_at(t).derivatives(t)
+            values.flags.writeable = False
+            self._recent[t] = values
+        return values
 
     def to_flat(self) -> list:
         """[joints, segments, then per segment: start, duration, degree, points row-major]."""

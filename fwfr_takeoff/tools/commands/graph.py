@@ -21,6 +21,7 @@ from ...core.sim.scenario import hardware_config_path, scenario_path
 from ..launch import (NODES, DomainLock, Graph, exit_code, graph_environment, log_tail, nest,
                       write_parameter_file)
 from ..summary import format_metrics
+from ..trace import format_budget, hop_budget
 from .common import Progress, add_scenario_arguments, output_folder, scenario_from_args
 
 
@@ -37,8 +38,13 @@ DEATH_POLICY = {
     'trajectory': ('go on', 'go on'),        # the controller keeps the trajectory it holds
 }
 RECORDER_RESTARTS = 3
-# the nodes a sample crosses before its command is back at the plant (README, Performance)
-CONTROL_PATH = ('plant', 'gpi_observer', 'controller')
+
+
+def control_path(scenario) -> tuple:
+    """The nodes a sample crosses until its command is back at the plant (README, Performance)."""
+    if scenario.make_controller().balancer.needs_observer:
+        return ('plant', 'gpi_observer', 'controller')
+    return ('plant', 'controller')   # the observer's estimate only goes to the log
 
 
 def _plant_lines(stream, lines: queue.Queue) -> None:
@@ -112,8 +118,12 @@ def cmd_run(args) -> int:
         'recorder': {'output': str(log_path.resolve()), 'segment_after': time.time()},
         # the control path answers by the stamps it carries: no /clock to wake it
         'gpi_observer': {'use_sim_time': False}, 'controller': {'use_sim_time': False}}
-    for name in CONTROL_PATH:   # refused by the OS: each node says so in one line
+    for name in control_path(scenario):   # refused by the OS: each node says so in one line
         graph_parameters[name]['realtime_priority'] = args.rt_priority
+    if args.trace:
+        for name in ('plant', 'gpi_observer', 'controller'):
+            graph_parameters[name]['trace_file'] = str(
+                (out_dir / 'nodes' / f'{name}.trace.csv').resolve())
     if args.hardware:   # the same graph with the Nucleo (or its emulator) as the plant
         bridge = P.read_parameter_file(hardware_config_path(args.bridge_config))
         graph_parameters['plant'].update(nest(bridge), backend='serial', realtime=True)
@@ -211,6 +221,9 @@ def cmd_run(args) -> int:
             print(f'  log segment after a recorder restart: {segment} ({span})')
     verdict = {0: 'completed upright', 1: 'fell or stalled'}.get(plant_code, 'did not finish')
     print(f'  the plant: {verdict} (exit {plant_code})')
+    if args.trace:
+        print('time along the path of a sample (CLOCK_MONOTONIC stamps of each node):')
+        print(format_budget(hop_budget(out_dir / 'nodes')))
     for event in watch.events:
         print(f'  fault: {event}')
     if not args.no_plots:
@@ -264,10 +277,14 @@ def register(sub) -> None:
                    help='output folder (default runs/SCENARIO): log, plots, node logs')
     p.add_argument('--timeout', type=float, default=600.0, help='give up after this many s')
     p.add_argument('--rt-priority', type=_priority, default=40, metavar='P',
-                   help='SCHED_FIFO priority of plant, gpi_observer and controller (1-99; '
+                   help='SCHED_FIFO priority of the control path: plant, controller and, '
+                   'where the leg controller uses it, gpi_observer (1-99; '
                    '0 = the ordinary scheduler; where the OS refuses it each node warns '
                    'and runs on the ordinary scheduler; default 40)')
     p.add_argument('--no-plots', action='store_true', help='skip the PNG plots')
+    p.add_argument('--trace', action='store_true',
+                   help='time each sample along its path (take and publish in each node) '
+                   'and print the budget per hop; traces in DIR/nodes/*.trace.csv')
     p.add_argument('--hardware', metavar='PORT',
                    help='the plant is the Nucleo on this serial port (or the port '
                         '`fwfr-takeoff nucleo-emulator` printed): real time, backend serial')
