@@ -93,8 +93,29 @@ QOS = {
 }
 
 
+# Streams written by the observer and the controller keep their history for a reader that
+# matches late. DDS matching is per endpoint and not symmetric: the recorder announces that
+# each of its readers has matched a writer, but the observer's writer may match the
+# recorder's reader only later, and a volatile writer never sends what it published before
+# (a lockstep lqr run lost 8 observer estimates that way: the controller does not wait for
+# the observer, so nothing held the run). The plant checks its own writers' matches before
+# the first sample; these writers are not checked by anyone, so they are transient local
+# with the stream's deep history, and the recorder's readers ask for it (other readers stay
+# volatile: no backlog for a late `ros2 topic echo`).
+KEPT_FOR_LATE_RECORDER = frozenset((OBSERVER, JOINT_COMMANDS, REFERENCE))
+
+
+def transient_local(topic: str, role: str) -> bool:
+    """Durability of `topic` for role writer, reader or recorder (the recorder's readers)."""
+    if role not in ('writer', 'reader', 'recorder'):
+        raise ValueError(f'role must be writer, reader or recorder, got {role!r}')
+    return QOS[topic][2] or (topic in KEPT_FOR_LATE_RECORDER and role != 'reader')
+
+
 def qos_yaml(topic: str) -> str:
-    return qos_profile_yaml(*QOS[topic])
+    """offered_qos_profiles of the topic's writers, for the log's channel metadata."""
+    depth, reliable, _ = QOS[topic]
+    return qos_profile_yaml(depth, reliable, transient_local(topic, 'writer'))
 
 
 # /fwfr/observer: ŷ, ŷ', ŷ'', ŷ''', ẑ, then the stamp of the /joint_states sample the

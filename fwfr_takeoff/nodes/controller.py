@@ -34,7 +34,8 @@ class ControllerNode(FwfrNode):
         self.trajectory_received = False
         self.command_pub = None
         self.samples_handled = 0
-        self.reference_pub = self.create_publisher(JointState, ifc.REFERENCE, qos(ifc.REFERENCE))
+        self.reference_pub = self.create_publisher(JointState, ifc.REFERENCE,
+                                                   qos(ifc.REFERENCE, 'writer'))
         self.state_layout = ifc.joint_states_layout(self.n)
         self.command_layout = ifc.commands_layout(self.n)
         self.reference_layout = ifc.reference_layout(self.n)
@@ -55,7 +56,7 @@ class ControllerNode(FwfrNode):
         if self.stage.needs_observer and self.count_publishers(ifc.OBSERVER) < 1:
             return
         self.command_pub = self.create_publisher(JointState, ifc.JOINT_COMMANDS,
-                                                 qos(ifc.JOINT_COMMANDS))
+                                                 qos(ifc.JOINT_COMMANDS, 'writer'))
         self.ready_timer.cancel()
         self.get_logger().info(f'ready: answering {ifc.JOINT_STATES} on {ifc.JOINT_COMMANDS}')
 

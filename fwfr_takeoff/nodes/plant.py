@@ -113,6 +113,7 @@ class PlantNode(FwfrNode):
         self.overruns = 0         # real time: ticks that came over a period late
         self.diagnostics_due = False
         self.prepared = None      # (stamp, /joint_states, true state) of the next sample
+        self.sent_at = {}         # stamp -> steady time (ns) it was published, until answered
         self.k = 0
         self.published = 0        # samples published (the bridge's may skip lost frames)
         self.waiting_since = None
@@ -126,14 +127,15 @@ class PlantNode(FwfrNode):
         self.timed_out = False
         self.last_fault = ''
         self.hold = CommandHold(self.n - 1, self.node_parameters['command_timeout'])
-        self.clock_pub = self.create_publisher(ClockMsg, ifc.CLOCK, qos(ifc.CLOCK))
+        self.clock_pub = self.create_publisher(ClockMsg, ifc.CLOCK, qos(ifc.CLOCK, 'writer'))
         self.state_pub = self.create_publisher(JointState, ifc.JOINT_STATES,
-                                               qos(ifc.JOINT_STATES))
+                                               qos(ifc.JOINT_STATES, 'writer'))
         self.true_state_pub = self.create_publisher(JointState, ifc.TRUE_STATE,
-                                                    qos(ifc.TRUE_STATE))
+                                                    qos(ifc.TRUE_STATE, 'writer'))
         self.diag_pub = self.create_publisher(DiagnosticArray, ifc.DIAGNOSTICS,
-                                              qos(ifc.DIAGNOSTICS))
-        self.run_end_pub = self.create_publisher(UInt64, ifc.RUN_END, qos(ifc.RUN_END))
+                                              qos(ifc.DIAGNOSTICS, 'writer'))
+        self.run_end_pub = self.create_publisher(UInt64, ifc.RUN_END,
+                                                 qos(ifc.RUN_END, 'writer'))
         self.command_sub = self.create_subscription(JointState, ifc.JOINT_COMMANDS,
                                                     self.on_command, qos(ifc.JOINT_COMMANDS),
                                                     raw=True)
@@ -223,6 +225,8 @@ class PlantNode(FwfrNode):
         self.current_message = msg
         self.published += 1
         self.published_at = time.monotonic_ns()
+        self.sent_at[stamp] = self.published_at
+        self.sent_at.pop(stamp - 100 * self.period_ns, None)   # unanswered for 100 samples
         self.trace('publish', stamp)
         self.state_pub.publish(msg)
         self.waiting_since = time.monotonic()
@@ -301,8 +305,10 @@ class PlantNode(FwfrNode):
             now = time.monotonic_ns()
             if not self.hold.offer(stamp, effort, now / 1e9, self.current_stamp):
                 self.counts['stale_commands'] = self.hold.stale
-            elif stamp == self.current_stamp:
-                self.latencies.add(now - self.published_at)
+                return
+            if stamp in self.sent_at:   # every answer counts, a late one too
+                self.latencies.add(now - self.sent_at.pop(stamp))
+            if stamp == self.current_stamp:
                 if self.prepared is None and not self.end_after_this_sample():
                     self.step(now)   # in time: the next sample waits for its deadline
                 self._publish_due_diagnostics()

@@ -81,7 +81,7 @@ class RecorderNode(FwfrNode):
         self.streams = [
             self.create_subscription(MESSAGE_CLASSES[msgtype], topic,
                                      lambda data, topic=topic: self.on_message(topic, data),
-                                     qos(topic), raw=True)
+                                     qos(topic, 'recorder'), raw=True)
             for topic, msgtype in ifc.TYPES.items()]
         self.ready_timer = self.create_timer(0.05, self.announce_when_ready,
                                              clock=Clock(clock_type=ClockType.STEADY_TIME))
@@ -121,6 +121,11 @@ class RecorderNode(FwfrNode):
             self.done = True
 
     def shutdown_hook(self):
+        # what this log holds against what the run published (report and run print it)
+        run_samples = None if self.expected_samples is None else \
+            self.expected_samples - (self.first_sample or 0)
+        self.log.add_metadata({'run_samples': run_samples,
+                               'held': dict(self.per_topic)})
         self.log.close()
         print(f'[recorder] closed {self.log.path} with {self.count} messages', flush=True)
 

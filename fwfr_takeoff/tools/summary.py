@@ -38,6 +38,17 @@ def format_metrics(metrics: dict, joint_names) -> str:
     return '\n'.join(f'  {name:<{width}}  {value}' for name, value in rows)
 
 
+def format_completeness(rows) -> str:
+    """Per topic: the samples the log holds of those the run published; gaps named."""
+    gaps = [(t, held, n) for t, held, n in rows if held < n]
+    text = '  samples held / published: ' + ', '.join(
+        f'{topic} {held}/{n}' for topic, held, n in rows)
+    if gaps:
+        text += '\n  MISSING from the log: ' + ', '.join(
+            f'{topic} {n - held} samples' for topic, held, n in gaps)
+    return text
+
+
 def format_poles(result) -> str:
     poles = result.poles
     kind = ('continuous' if result.sample_period == 0

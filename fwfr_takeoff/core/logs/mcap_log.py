@@ -89,8 +89,12 @@ class LogWriter:
         self._sequence: dict = {}
         self.closed = False
         if metadata:
-            encoded = {key: json.dumps(value) for key, value in metadata.items()}
-            self._writer.add_metadata(METADATA_NAME, encoded)
+            self.add_metadata(metadata)
+
+    def add_metadata(self, values: dict) -> None:
+        """Write a `fwfr_takeoff` metadata record; a reader merges them in file order."""
+        self._writer.add_metadata(METADATA_NAME,
+                                  {key: json.dumps(value) for key, value in values.items()})
 
     def add_topic(self, topic: str, msgtype: str, qos_yaml: Optional[str] = None) -> int:
         if topic in self._channels:
@@ -208,7 +212,7 @@ def read_log(path) -> LogData:
         elif isinstance(record, Message) and record.channel_id in channels:
             log.messages[channels[record.channel_id]].append((record.log_time, record.data))
         elif isinstance(record, Metadata) and record.name == METADATA_NAME:
-            log.metadata = {k: json.loads(v) for k, v in record.metadata.items()}
+            log.metadata.update({k: json.loads(v) for k, v in record.metadata.items()})
     log.truncated = bool(scan.truncation_reason)
     log.truncation_reason = scan.truncation_reason
     for items in log.messages.values():

@@ -52,6 +52,32 @@ def open_run_log(path, scenario, mode: str, source: str, chunk_size: int = 64 * 
     return writer
 
 
+# one message per sample on each of these (the trajectory, diagnostics and run end are not
+# per sample; /clock keeps a shallow history and may miss samples by design)
+PER_SAMPLE_TOPICS = (ifc.JOINT_STATES, ifc.TRUE_STATE, ifc.OBSERVER, ifc.JOINT_COMMANDS,
+                     ifc.REFERENCE)
+
+
+def completeness(log) -> list:
+    """
+    [(topic, held, published)] for the per-sample topics of a log.
+
+    published: the samples of the run (the plant's end-of-run count, which the recorder
+    writes into the metadata as `run_samples`) for a graph log; the /joint_states it holds
+    for an offline log, or when the run did not end (killed, truncated). A topic the run
+    has no writer for (no true state from the hardware) is left out.
+    """
+    run_samples = log.metadata.get('run_samples')
+    expected = run_samples if run_samples is not None else \
+        len(log.messages.get(ifc.JOINT_STATES, []))
+    rows = []
+    for topic in PER_SAMPLE_TOPICS:
+        held = len(log.messages.get(topic, []))
+        if held or topic != ifc.TRUE_STATE:
+            rows.append((topic, held, expected))
+    return rows
+
+
 def trajectory_message(scenario, trajectory=None) -> bytes:
     label, flat = ifc.pack_trajectory(trajectory or scenario.trajectory, scenario.model.n)
     return cdr.encode_float64_array(flat, [(label, len(flat), 1)])

@@ -14,13 +14,13 @@ from ...core import contract as ifc
 from ...core.control.balancers import MODES
 from ...core.logs import cdr
 from ...core.logs.mcap_log import read_log
-from ...core.logs.runlog import segment_path, series_from_log
+from ...core.logs.runlog import completeness, segment_path, series_from_log
 from ...core.sim.metrics import run_metrics
 from ...core.sim import parameters as P
 from ...core.sim.scenario import hardware_config_path, scenario_path
 from ..launch import (NODES, DomainLock, Graph, exit_code, graph_environment, log_tail, nest,
                       write_parameter_file)
-from ..summary import format_metrics
+from ..summary import format_completeness, format_metrics
 from ..trace import format_budget, hop_budget
 from .common import Progress, add_scenario_arguments, output_folder, scenario_from_args
 
@@ -210,6 +210,7 @@ def cmd_run(args) -> int:
     print(f'run of {scenario.name} over the graph: {len(series["q"])} samples in {wall:.1f} s '
           f"wall ({scenario.params['timing.duration'] / wall:.2f}x real time incl. start-up)")
     print(format_metrics(metrics, ifc.joint_names(scenario.model.n)))
+    print(format_completeness(completeness(log)))
     print(f'  log: {log_path}' + (' (truncated: `fwfr-takeoff repair` makes it whole)'
                                   if log.truncated else ''))
     for segment in watch.segments[1:]:

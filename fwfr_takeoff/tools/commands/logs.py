@@ -8,12 +8,12 @@ import numpy as np
 
 from ...core import contract as ifc
 from ...core.logs.mcap_log import repair_log
-from ...core.logs.runlog import recorded_trajectory, write_rerun_log
+from ...core.logs.runlog import completeness, recorded_trajectory, write_rerun_log
 from ...core.sim.metrics import run_metrics
 from ...core.sim.rerun import rerun_controller
 from ...core.sim.scenario import build_scenario
 from ...core.sim.parameters import ConfigError
-from ..summary import format_metrics
+from ..summary import format_completeness, format_metrics
 from .common import check_output, load_run, output_folder, overrides
 
 
@@ -22,6 +22,7 @@ def log_metrics(path):
     metrics = run_metrics(scenario, series, log.metadata.get('mode', '?'))
     metrics['source'] = log.metadata.get('source', '?')
     metrics['truncated'] = log.truncated
+    metrics['completeness'] = completeness(log)   # [(topic, held, published)]
     return log, scenario, metrics
 
 
@@ -42,6 +43,7 @@ def cmd_report(args) -> int:
                 'it holds)' if metrics['truncated'] or not metrics['complete'] else '')
         print(f"{path}  [{metrics['source']} run]{note}")
         print(format_metrics(metrics, ifc.joint_names(scenario.model.n)))
+        print(format_completeness(metrics['completeness']))
     if len(reports) > 1:
         print('parameters that differ between the logs:' if differing else
               'all logs have the same parameters')
