@@ -41,8 +41,8 @@ ARGUMENTS = {
     'record': ('true', 'record every topic to MCAP'),
     'output': ('', 'MCAP file ("" = runs/<scenario>/<scenario>.mcap)'),
     'realtime': ('false', 'plant at the sample rate on a steady clock instead of lockstep'),
-    'rt_priority': ('40', 'SCHED_FIFO priority of plant, gpi_observer and controller (0 = '
-                    'the ordinary scheduler; refused by the OS: a warning, ordinary)'),
+    'rt_priority': ('40', 'real time: SCHED_FIFO priority of plant, gpi_observer and '
+                    'controller (0 = the ordinary scheduler; refused by the OS: a warning)'),
 }
 
 
@@ -57,7 +57,9 @@ def _nodes(context):
         shared['controller.mode'] = value['mode']
     record = value['record'].lower() in ('true', '1', 'yes')
     sim_time = dict(shared, use_sim_time=True)
-    priority = int(value['rt_priority'])
+    realtime = value['realtime'].lower() in ('true', '1', 'yes') or value['backend'] == 'serial'
+    # real time only: a lockstep loop under SCHED_FIFO takes the recorder's CPU
+    priority = int(value['rt_priority']) if realtime else 0
     # the control path answers by the stamps it carries: no /clock to wake it
     control = dict(shared, use_sim_time=False, realtime_priority=priority)
     plant_parameters = dict(shared, backend=value['backend'], realtime_priority=priority,

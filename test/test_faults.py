@@ -18,10 +18,8 @@ from graph_helpers import CLI
 pytestmark = pytest.mark.graph
 
 
-# Real time runs the hanging point at 200 Hz with LQR, as test_graph's real-time test does:
-# what the graph holds today on this machine (README, Performance).
-REALTIME = ['paper_experiment', '--realtime', '--mode', 'lqr',
-            '--set', 'timing.sample_period=0.005']
+# Real time runs the hanging point at the Nucleo's 500 Hz with LQR.
+REALTIME = ['paper_experiment', '--realtime', '--mode', 'lqr']
 
 
 def run_and_kill(tmp_path, node, realtime, at_time=2.4, duration=5.0):

@@ -1,8 +1,10 @@
 """The real graph: nodes as separate processes over DDS (loopback, a domain per test)."""
+import contextlib
 import os
 import re
 import signal
 import subprocess
+import sys
 import time
 
 import numpy as np
@@ -12,7 +14,7 @@ from sensor_msgs.msg import JointState
 
 from fwfr_takeoff.core import contract as ifc
 from fwfr_takeoff.core.logs.mcap_log import read_log
-from fwfr_takeoff.core.logs.runlog import series_from_log
+from fwfr_takeoff.core.logs.runlog import PER_SAMPLE_TOPICS, completeness, series_from_log
 from fwfr_takeoff.core.sim.scenario import load_scenario
 from fwfr_takeoff.core.sim.simulator import simulate
 from fwfr_takeoff.core.dynamics.verification import JacobianChain, one_step_errors
@@ -56,64 +58,97 @@ def test_graph_log_is_physically_consistent(lockstep_run):
     assert dq.max() < 1e-6 and dv.max() < 1e-5
 
 
-def test_realtime_run_stays_upright(tmp_path):
+def test_realtime_run_at_500_hz_stays_upright_inverted(tmp_path):
     """
-    Real time on the hanging point with LQR, at 200 Hz.
+    Real time at the Nucleo's rate: the inverted balance of the prototype at 500 Hz, 10 s.
 
-    At 500 Hz the node-to-node latency of rclpy on this 2-core machine (1-2 ms, tails of
-    tens of ms) makes many commands late, and even the LQR loop then falls now and then
-    (README, "Performance"; the benchmark measures 500 Hz). At 200 Hz the latency fits
-    in the period, so this tests the real-time mechanism itself: steady-clock ticks,
-    held commands, diagnostics.
+    This tests the real-time mechanism (steady deadlines, held commands, diagnostics) and
+    that the loop holds the robot up; the timing figures (latency, late share) belong to
+    `fwfr-takeoff bench`, which compares them with the machine's floor in the same call.
     """
-    result = run_cli('run', 'paper_experiment', '--realtime', '--mode', 'lqr',
-                     '--set', 'timing.duration=3.0', '--set', 'timing.sample_period=0.005',
-                     '--no-plots', '-o', str(tmp_path))
+    result = run_cli('run', 'paper_sim', '--profile', 'prototype', '--realtime',
+                     '--set', 'timing.duration=10.0', '--no-plots', '-o', str(tmp_path))
     assert result.returncode == 0, result.stdout + result.stderr
     assert re.search(r'stayed upright\s+yes', result.stdout), result.stdout
-    log = read_log(tmp_path / 'paper_experiment.mcap')
+    log = read_log(tmp_path / 'paper_sim.mcap')
     final = log.messages['/diagnostics'][-1][1]
     from fwfr_takeoff.core.logs import cdr
     status = cdr.decode_diagnostic_array(final)[2][0]
     values = dict(status[4])
-    assert status[2] == 'completed' and values['sample'] == '600'
-    assert 0 <= int(values['late_commands']) < 600 and int(values['zeroed_samples']) == 0
+    assert status[2] == 'completed' and values['sample'] == '5000'
+    assert 0 <= int(values['late_commands']) < 5000 and int(values['zeroed_samples']) == 0
     p50, p99 = float(values['latency_p50_ms']), float(values['latency_p99_ms'])
     assert 0 < p50 <= p99 <= float(values['latency_max_ms'])
 
 
-def test_parallel_runs_do_not_cross_talk(tmp_path):
-    """
-    Two graphs at once, each in its own domain, overlapping in time.
+@contextlib.contextmanager
+def cpu_hog(seconds: float):
+    """Run a CPU-bound process beside the test (bounded in time), as on a busy machine."""
+    hog = subprocess.Popen([sys.executable, '-c', 'import time\nend = time.time() + '
+                            f'{seconds}\nwhile time.time() < end: pass'])
+    try:
+        yield
+    finally:
+        hog.kill()
+        hog.wait()
 
-    The second starts 2 s after the first: twelve processes discovering each other at
-    the same instant on two cores can match the recorder so late that its log is not
-    complete when the run reads it (README, "Not done yet").
-    """
-    procs = {}
+
+def _run_at_once(tmp_path, runs: dict) -> dict:
+    """Start every run of {name: args} at the same instant; {name: (stdout, stderr)}."""
     env = {k: v for k, v in os.environ.items() if k != 'ROS_DOMAIN_ID'}   # each claims one
-    for mode in ('lqr', 'adrc'):
-        procs[mode] = subprocess.Popen(
-            CLI + ['run', 'paper_experiment', '--mode', mode, '--set', 'timing.duration=4.0',
-                   '--no-plots', '-o', str(tmp_path / mode)],
-            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
-        time.sleep(2.0)
-    domains = set()
-    for mode, proc in procs.items():
-        out, err = proc.communicate(timeout=300)
+    procs = {name: subprocess.Popen(CLI + ['run', *args, '--no-plots', '-o',
+                                           str(tmp_path / name)],
+                                    stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                    text=True, env=env)
+             for name, args in runs.items()}
+    results = {}
+    for name, proc in procs.items():
+        out, err = proc.communicate(timeout=600)
         assert proc.returncode == 0, out + err
-        domains.add(re.search(r'ROS_DOMAIN_ID=(\d+)', out).group(1))
+        results[name] = (out, err)
+    return results
+
+
+def test_parallel_runs_do_not_cross_talk(tmp_path):
+    """Two graphs started at the same instant beside a CPU hog, each in its own domain."""
+    with cpu_hog(120):
+        results = _run_at_once(tmp_path, {
+            mode: ['paper_experiment', '--mode', mode, '--set', 'timing.duration=4.0']
+            for mode in ('lqr', 'adrc')})
+    domains = {re.search(r'ROS_DOMAIN_ID=(\d+)', out).group(1) for out, _ in results.values()}
     assert len(domains) == 2
-    for mode in procs:
+    for mode in results:
         log = read_log(tmp_path / mode / 'paper_experiment.mcap')
         assert log.metadata['mode'] == mode
         offline = simulate(load_scenario('paper_experiment', {'timing.duration': 4.0}), mode)
         graph = series_from_log(log, 3)
         assert np.abs(graph['q'] - offline.record.arrays()['q']).max() <= 1e-9
-        per_sample = (ifc.JOINT_STATES, ifc.TRUE_STATE, ifc.OBSERVER,
-                      ifc.JOINT_COMMANDS, ifc.REFERENCE)
-        counts = {topic: len(log.messages[topic]) for topic in per_sample}
-        assert counts == dict.fromkeys(per_sample, 2001), (mode, counts)
+        counts = {topic: len(log.messages[topic]) for topic in PER_SAMPLE_TOPICS}
+        assert counts == dict.fromkeys(PER_SAMPLE_TOPICS, 2001), (mode, counts)
+
+
+def test_four_graphs_at_once_each_log_complete_or_its_gap_named(tmp_path):
+    """
+    Make the race of a late match with the recorder likely: four graphs at once, twice.
+
+    Four graphs discover each other at the same instant on two cores with a CPU hog
+    beside them. A log never has a silent gap: what `run` prints per topic is what the log
+    holds against the run's samples (also in its metadata); and with the history kept for
+    the recorder and the lockstep plant waiting for it, every log is complete.
+    """
+    for repeat in range(2):
+        with cpu_hog(300):
+            results = _run_at_once(tmp_path / str(repeat), {
+                f'{mode}{k}': ['paper_sim', '--mode', mode, '--set', 'timing.duration=1.0']
+                for k, mode in enumerate(('lqr', 'none', 'lqr', 'adrc'))})
+        for name, (out, _) in results.items():
+            log = read_log(tmp_path / str(repeat) / name / 'paper_sim.mcap')
+            rows = completeness(log)
+            assert log.metadata['run_samples'] == 501
+            printed = re.search(r'samples held / published: (.*)', out).group(1)
+            assert printed == ', '.join(f'{t} {held}/{n}' for t, held, n in rows)
+            assert ('MISSING' in out) == any(held < n for _, held, n in rows)
+            assert all(held == n == 501 for _, held, n in rows), (name, rows)
 
 
 def test_run_refuses_unwritable_output_before_starting():
@@ -150,7 +185,7 @@ class Publisher:
         rclpy.init(context=self.context, domain_id=domain)
         self.node = rclpy.create_node('test_source', context=self.context)
         self.pub = self.node.create_publisher(JointState, ifc.JOINT_STATES,
-                                              qos(ifc.JOINT_STATES))
+                                              qos(ifc.JOINT_STATES, 'writer'))
         self.sent = 0
 
     def wait_for_subscriber(self, timeout=30):
@@ -205,3 +240,27 @@ def test_recorder_survives_stop_signals(tmp_path, sig):
         assert not log.truncated and received == 3000
     stamps = [int.from_bytes(data[8:12], 'little') for _, data in log.messages['/joint_states']]
     assert stamps == list(range(len(stamps)))   # in order, none lost before the cut
+
+
+def test_floor_ring_answers_every_sample_in_lockstep():
+    from fwfr_takeoff.tools import ring
+    result = ring.measure(0, 300, priority=0)
+    assert result['samples'] == 300 and result['rate_hz'] > 0
+    assert 0 < result['latency_p50_ms'] <= result['latency_p99_ms'] <= result['latency_max_ms']
+
+
+def test_trace_budget_joins_the_nodes_by_stamp(tmp_path):
+    """Each hop is end minus start of the same sample; the whole loop is their sum."""
+    rows = {'plant': [('publish', s, 1000 * s) for s in range(3)]
+            + [('take', s, 1000 * s + 700) for s in range(3)],
+            'controller': [('take_state', s, 1000 * s + 200) for s in range(3)]
+            + [('publish', s, 1000 * s + 500) for s in range(3)]}
+    for node, events in rows.items():
+        (tmp_path / f'{node}.trace.csv').write_text(
+            'node,event,stamp_ns,monotonic_ns\n'
+            + ''.join(f'{node},{e},{s},{t}\n' for e, s, t in events))
+    from fwfr_takeoff.tools.trace import hop_budget
+    budget = {label: p50 for label, n, p50, _, _ in hop_budget(tmp_path)}
+    assert budget == {'plant -> controller (DDS, state)': 2e-4, 'controller (compute)': 3e-4,
+                      'controller -> plant (DDS)': 2e-4,
+                      'whole loop: plant publish -> plant take': 7e-4}

@@ -39,7 +39,7 @@ def capture(publisher):
 
 
 def joint_states(stamp_ns, q, dq, effort, names=('ankle', 'knee', 'hip')):
-    """The raw CDR a node's subscription gets (the nodes take the control path raw)."""
+    """Return the raw CDR a node's subscription gets (the control path is raw)."""
     return cdr.encode_joint_state(stamp_ns, names, q, dq, effort)
 
 

@@ -124,7 +124,7 @@ class ControllerNode(FwfrNode):
         self.publish(stamp, *self.answers[stamp])
 
     def publish(self, stamp, commanded, q_ref, dq_ref):
-        """The command first (the plant waits for it), then the reference used."""
+        """Publish the command first (the plant waits for it), then the reference used."""
         self.trace('publish', stamp)
         self.command_pub.publish(self.command_layout.pack(stamp, commanded))
         self.reference_pub.publish(self.reference_layout.pack(stamp, q_ref, dq_ref))

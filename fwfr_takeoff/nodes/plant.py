@@ -25,6 +25,7 @@ import time
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.duration import Duration
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 from std_msgs.msg import UInt64
@@ -38,6 +39,10 @@ from ..core.sim.loop import PlantStage
 from ..core.sim.metrics import fallen
 from .common import STEADY, FwfrNode, NodeStartError, qos, run, to_time
 from .serial_bridge import SerialBridge
+
+
+RECORDER_LAG = 500        # lockstep: samples the recorder may lag before the plant waits
+RECORDER_WAIT_S = 2.0     # lockstep: the longest the plant waits for it then (s)
 
 
 def _positive(value):
@@ -114,6 +119,7 @@ class PlantNode(FwfrNode):
         self.diagnostics_due = False
         self.prepared = None      # (stamp, /joint_states, true state) of the next sample
         self.sent_at = {}         # stamp -> steady time (ns) it was published, until answered
+        self.backpressure = self.node_parameters['wait_for_recorder']   # lockstep only
         self.k = 0
         self.published = 0        # samples published (the bridge's may skip lost frames)
         self.waiting_since = None
@@ -233,6 +239,8 @@ class PlantNode(FwfrNode):
         self.clock_pub.publish(pack_clock(stamp))
         self.true_state_pub.publish(true_state)
         k = stamp // self.period_ns
+        if k and k % RECORDER_LAG == 0 and self.deadline_ns is None and self.backpressure:
+            self.wait_for_recorder()
         if self.node_parameters['progress'] and k % 100 == 0:
             print(f'progress {k} {self.steps}', flush=True)
         if k % 500 == 0:
@@ -240,6 +248,25 @@ class PlantNode(FwfrNode):
                 self.publish_diagnostics('running')
             else:   # real time: in the slack after this sample's command, not before it
                 self.diagnostics_due = True
+
+    def wait_for_recorder(self):
+        """
+        Lockstep: let the recorder catch up with what the plant published (backpressure).
+
+        Lockstep runs as fast as the machine allows, and a recorder that gets less CPU than
+        the loop (several graphs on two cores) falls behind; past the writers' history it
+        would lose samples, and a plant that ends first takes the unacknowledged ones with
+        it. Waiting for its acknowledgements every RECORDER_LAG samples bounds the lag. A
+        wait that times out means a reader that no longer answers (a killed recorder is
+        matched until its lease ends): the plant says so once and waits no more.
+        """
+        for pub in (self.state_pub, self.true_state_pub):
+            if not pub.wait_for_all_acked(Duration(seconds=RECORDER_WAIT_S)):
+                self.backpressure = False
+                self.get_logger().warning(
+                    f'{pub.topic_name}: a reader did not acknowledge within {RECORDER_WAIT_S}'
+                    ' s (a recorder gone?); the loop no longer waits for the recorder')
+                return
 
     def advance(self, command):
         refused = int(self.actuators.refused[0])

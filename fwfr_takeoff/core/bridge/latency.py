@@ -33,7 +33,7 @@ class LatencyHistogram:
         return self.total > 0
 
     def percentile_ms(self, percent: float) -> float:
-        """The upper edge (ms) of the bin holding the given percentile; 0 when empty."""
+        """Return the upper edge (ms) of the bin holding the percentile; 0 when empty."""
         if not self.total:
             return 0.0
         rank = int(np.searchsorted(np.cumsum(self.counts), percent / 100.0 * self.total))

@@ -91,11 +91,11 @@ class _Layout:
         self.size = self._struct.size
 
     def pack_values(self, stamp_ns: Optional[int], blocks) -> bytes:
-        values = [ENCAPSULATION]
+        values: list = [ENCAPSULATION]
         blocks = iter(blocks)
         for item in self._items:
             if item == _STAMP:
-                values.extend(divmod(int(stamp_ns), 1_000_000_000))
+                values.extend(divmod(int(stamp_ns or 0), 1_000_000_000))
             elif isinstance(item, bytes):
                 values.append(item)
             else:
@@ -171,7 +171,7 @@ class Float64ArrayLayout:
         return self._layout.pack_values(None, (data,))
 
     def unpack(self, data: bytes) -> Optional[tuple]:
-        """The values if data has exactly this layout, else None."""
+        """Return the values if data has exactly this layout, else None."""
         values = self._layout.unpack_values(data)
         return None if values is None else values[1][0]
 
@@ -186,7 +186,7 @@ def pack_clock(stamp_ns: int) -> bytes:
 
 
 def unpack_clock(data: bytes) -> Optional[int]:
-    """The time (int ns) of a rosgraph_msgs/Clock, or None if data is not one."""
+    """Return the time (int ns) of a rosgraph_msgs/Clock, or None if data is not one."""
     if len(data) != _CLOCK.size:
         return None
     head, sec, nanosec = _CLOCK.unpack(data)

@@ -5,7 +5,10 @@ Each figure is a ratio of two times measured in the same call on the same machin
 busy machine shifts both sides: offline single run against real time; the batch
 simulator against a loop of single runs; lockstep over the graph against real time and
 against offline; start-up from `run` to the plant's first sample; real time at the
-sample rate (latency p50 / p99 / max from the plant's /diagnostics, late commands).
+sample rate (latency p50 / p99 / max from the plant's /diagnostics, late commands). The
+floor of the transport (tools/ring.py: three processes, the same message types, no
+control) is measured in the same call, lockstep and at 500 Hz, and the graph's figures
+are also given as multiples of it.
 """
 from __future__ import annotations
 
@@ -22,6 +25,7 @@ from ...core.logs import cdr
 from ...core.logs.mcap_log import read_log
 from ...core.sim.scenario import load_scenario
 from ...core.sim.simulator import simulate, simulate_batch
+from .. import ring
 
 CLI = [sys.executable, '-m', 'fwfr_takeoff.tools.cli']
 # rcl's console lines carry the wall-clock time in seconds since the epoch
@@ -78,10 +82,12 @@ def lockstep(folder: Path, offline_wall: float) -> dict:
             'startup_s': run['startup_s']}
 
 
-def realtime(folder: Path, seconds: float) -> dict:
-    run = graph_run(folder, 'paper_experiment', '--realtime', '--mode', 'lqr',
-                    '--set', f'timing.duration={seconds}')
-    log = read_log(folder / 'paper_experiment.mcap')
+def realtime(folder: Path, seconds: float, period: float = 0.002) -> dict:
+    """Run the inverted prototype in real time; figures from the plant's last /diagnostics."""
+    run = graph_run(folder, 'paper_sim', '--profile', 'prototype', '--realtime',
+                    '--set', f'timing.duration={seconds}',
+                    '--set', f'timing.sample_period={period}')
+    log = read_log(folder / 'paper_sim.mcap')
     status = cdr.decode_diagnostic_array(log.messages['/diagnostics'][-1][1])[2][0]
     values = dict(status[4])
     samples, late = int(values['sample']), int(values['late_commands'])
@@ -92,18 +98,37 @@ def realtime(folder: Path, seconds: float) -> dict:
             'late_commands_percent': 100.0 * late / samples}
 
 
+def floor(seconds: float) -> dict:
+    """Measure the ring's lockstep rate and its latency at 500 Hz (tools/ring.py)."""
+    lock = ring.measure(0, 3000)
+    timed = ring.measure(500, int(500 * seconds))
+    return {'floor_lockstep_ms_per_sample': 1e3 * lock['wall_s'] / lock['samples'],
+            'floor_latency_p50_ms': timed['latency_p50_ms'],
+            'floor_latency_p99_ms': timed['latency_p99_ms'],
+            'floor_missed_percent': timed['missed_percent']}
+
+
 ROWS = [  # (key, label, format, goal)
     ('offline_x_real_time', 'offline paper_sim, single run / real time', '{:.1f}x', '>= 30x'),
     ('batch_speedup', 'batch simulator / loop of single runs', '{:.1f}x', ''),
     ('lockstep_x_real_time', 'lockstep over the graph / real time', '{:.2f}x', '>= 3x'),
     ('lockstep_over_offline', 'lockstep wall / offline wall', '{:.1f}x', '<= 5x'),
     ('lockstep_ms_per_sample', 'lockstep, ms per sample', '{:.3f}', ''),
+    ('floor_lockstep_ms_per_sample', 'floor ring (3 hops, no control), ms per sample',
+     '{:.3f}', ''),
+    ('lockstep_over_floor', 'lockstep ms per sample / floor ring', '{:.1f}x', ''),
     ('startup_s', 'run: start to first sample (s)', '{:.2f}', '<= 2 s'),
-    ('realtime_rate_hz', 'real time at 500 Hz: rate achieved (Hz)', '{:.0f}', '500'),
+    ('realtime_rate_hz', 'real time 500 Hz, inverted prototype: rate (Hz)', '{:.0f}', '500'),
     ('latency_p50_ms', 'real time: state-to-command latency p50 (ms)', '{:.3f}', ''),
     ('latency_p99_ms', 'real time: latency p99 (ms)', '{:.3f}', '<= 1 ms'),
     ('latency_max_ms', 'real time: latency max (ms)', '{:.3f}', ''),
     ('late_commands_percent', 'real time: late commands (%)', '{:.2f}', '<= 0.1 %'),
+    ('floor_latency_p50_ms', 'floor ring at 500 Hz: latency p50 (ms)', '{:.3f}', ''),
+    ('floor_latency_p99_ms', 'floor ring at 500 Hz: latency p99 (ms)', '{:.3f}', ''),
+    ('floor_missed_percent', 'floor ring at 500 Hz: missed deadlines (%)', '{:.2f}', ''),
+    ('latency_p99_over_floor', 'real time p99 / floor ring p99', '{:.1f}x', ''),
+    ('khz_latency_p99_ms', 'real time 1 kHz: latency p99 (ms)', '{:.3f}', ''),
+    ('khz_late_commands_percent', 'real time 1 kHz: late commands (%)', '{:.2f}', ''),
 ]
 
 
@@ -119,11 +144,23 @@ def cmd_bench(args) -> int:
     step('batch against single runs')
     result.update(batch(20 if args.quick else 100))
     if not args.offline_only:
+        seconds = 10.0 if args.quick else 60.0
+        step('the floor: a ring of three processes, lockstep and 500 Hz')
+        result.update(floor(min(seconds, 20.0)))
         step('lockstep run over the graph')
         result.update(lockstep(folder / 'lockstep', result['offline_wall_s']))
-        seconds = 10.0 if args.quick else 60.0
-        step(f'real-time run of {seconds:g} s at 500 Hz')
+        result['lockstep_over_floor'] = (result['lockstep_ms_per_sample']
+                                         / result['floor_lockstep_ms_per_sample'])
+        step(f'real-time run of {seconds:g} s at 500 Hz, inverted, prototype profile')
         result.update(realtime(folder / 'realtime', seconds))
+        result['latency_p99_over_floor'] = (result['latency_p99_ms']
+                                            / result['floor_latency_p99_ms'])
+        if not args.quick:
+            step(f'real-time run of {seconds:g} s at 1 kHz')
+            khz = realtime(folder / 'realtime_1khz', seconds, 0.001)
+            result.update({'khz_' + k: v for k, v in khz.items()
+                           if k in ('latency_p99_ms', 'late_commands_percent',
+                                    'realtime_verdict')})
     if args.json:
         print(json.dumps(result, indent=2))
         return 0
@@ -132,7 +169,9 @@ def cmd_bench(args) -> int:
         if key in result:
             print(f'  {label:<48} {fmt.format(result[key]):>10}  {goal}')
     if 'realtime_verdict' in result:
-        print(f"  (real-time run: {result['realtime_verdict']}; hanging point, LQR)")
+        print(f"  (real-time run: {result['realtime_verdict']}; inverted, prototype, lqg"
+              + (f"; at 1 kHz: {result['khz_realtime_verdict']})" if 'khz_realtime_verdict'
+                 in result else ')'))
     return 0
 
 
@@ -141,7 +180,7 @@ def register(sub) -> None:
             'batch, lockstep, start-up, real-time latency)')
     p = sub.add_parser('bench', help=text, description=text)
     p.add_argument('--quick', action='store_true',
-                   help='fewer repeats and a 10 s real-time run (default 60 s)')
+                   help='fewer repeats, a 10 s real-time run (default 60 s) and no 1 kHz run')
     p.add_argument('--offline-only', action='store_true',
                    help='skip the runs over the graph')
     p.add_argument('--json', action='store_true', help='print the figures as JSON')

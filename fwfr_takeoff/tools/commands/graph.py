@@ -41,7 +41,7 @@ RECORDER_RESTARTS = 3
 
 
 def control_path(scenario) -> tuple:
-    """The nodes a sample crosses until its command is back at the plant (README, Performance)."""
+    """Return the nodes a sample crosses until its command is back at the plant."""
     if scenario.make_controller().balancer.needs_observer:
         return ('plant', 'gpi_observer', 'controller')
     return ('plant', 'controller')   # the observer's estimate only goes to the log
@@ -118,7 +118,9 @@ def cmd_run(args) -> int:
         'recorder': {'output': str(log_path.resolve()), 'segment_after': time.time()},
         # the control path answers by the stamps it carries: no /clock to wake it
         'gpi_observer': {'use_sim_time': False}, 'controller': {'use_sim_time': False}}
-    for name in control_path(scenario):   # refused by the OS: each node says so in one line
+    # real time only: lockstep has no deadline, and a lockstep loop under SCHED_FIFO took
+    # the recorder's CPU (two graphs at once: both cores) until its log lost samples
+    for name in control_path(scenario) if args.realtime or args.hardware else ():
         graph_parameters[name]['realtime_priority'] = args.rt_priority
     if args.trace:
         for name in ('plant', 'gpi_observer', 'controller'):
@@ -278,7 +280,8 @@ def register(sub) -> None:
                    help='output folder (default runs/SCENARIO): log, plots, node logs')
     p.add_argument('--timeout', type=float, default=600.0, help='give up after this many s')
     p.add_argument('--rt-priority', type=_priority, default=40, metavar='P',
-                   help='SCHED_FIFO priority of the control path: plant, controller and, '
+                   help='real time: SCHED_FIFO priority of the control path: plant, controller '
+                   'and, '
                    'where the leg controller uses it, gpi_observer (1-99; '
                    '0 = the ordinary scheduler; where the OS refuses it each node warns '
                    'and runs on the ordinary scheduler; default 40)')
