@@ -56,10 +56,12 @@ def rosbags_message_count(path: Path) -> int:
 
 @pytest.mark.parametrize('realtime', [False, True], ids=['lockstep', 'realtime'])
 def test_killed_recorder_is_restarted_and_the_loop_goes_on(tmp_path, realtime):
-    # the restarted recorder needs 1-2 s to start and be discovered: samples in that gap
-    # are not recorded (README, Faults), so the run goes on for 6 s after the kill
-    code, stdout, stderr, first = run_and_kill(tmp_path, 'recorder', realtime, duration=8.0,
-                                               at_time=2.0)
+    # the restarted recorder needs 1-2 s of wall time to start and be discovered: samples
+    # in that gap are not recorded (README, Faults), so the run goes on for 14 s of its
+    # time after the kill (lockstep runs faster than real time: several seconds of wall)
+    duration = 16.0
+    code, stdout, stderr, first = run_and_kill(tmp_path, 'recorder', realtime,
+                                               duration=duration, at_time=2.0)
     assert 'node recorder exited (code -9)' in stderr and 'restarted' in stderr
     assert 'the plant: completed upright (exit 0)' in stdout, stdout + stderr
     assert '(truncated)' in stdout and 'NO (fell' not in stdout
@@ -70,11 +72,12 @@ def test_killed_recorder_is_restarted_and_the_loop_goes_on(tmp_path, realtime):
     later = read_log(second)
     assert not later.truncated and later.messages[ifc.DIAGNOSTICS]
     last_clock = cdr.decode_clock(later.messages[ifc.CLOCK][-1][1])
-    assert last_clock == 8_000_000_000   # the second segment runs to the last sample
+    assert last_clock == duration * 1e9   # the second segment runs to the last sample
     held = sorted(cdr.decode_joint_state(data)[0] for _, data in
                   later.messages.get(ifc.JOINT_STATES, []))
     if held:   # run prints what the segment holds, from its /joint_states
-        assert f'{len(held)} samples, t = {held[0] / 1e9:.3f} .. 8.000 s' in stdout, stdout
+        assert f'{len(held)} samples, t = {held[0] / 1e9:.3f} .. {duration:.3f} s' in stdout, \
+            stdout
     else:
         assert f'{second} (no samples)' in stdout, stdout
     if not realtime:   # lockstep: every sample after the restart reaches the new recorder
