@@ -375,25 +375,33 @@ def _priority_check(value):
 _priority_check.bounds = (0, 99)
 
 
-def apply_realtime_priority(node) -> None:
+def set_fifo_priority(priority: int) -> Optional[str]:
     """
-    Put every thread of this process (DDS's too) under SCHED_FIFO at the node's priority.
+    Put every thread of this process (DDS's too) under SCHED_FIFO at priority (1-99).
 
     Threads are set one by one (/proc/self/task): on Linux a scheduling policy is a thread's,
-    and the middleware's threads exist by now. Refused (no CAP_SYS_NICE, no RT budget):
-    one warning line, and the node runs on the ordinary scheduler.
+    and the middleware's threads exist by now. Return None, or why the OS refused (no
+    CAP_SYS_NICE, no RT budget).
     """
-    priority = node.get_parameter('realtime_priority').value
-    if not priority:
-        return
     try:
         for tid in os.listdir('/proc/self/task'):
             os.sched_setscheduler(int(tid), os.SCHED_FIFO, os.sched_param(priority))
     except (OSError, AttributeError) as exc:
-        node.get_logger().warning(f'realtime_priority {priority} refused by the OS '
-                                  f'({getattr(exc, "strerror", exc)}): ordinary scheduler')
+        return str(getattr(exc, 'strerror', exc))
+    return None
+
+
+def apply_realtime_priority(node) -> None:
+    """Apply the node's realtime_priority; refused: one warning, the ordinary scheduler."""
+    priority = node.get_parameter('realtime_priority').value
+    if not priority:
         return
-    node.get_logger().info(f'SCHED_FIFO priority {priority}')
+    refused = set_fifo_priority(priority)
+    if refused:
+        node.get_logger().warning(f'realtime_priority {priority} refused by the OS '
+                                  f'({refused}): ordinary scheduler')
+    else:
+        node.get_logger().info(f'SCHED_FIFO priority {priority}')
 
 
 class _StopRequest:

@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import subprocess
 import sys
 import time
@@ -36,7 +35,7 @@ from sensor_msgs.msg import JointState  # noqa: E402
 from std_msgs.msg import Float64MultiArray  # noqa: E402
 
 from ..core import contract as ifc  # noqa: E402
-from ..nodes.common import qos  # noqa: E402
+from ..nodes.common import qos, set_fifo_priority  # noqa: E402
 from ..nodes.spin import LeanSpin  # noqa: E402
 
 _STATES = ifc.joint_states_layout(3)
@@ -45,12 +44,9 @@ _ROLES = ('observer', 'controller', 'plant')
 
 
 def _fifo(priority: int) -> None:
+    # refused: the floor is measured on the ordinary scheduler (the graph's nodes warn)
     if priority:
-        try:
-            for tid in os.listdir('/proc/self/task'):
-                os.sched_setscheduler(int(tid), os.SCHED_FIFO, os.sched_param(priority))
-        except (OSError, AttributeError):
-            pass   # the graph warns; the floor is then measured on the ordinary scheduler
+        set_fifo_priority(priority)
 
 
 class _Relay(Node):
