@@ -61,7 +61,8 @@ def _nodes(context):
     # real time only: a lockstep loop under SCHED_FIFO takes the recorder's CPU
     priority = int(value['rt_priority']) if realtime else 0
     # the control path answers by the stamps it carries: no /clock to wake it
-    control = dict(shared, use_sim_time=False, realtime_priority=priority)
+    control = dict(shared, use_sim_time=False, realtime_priority=priority,
+                   wait_for_recorder=record)
     plant_parameters = dict(shared, backend=value['backend'], realtime_priority=priority,
                             realtime=value['realtime'].lower() in ('true', '1', 'yes'),
                             wait_for_subscribers=3 if record else 2,

@@ -51,6 +51,11 @@ RUN_END = '/fwfr/plant/run_end'
 # publisher (its own view of discovery: another node seeing the recorder does not mean the
 # recorder sees it); a plant with wait_for_recorder starts only then
 RECORDER_READY = '/fwfr/recorder/ready'
+# published by the recorder (std_msgs/UInt64) every PROGRESS_EVERY /joint_states samples:
+# the index of the newest sample it holds; a lockstep plant that waits for the recorder
+# holds its next sample back while the recorder lags (not recorded itself)
+RECORDER_PROGRESS = '/fwfr/recorder/progress'
+PROGRESS_EVERY = 100
 # written by `fwfr-takeoff rerun` beside the recorded topics
 RERUN_COMMANDS = '/fwfr/rerun/joint_commands'
 RERUN_OBSERVER = '/fwfr/rerun/observer'
@@ -90,6 +95,7 @@ QOS = {
     DIAGNOSTICS: (100, True, False),
     TRUE_STATE: (DEPTH, True, False),
     RUN_END: (1, True, True),
+    RECORDER_PROGRESS: (1, True, False),
 }
 
 

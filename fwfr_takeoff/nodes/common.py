@@ -62,6 +62,8 @@ SPIN_PERIOD = 0.05   # s: the longest a stop request waits for the spin loop
 TEARDOWN_LIMIT = 2.0   # s: the longest the DDS teardown may take once the node's work is saved
 DELIVERY_LIMIT = 0.5   # s: the longest a stopping node waits for its readers to acknowledge
 RUN_END_GRACE_S = 1.0  # s: the longest a node handles queued samples after the run's end
+RECORDER_SILENT_S = 6.0   # s: no progress from the recorder for this long: it is gone
+# (longer than Fast DDS's 3 s heartbeat, which repairs a sample the recorder missed)
 
 _TYPES = {float: ParameterType.PARAMETER_DOUBLE, int: ParameterType.PARAMETER_INTEGER,
           str: ParameterType.PARAMETER_STRING, bool: ParameterType.PARAMETER_BOOL,
@@ -151,6 +153,11 @@ class FwfrNode(Node):
         if exit_with_run:
             self.declare_parameter('exit_with_run', True, descriptor(
                 bool, 'exit when the plant publishes the end of the run'))
+        if name not in ('plant', 'recorder'):   # the plant declares its own (start and end)
+            self.declare_parameter('wait_for_recorder', False, descriptor(
+                bool, 'at the end of the run, exit only once the recorder holds it (or was '
+                f'silent for {RECORDER_SILENT_S} s; set by fwfr-takeoff run and the launch '
+                'file when they record)'))
         self._declare('trace_file', '', descriptor(
             str, 'write the steady-clock time (CLOCK_MONOTONIC, ns) of each sample\'s take '
             'and publish in this node to this CSV file at exit ("" = off; fwfr-takeoff '
@@ -174,6 +181,11 @@ class FwfrNode(Node):
                                       'use_sim_time:=true when the plant runs lockstep.')
         if exit_with_run and self.get_parameter('exit_with_run').value:
             self.create_subscription(UInt64, ifc.RUN_END, self.on_run_end, qos(ifc.RUN_END))
+        self.recorder_progress = -1   # the newest sample the recorder said it holds
+        self.progress_at = 0.0        # steady time of its last progress (s)
+        if name != 'recorder':
+            self.create_subscription(UInt64, ifc.RECORDER_PROGRESS, self.on_recorder_progress,
+                                     qos(ifc.RECORDER_PROGRESS))
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self._startup_done = True
 
@@ -339,12 +351,33 @@ class FwfrNode(Node):
         self.create_timer(0.02, self._exit_when_caught_up,
                           clock=Clock(clock_type=ClockType.STEADY_TIME))
 
+    def on_recorder_progress(self, msg: UInt64) -> None:
+        self.recorder_progress = int(msg.data)
+        self.progress_at = time.monotonic()
+
+    def recorder_has_run(self, samples: int, since: float) -> bool:
+        """
+        Tell whether this node may exit without taking samples from the log with it.
+
+        A writer destroyed before its readers took what it published takes those samples
+        with it, and a recorder short of CPU (several graphs on two cores) is late. Once
+        the recorder holds every stream of the run it says so (progress = the run's sample
+        count); True then, without wait_for_recorder, or when it has been silent for
+        RECORDER_SILENT_S since `since` (steady s) or its last progress (it is gone).
+        """
+        if self.recorder_progress >= samples or not self.has_parameter('wait_for_recorder') \
+                or not self.get_parameter('wait_for_recorder').value:
+            return True
+        return time.monotonic() - max(since, self.progress_at) >= RECORDER_SILENT_S
+
     def _exit_when_caught_up(self) -> None:
         # samples still queued when the end arrives (it comes on its own topic) are
         # handled first, so that their outputs reach the recorder
         if self.done or (self.samples_handled is not None
                          and self.samples_handled < self._end_samples
                          and time.monotonic() < self._end_deadline):
+            return
+        if not self.recorder_has_run(self._end_samples, self._end_deadline - RUN_END_GRACE_S):
             return
         self.get_logger().info(f'the run ended after {self._end_samples} samples: exiting')
         self.done = True

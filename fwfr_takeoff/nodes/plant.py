@@ -25,7 +25,6 @@ import time
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rclpy.duration import Duration
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 from std_msgs.msg import UInt64
@@ -37,12 +36,11 @@ from ..core.bridge.latency import LatencyHistogram
 from ..core.logs.cdr_fixed import pack_clock
 from ..core.sim.loop import PlantStage
 from ..core.sim.metrics import fallen
-from .common import STEADY, FwfrNode, NodeStartError, qos, run, to_time
+from .common import RECORDER_SILENT_S, STEADY, FwfrNode, NodeStartError, qos, run, to_time
 from .serial_bridge import SerialBridge
 
 
 RECORDER_LAG = 500        # lockstep: samples the recorder may lag before the plant waits
-RECORDER_WAIT_S = 2.0     # lockstep: the longest the plant waits for it then (s)
 
 
 def _positive(value):
@@ -120,6 +118,7 @@ class PlantNode(FwfrNode):
         self.prepared = None      # (stamp, /joint_states, true state) of the next sample
         self.sent_at = {}         # stamp -> steady time (ns) it was published, until answered
         self.backpressure = self.node_parameters['wait_for_recorder']   # lockstep only
+        self.held_since = None       # lockstep: a sample held back for the recorder since
         self.k = 0
         self.published = 0        # samples published (the bridge's may skip lost frames)
         self.waiting_since = None
@@ -239,8 +238,6 @@ class PlantNode(FwfrNode):
         self.clock_pub.publish(pack_clock(stamp))
         self.true_state_pub.publish(true_state)
         k = stamp // self.period_ns
-        if k and k % RECORDER_LAG == 0 and self.deadline_ns is None and self.backpressure:
-            self.wait_for_recorder()
         if self.node_parameters['progress'] and k % 100 == 0:
             print(f'progress {k} {self.steps}', flush=True)
         if k % 500 == 0:
@@ -249,24 +246,24 @@ class PlantNode(FwfrNode):
             else:   # real time: in the slack after this sample's command, not before it
                 self.diagnostics_due = True
 
-    def wait_for_recorder(self):
+    def recorder_lags(self) -> bool:
         """
-        Lockstep: let the recorder catch up with what the plant published (backpressure).
+        Lockstep: tell whether the recorder is more than RECORDER_LAG samples behind.
 
         Lockstep runs as fast as the machine allows, and a recorder that gets less CPU than
         the loop (several graphs on two cores) falls behind; past the writers' history it
         would lose samples, and a plant that ends first takes the unacknowledged ones with
-        it. Waiting for its acknowledgements every RECORDER_LAG samples bounds the lag. A
-        wait that times out means a reader that no longer answers (a killed recorder is
-        matched until its lease ends): the plant says so once and waits no more.
+        it. So the plant holds the next sample back until the recorder's progress
+        (/fwfr/recorder/progress) says it caught up. (DDS acknowledgements cannot serve:
+        Fast DDS acknowledges on its heartbeat period, seconds.)
         """
-        for pub in (self.state_pub, self.true_state_pub):
-            if not pub.wait_for_all_acked(Duration(seconds=RECORDER_WAIT_S)):
-                self.backpressure = False
-                self.get_logger().warning(
-                    f'{pub.topic_name}: a reader did not acknowledge within {RECORDER_WAIT_S}'
-                    ' s (a recorder gone?); the loop no longer waits for the recorder')
-                return
+        return self.backpressure and self.k - self.recorder_progress > RECORDER_LAG
+
+    def on_recorder_progress(self, msg: UInt64):
+        super().on_recorder_progress(msg)
+        if self.held_since is not None and not self.recorder_lags():
+            self.held_since = None
+            self.publish_sample()
 
     def advance(self, command):
         refused = int(self.actuators.refused[0])
@@ -294,10 +291,13 @@ class PlantNode(FwfrNode):
         self.get_logger().info(f'{verdict} after {self.k} steps; ' + ', '.join(
             f'{k} {v}' for k, v in self.counts.items()))
         self.deadline_ns = None
+        self.finished_at = time.monotonic()
         self.create_timer(0.2, self.stop, clock=STEADY)   # let /diagnostics go out first
 
     def stop(self):
-        self.done = True
+        """Exit; in lockstep not before the recorder holds the run (or stopped answering)."""
+        if self.recorder_has_run(self.published, self.finished_at):
+            self.done = True
 
     def shutdown_hook(self):
         if self.bridge is not None:
@@ -347,10 +347,21 @@ class PlantNode(FwfrNode):
             self.finish()
             return
         self.advance(effort)
+        if self.recorder_lags():
+            self.held_since = time.monotonic()   # published once the recorder caught up
+            return
         self.publish_sample()
 
     def lockstep_watchdog(self):
-        if self.finished or self.waiting_since is None:
+        if self.held_since is not None and \
+                time.monotonic() - self.held_since > RECORDER_SILENT_S:
+            self.backpressure = False
+            self.held_since = None
+            self.get_logger().warning(
+                f'the recorder reported no progress for {RECORDER_SILENT_S} s (gone?): the '
+                'loop goes on without waiting for it')
+            self.publish_sample()
+        if self.finished or self.waiting_since is None or self.held_since is not None:
             return
         if time.monotonic() - self.waiting_since < self.node_parameters['lockstep_timeout']:
             return

@@ -12,11 +12,13 @@ Start it before the plant: the streams are volatile, so it records from the firs
 it is matched for. It offers /fwfr/recorder/ready once DDS has matched each of its readers
 with a publisher, and a plant with wait_for_recorder starts only then. When the plant
 publishes the end of its run (/fwfr/plant/run_end: N samples), the recorder keeps
-listening until it holds the N samples of /joint_states and their N commands and
-references (a recorder restarted mid-run: those from its first sample on); where
-commands are missing (real time), until nothing came for `drain_quiet` seconds. It then
-closes the file and exits 0: `run` waits for that, so nothing the graph published is lost
-to a stop signal.
+listening until it holds the N samples of every per-sample stream (a recorder restarted
+mid-run: those from its first sample on), or until nothing came for `drain_quiet` seconds
+(a node died). It then publishes the run's sample count on /fwfr/recorder/progress (the
+nodes with wait_for_recorder exit only then, so that no writer takes samples with it;
+during the run it publishes its newest sample every 100, and a lockstep plant holds back
+while it lags), closes the file and exits 0: `run` waits for that, so nothing the graph
+published is lost to a stop signal.
 
 Restarted during a run (by `run` with a new `output`, by the launch file's respawn with
 `segment_after`), it writes the next segment of the log instead of replacing the first.
@@ -51,8 +53,10 @@ PARAMETERS = [
      'time (s since the epoch), write the next segment <stem>.<k>.mcap instead of replacing '
      'it (the launch file sets the launch time; 0 = always write `output`)',
      lambda v: None if isinstance(v, (int, float)) and v >= 0 else 'must be a number >= 0'),
-    ('drain_quiet', 0.5, 'after the end of the run: close once no message came for this long '
-     '(s)', lambda v: None if isinstance(v, (int, float)) and v > 0 else 'must be a number > 0'),
+    ('drain_quiet', 5.0, 'after the end of the run, with a stream still incomplete: close once '
+     'no message came for this long (s; a sample missed is resent on the writer\'s next '
+     'heartbeat, every 3 s)',
+     lambda v: None if isinstance(v, (int, float)) and v > 0 else 'must be a number > 0'),
 ]
 
 
@@ -73,11 +77,14 @@ class RecorderNode(FwfrNode):
         self.count = 0
         self.per_topic = dict.fromkeys(ifc.TYPES, 0)
         self.expected_samples = None
+        self.told_graph = False    # the graph was told that every stream is in
         # a later segment (a restart mid-run) counts the samples from its first one on; the
         # first segment waits for all
         self.later_segment = str(path) != str(self.node_parameters['output'])
         self.first_sample = None   # index of the first /joint_states of a later segment
         self.last_message = time.monotonic()
+        self.progress_pub = self.create_publisher(UInt64, ifc.RECORDER_PROGRESS,
+                                                  qos(ifc.RECORDER_PROGRESS, 'writer'))
         self.streams = [
             self.create_subscription(MESSAGE_CLASSES[msgtype], topic,
                                      lambda data, topic=topic: self.on_message(topic, data),
@@ -103,6 +110,9 @@ class RecorderNode(FwfrNode):
         self.log.write(topic, self.get_clock().now().nanoseconds, data)
         self.count += 1
         self.per_topic[topic] += 1
+        held = self.per_topic[ifc.JOINT_STATES]
+        if topic == ifc.JOINT_STATES and held % ifc.PROGRESS_EVERY == 0:
+            self.progress_pub.publish(UInt64(data=(self.first_sample or 0) + held - 1))
         self.last_message = time.monotonic()
 
     def on_run_end(self, msg: UInt64):
@@ -115,9 +125,17 @@ class RecorderNode(FwfrNode):
         count, wanted = self.per_topic, self.expected_samples - (self.first_sample or 0)
         states_in = count[ifc.JOINT_STATES] >= wanted   # /clock is shallow: it may miss some
         answers_in = count[ifc.JOINT_COMMANDS] >= wanted and count[ifc.REFERENCE] >= wanted
-        quiet = time.monotonic() - self.last_message >= self.node_parameters['drain_quiet']
-        if states_in and (answers_in or quiet) or quiet and time.monotonic() - \
-                self.last_message > 10 * self.node_parameters['drain_quiet']:
+        true_in = count[ifc.TRUE_STATE] >= wanted or self.count_publishers(ifc.TRUE_STATE) < 1
+        every_stream_in = states_in and answers_in and true_in and count[ifc.OBSERVER] >= wanted
+        # a sample a starved recorder missed is repaired on the writer's next heartbeat
+        # (Fast DDS: every 3 s), so an incomplete log waits longer than that for it
+        closing = every_stream_in or \
+            time.monotonic() - self.last_message > self.node_parameters['drain_quiet']
+        if (every_stream_in or closing) and not self.told_graph:
+            # the graph's nodes wait for this before they exit (FwfrNode.recorder_has_run)
+            self.told_graph = True
+            self.progress_pub.publish(UInt64(data=self.expected_samples))
+        if closing:
             self.done = True
 
     def shutdown_hook(self):

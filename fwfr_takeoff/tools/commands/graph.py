@@ -117,7 +117,8 @@ def cmd_run(args) -> int:
                   'lockstep_timeout': 5.0},
         'recorder': {'output': str(log_path.resolve()), 'segment_after': time.time()},
         # the control path answers by the stamps it carries: no /clock to wake it
-        'gpi_observer': {'use_sim_time': False}, 'controller': {'use_sim_time': False}}
+        'gpi_observer': {'use_sim_time': False, 'wait_for_recorder': True},
+        'controller': {'use_sim_time': False, 'wait_for_recorder': True}}
     # real time only: lockstep has no deadline, and a lockstep loop under SCHED_FIFO took
     # the recorder's CPU (two graphs at once: both cores) until its log lost samples
     for name in control_path(scenario) if args.realtime or args.hardware else ():
