@@ -185,7 +185,7 @@ class Publisher:
         rclpy.init(context=self.context, domain_id=domain)
         self.node = rclpy.create_node('test_source', context=self.context)
         self.pub = self.node.create_publisher(JointState, ifc.JOINT_STATES,
-                                              qos(ifc.JOINT_STATES, 'writer'))
+                                              qos(ifc.JOINT_STATES))
         self.sent = 0
 
     def wait_for_subscriber(self, timeout=30):

@@ -73,25 +73,35 @@ TYPES = {
 }
 
 # QoS per topic, writers and readers alike: (depth, reliable, transient_local).
-# The streams of the loop are reliable (in lockstep a lost sample would stall it) and
-# volatile, as ROS tools expect: `ros2 topic echo --once` gets the current sample, a late
-# reader gets no backlog. Their history is deep because a reliable keep-last writer drops
+# The streams of the loop are reliable (in lockstep a lost sample would stall it); the
+# plant's are volatile, as ROS tools expect: `ros2 topic echo --once` gets the current
+# sample, a late reader gets no backlog. Their history is deep because a reliable keep-last writer drops
 # what a slow reader (the recorder) has not acknowledged once its history is full; the
 # recorder is matched before the first sample (`run` and the launch file start it first
 # and the plant waits for it), so it sees every sample from the start. /clock keeps the
 # ROS depth of 10: a recorder lagging by more loses /clock samples (the time of every
 # sample is in the /joint_states stamp), but with a deep /clock the plant's writer, like
 # its other deep writers, took seconds to reach a recorder restarted after a SIGKILL
-# (README, Faults). Only what a late
-# joiner really needs is latched: the trajectory definition and the end of the run.
+# (README, Faults). Latched for a late joiner: the trajectory definition and the end of
+# the run.
+#
+# The streams written by the observer and the controller keep their history for a reader
+# that matches late (transient local). DDS matching is per endpoint and not symmetric: the
+# recorder announced that each of its readers had matched a writer, but the observer's
+# writer matched the recorder's reader only later, and a volatile writer never sends what
+# it published before (a lockstep lqr run lost 8 observer estimates that way; the
+# controller does not wait for the observer, so nothing held the run). The plant checks its
+# own writers' matches before the first sample; nobody checks these writers, so every
+# reader of them gets what it missed (a `ros2 topic echo` adapts to it and first prints
+# up to its depth of past samples; `--qos-durability volatile` prints live ones only).
 DEPTH = 2000
 QOS = {
     CLOCK: (10, True, False),
     JOINT_STATES: (DEPTH, True, False),
-    JOINT_COMMANDS: (DEPTH, True, False),
-    OBSERVER: (DEPTH, True, False),
+    JOINT_COMMANDS: (DEPTH, True, True),
+    OBSERVER: (DEPTH, True, True),
     TRAJECTORY: (1, True, True),
-    REFERENCE: (DEPTH, True, False),
+    REFERENCE: (DEPTH, True, True),
     DIAGNOSTICS: (100, True, False),
     TRUE_STATE: (DEPTH, True, False),
     RUN_END: (1, True, True),
@@ -99,29 +109,9 @@ QOS = {
 }
 
 
-# Streams written by the observer and the controller keep their history for a reader that
-# matches late. DDS matching is per endpoint and not symmetric: the recorder announces that
-# each of its readers has matched a writer, but the observer's writer may match the
-# recorder's reader only later, and a volatile writer never sends what it published before
-# (a lockstep lqr run lost 8 observer estimates that way: the controller does not wait for
-# the observer, so nothing held the run). The plant checks its own writers' matches before
-# the first sample; these writers are not checked by anyone, so they are transient local
-# with the stream's deep history, and the recorder's readers ask for it (other readers stay
-# volatile: no backlog for a late `ros2 topic echo`).
-KEPT_FOR_LATE_RECORDER = frozenset((OBSERVER, JOINT_COMMANDS, REFERENCE))
-
-
-def transient_local(topic: str, role: str) -> bool:
-    """Durability of `topic` for role writer, reader or recorder (the recorder's readers)."""
-    if role not in ('writer', 'reader', 'recorder'):
-        raise ValueError(f'role must be writer, reader or recorder, got {role!r}')
-    return QOS[topic][2] or (topic in KEPT_FOR_LATE_RECORDER and role != 'reader')
-
-
 def qos_yaml(topic: str) -> str:
     """offered_qos_profiles of the topic's writers, for the log's channel metadata."""
-    depth, reliable, _ = QOS[topic]
-    return qos_profile_yaml(depth, reliable, transient_local(topic, 'writer'))
+    return qos_profile_yaml(*QOS[topic])
 
 
 # /fwfr/observer: ŷ, ŷ', ŷ'', ŷ''', ẑ, then the stamp of the /joint_states sample the

@@ -76,14 +76,14 @@ class NodeStartError(RuntimeError):
     """A node cannot start (bad parameters, bad scenario); the message says why."""
 
 
-def qos(topic: str, role: str = 'reader') -> QoSProfile:
-    """Return the QoS of a topic of the contract for a writer, a reader or the recorder."""
-    depth, reliable, _ = ifc.QOS[topic]
+def qos(topic: str) -> QoSProfile:
+    """Return the QoS of a topic of the contract (writers and readers use the same)."""
+    depth, reliable, transient_local = ifc.QOS[topic]
     return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
                       reliability=ReliabilityPolicy.RELIABLE if reliable
                       else ReliabilityPolicy.BEST_EFFORT,
-                      durability=DurabilityPolicy.TRANSIENT_LOCAL
-                      if ifc.transient_local(topic, role) else DurabilityPolicy.VOLATILE)
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL if transient_local
+                      else DurabilityPolicy.VOLATILE)
 
 
 def stamp_ns(stamp) -> int:

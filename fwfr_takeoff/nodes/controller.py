@@ -35,7 +35,7 @@ class ControllerNode(FwfrNode):
         self.command_pub = None
         self.samples_handled = 0
         self.reference_pub = self.create_publisher(JointState, ifc.REFERENCE,
-                                                   qos(ifc.REFERENCE, 'writer'))
+                                                   qos(ifc.REFERENCE))
         self.state_layout = ifc.joint_states_layout(self.n)
         self.command_layout = ifc.commands_layout(self.n)
         self.reference_layout = ifc.reference_layout(self.n)
@@ -56,7 +56,7 @@ class ControllerNode(FwfrNode):
         if self.stage.needs_observer and self.count_publishers(ifc.OBSERVER) < 1:
             return
         self.command_pub = self.create_publisher(JointState, ifc.JOINT_COMMANDS,
-                                                 qos(ifc.JOINT_COMMANDS, 'writer'))
+                                                 qos(ifc.JOINT_COMMANDS))
         self.ready_timer.cancel()
         self.get_logger().info(f'ready: answering {ifc.JOINT_STATES} on {ifc.JOINT_COMMANDS}')
 

@@ -24,7 +24,7 @@ class GpiObserverNode(FwfrNode):
         super().__init__('gpi_observer', 'observer', **node_options)
         self.stage = ObserverStage(self.scenario)
         self.publisher = self.create_publisher(Float64MultiArray, ifc.OBSERVER,
-                                               qos(ifc.OBSERVER, 'writer'))
+                                               qos(ifc.OBSERVER))
         self.create_subscription(JointState, ifc.JOINT_STATES, self.on_joint_states,
                                  qos(ifc.JOINT_STATES), raw=True)
         self.state_layout = ifc.joint_states_layout(self.n)

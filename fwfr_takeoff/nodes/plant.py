@@ -72,7 +72,7 @@ PARAMETERS = [
      'first sample (observer, controller, recorder...)', _count),
     ('wait_for_recorder', False, 'also wait until DDS has matched the recorder with a '
      'publisher on every topic (set by fwfr-takeoff run)', _boolean),
-    ('start_settle', 1.0, 'once the graph is complete, wait this long for discovery to '
+    ('start_settle', 0.2, 'once the graph is complete, wait this long for discovery to '
      'match every endpoint before the first sample (s)', _positive),
     ('progress', False, 'print "progress k N" lines on stdout (used by fwfr-takeoff run)',
      _boolean),
@@ -132,15 +132,15 @@ class PlantNode(FwfrNode):
         self.timed_out = False
         self.last_fault = ''
         self.hold = CommandHold(self.n - 1, self.node_parameters['command_timeout'])
-        self.clock_pub = self.create_publisher(ClockMsg, ifc.CLOCK, qos(ifc.CLOCK, 'writer'))
+        self.clock_pub = self.create_publisher(ClockMsg, ifc.CLOCK, qos(ifc.CLOCK))
         self.state_pub = self.create_publisher(JointState, ifc.JOINT_STATES,
-                                               qos(ifc.JOINT_STATES, 'writer'))
+                                               qos(ifc.JOINT_STATES))
         self.true_state_pub = self.create_publisher(JointState, ifc.TRUE_STATE,
-                                                    qos(ifc.TRUE_STATE, 'writer'))
+                                                    qos(ifc.TRUE_STATE))
         self.diag_pub = self.create_publisher(DiagnosticArray, ifc.DIAGNOSTICS,
-                                              qos(ifc.DIAGNOSTICS, 'writer'))
+                                              qos(ifc.DIAGNOSTICS))
         self.run_end_pub = self.create_publisher(UInt64, ifc.RUN_END,
-                                                 qos(ifc.RUN_END, 'writer'))
+                                                 qos(ifc.RUN_END))
         self.command_sub = self.create_subscription(JointState, ifc.JOINT_COMMANDS,
                                                     self.on_command, qos(ifc.JOINT_COMMANDS),
                                                     raw=True)

@@ -84,11 +84,11 @@ class RecorderNode(FwfrNode):
         self.first_sample = None   # index of the first /joint_states of a later segment
         self.last_message = time.monotonic()
         self.progress_pub = self.create_publisher(UInt64, ifc.RECORDER_PROGRESS,
-                                                  qos(ifc.RECORDER_PROGRESS, 'writer'))
+                                                  qos(ifc.RECORDER_PROGRESS))
         self.streams = [
             self.create_subscription(MESSAGE_CLASSES[msgtype], topic,
                                      lambda data, topic=topic: self.on_message(topic, data),
-                                     qos(topic, 'recorder'), raw=True)
+                                     qos(topic), raw=True)
             for topic, msgtype in ifc.TYPES.items()]
         self.ready_timer = self.create_timer(0.05, self.announce_when_ready,
                                              clock=Clock(clock_type=ClockType.STEADY_TIME))

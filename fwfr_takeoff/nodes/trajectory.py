@@ -41,7 +41,7 @@ class TrajectoryNode(FwfrNode):
         self.trajectory = self.scenario.trajectory
         self.blend_duration = float(self.node_parameters['blend_duration'])
         self.publisher = self.create_publisher(Float64MultiArray, ifc.TRAJECTORY,
-                                               qos(ifc.TRAJECTORY, 'writer'))
+                                               qos(ifc.TRAJECTORY))
         self.publish_trajectory()
         self.get_logger().info(f'published {len(self.trajectory.segments)} Bezier segments for '
                                f'{", ".join(ifc.reference_joint_names(self.n))}')

@@ -57,12 +57,12 @@ class _Relay(Node):
         self.deadline_ns = None
         if role == 'observer':
             self.out = self.create_publisher(Float64MultiArray, ifc.OBSERVER,
-                                             qos(ifc.OBSERVER, 'writer'))
+                                             qos(ifc.OBSERVER))
             self.create_subscription(JointState, ifc.JOINT_STATES, self.on_state,
                                      qos(ifc.JOINT_STATES), raw=True)
         else:
             self.out = self.create_publisher(JointState, ifc.JOINT_COMMANDS,
-                                             qos(ifc.JOINT_COMMANDS, 'writer'))
+                                             qos(ifc.JOINT_COMMANDS))
             self.create_subscription(Float64MultiArray, ifc.OBSERVER, self.on_estimate,
                                      qos(ifc.OBSERVER), raw=True)
 
@@ -92,7 +92,7 @@ class _Plant(Node):
         self.missed = 0
         self.answered = -1
         self.pub = self.create_publisher(JointState, ifc.JOINT_STATES,
-                                         qos(ifc.JOINT_STATES, 'writer'))
+                                         qos(ifc.JOINT_STATES))
         self.create_subscription(JointState, ifc.JOINT_COMMANDS, self.on_command,
                                  qos(ifc.JOINT_COMMANDS), raw=True)
         self.started = None
