@@ -75,14 +75,14 @@ TYPES = {
 # QoS per topic, writers and readers alike: (depth, reliable, transient_local).
 # The streams of the loop are reliable (in lockstep a lost sample would stall it); the
 # plant's are volatile, as ROS tools expect: `ros2 topic echo --once` gets the current
-# sample, a late reader gets no backlog. Their history is deep because a reliable keep-last writer drops
-# what a slow reader (the recorder) has not acknowledged once its history is full; the
-# recorder is matched before the first sample (`run` and the launch file start it first
-# and the plant waits for it), so it sees every sample from the start. /clock keeps the
-# ROS depth of 10: a recorder lagging by more loses /clock samples (the time of every
-# sample is in the /joint_states stamp), but with a deep /clock the plant's writer, like
-# its other deep writers, took seconds to reach a recorder restarted after a SIGKILL
-# (README, Faults). Latched for a late joiner: the trajectory definition and the end of
+# sample, a late reader gets no backlog. Their history is deep because a reliable
+# keep-last writer drops what a slow reader (the recorder) has not acknowledged once its
+# history is full; the recorder is matched before the first sample (`run` and the launch
+# file start it first and the plant waits for it), so it sees every sample from the
+# start. /clock keeps the ROS depth of 10: a recorder lagging by more loses /clock samples
+# (the time of every sample is in the /joint_states stamp), but with a deep /clock the
+# plant's writer, like its other deep writers, took seconds to reach a recorder restarted
+# after a SIGKILL (README, Faults). Latched for a late joiner: the trajectory definition and the end of
 # the run.
 #
 # The streams written by the observer and the controller keep their history for a reader

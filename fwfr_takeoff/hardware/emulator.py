@@ -246,17 +246,19 @@ class NucleoEmulator:
         self.core.cycle()
         # the claw holds the robot at its initial pose until the first torques are applied
         self.released = self.released or self.board.enabled
-        if self.released:
-            torque = (np.array([[self.board.knee, self.board.hip_torque]]) * TORQUE_UNIT
-                      if self.board.enabled else np.zeros((1, 2)))
-            self.stage.advance(self.actuators.apply(self.k, torque))
-            self.k += 1
         output = bytes(self.board.output)   # HELLO_ACK from receive(), STATE from cycle()
         self.board.output.clear()
         if link_up and output:
             sent = self._corrupt(self._drop_frames(output))
             self.to_pc.append((now + self.faults.latency_ms / 1e3, sent))
-        self._flush(now)   # the UART sends STATE in the cycle it was read
+        # the UART sends STATE in the cycle it was read, before the emulated physics of the
+        # period (on the robot they run beside each other, not one after the other)
+        self._flush(now)
+        if self.released:
+            torque = (np.array([[self.board.knee, self.board.hip_torque]]) * TORQUE_UNIT
+                      if self.board.enabled else np.zeros((1, 2)))
+            self.stage.advance(self.actuators.apply(self.k, torque))
+            self.k += 1
 
     def run(self, duration: float | None = None, stop=lambda: False) -> dict:
         """Serve the port at the cycle rate until `duration` (s) or stop(); return counters."""

@@ -24,13 +24,13 @@ from __future__ import annotations
 import faulthandler
 import gc
 import math
-import os
 import signal
 import sys
 import time
 from typing import Optional
 
 from ..ros_env import localhost_by_default
+from ..scheduling import set_fifo_priority
 
 localhost_by_default()
 
@@ -406,22 +406,6 @@ def _priority_check(value):
 
 
 _priority_check.bounds = (0, 99)
-
-
-def set_fifo_priority(priority: int) -> Optional[str]:
-    """
-    Put every thread of this process (DDS's too) under SCHED_FIFO at priority (1-99).
-
-    Threads are set one by one (/proc/self/task): on Linux a scheduling policy is a thread's,
-    and the middleware's threads exist by now. Return None, or why the OS refused (no
-    CAP_SYS_NICE, no RT budget).
-    """
-    try:
-        for tid in os.listdir('/proc/self/task'):
-            os.sched_setscheduler(int(tid), os.SCHED_FIFO, os.sched_param(priority))
-    except (OSError, AttributeError) as exc:
-        return str(getattr(exc, 'strerror', exc))
-    return None
 
 
 def apply_realtime_priority(node) -> None:

@@ -24,6 +24,7 @@ import sys
 import time
 
 from ..ros_env import localhost_by_default
+from ..scheduling import set_fifo_priority
 
 localhost_by_default()
 
@@ -35,7 +36,7 @@ from sensor_msgs.msg import JointState  # noqa: E402
 from std_msgs.msg import Float64MultiArray  # noqa: E402
 
 from ..core import contract as ifc  # noqa: E402
-from ..nodes.common import qos, set_fifo_priority  # noqa: E402
+from ..nodes.common import qos  # noqa: E402
 from ..nodes.spin import LeanSpin  # noqa: E402
 
 _STATES = ifc.joint_states_layout(3)

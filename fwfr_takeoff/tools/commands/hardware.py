@@ -11,6 +11,7 @@ from ...core.bridge.calibration import CalibrationError, calibration_from_parame
 from ...core.sim import parameters as P
 from ...core.sim.parameters import ConfigError
 from ...core.sim.scenario import hardware_config_path
+from ...scheduling import set_fifo_priority
 from .common import add_scenario_arguments, scenario_from_args
 
 
@@ -47,6 +48,11 @@ def cmd_emulator(args) -> int:
     except FirmwareBuildError as exc:
         print(f'fwfr-takeoff: error: the firmware core does not build: {exc}', file=sys.stderr)
         return 2
+    if args.rt_priority:
+        refused = set_fifo_priority(args.rt_priority)
+        if refused:
+            print(f'nucleo-emulator: --rt-priority {args.rt_priority} refused by the OS '
+                  f'({refused}): ordinary scheduler', flush=True)
     stopping = []
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stopping.append(True))
@@ -94,4 +100,8 @@ def register(sub) -> None:
                    help='the firmware logic: the C core (auto: if a C compiler builds it) or '
                         'its Python twin')
     p.add_argument('--json', action='store_true', help='print the final counters as JSON')
+    p.add_argument('--rt-priority', type=int, default=50, choices=range(0, 100), metavar='P',
+                   help='SCHED_FIFO priority of the emulator, which stands for the Nucleo '
+                   '(0 = the ordinary scheduler; refused by the OS: a warning; default 50, '
+                   'above the graph\'s 40)')
     p.set_defaults(func=cmd_emulator)
