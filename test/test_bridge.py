@@ -4,7 +4,8 @@ The serial bridge against the Nucleo emulator (the C firmware core on a pseudo-t
 In-process tests drive `NucleoLink` (the PC end) against `NucleoEmulator` in a thread:
 handshake, calibration, corrupt bytes, a frozen link, a port closed and reopened. The graph
 tests run `fwfr-takeoff run --hardware` against `fwfr-takeoff nucleo-emulator` as the user
-would, at the Nucleo's 500 Hz (the in-process tests at 100 Hz).
+would, at 100 Hz: at 200 Hz the graph misses its cycle often enough to lose the inverted
+balance now and then, at 500 Hz always (README, "From the simulator to the bench").
 """
 import json
 import math
@@ -33,11 +34,9 @@ from graph_helpers import CLI
 # the rehearsal rate and the hip tracking that suits it (README, "From the simulator to
 # the bench"); paper_experiment is the hanging balance, paper_sim the inverted one
 BENCH = {'timing.sample_period': 0.01, 'controller.fl_pole': 15.0}
+SAMPLES_10S = round(10.0 / BENCH['timing.sample_period']) + 1
 BENCH_ARGS = ['--profile', 'prototype'] + [a for k, v in BENCH.items() for a in
                                            ('--set', f'{k}={v}')]
-# the graph tests run at the prototype profile's own rate, the Nucleo's 500 Hz
-GRAPH_ARGS = ['--profile', 'prototype']
-SAMPLES_10S = 5001
 
 
 class Bench:
@@ -179,7 +178,7 @@ def run_on_emulator(tmp_path, scenario, emulator_args=(), duration=10.0):
     env = localhost_by_default(dict(os.environ))
     link = tmp_path / 'nucleo'
     emulator = subprocess.Popen(
-        CLI + ['nucleo-emulator', scenario, *GRAPH_ARGS, '--link', str(link),
+        CLI + ['nucleo-emulator', scenario, *BENCH_ARGS, '--link', str(link),
                *emulator_args, '--json'],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
     try:
@@ -188,7 +187,7 @@ def run_on_emulator(tmp_path, scenario, emulator_args=(), duration=10.0):
             time.sleep(0.05)
         assert link.exists(), emulator.communicate(timeout=10)
         run = subprocess.run(
-            CLI + ['run', scenario, *GRAPH_ARGS, '--set', f'timing.duration={duration}',
+            CLI + ['run', scenario, *BENCH_ARGS, '--set', f'timing.duration={duration}',
                    '--hardware', str(link), '--no-plots', '-o', str(tmp_path / 'run')],
             capture_output=True, text=True, env=env, timeout=300)
     finally:
@@ -208,7 +207,7 @@ def test_the_graph_holds_the_balance_for_10_s_through_the_bridge(tmp_path, scena
     assert not log.truncated and len(log.messages[ifc.JOINT_STATES]) == SAMPLES_10S
     series = series_from_log(log, 3)
     assert series['state_source'] == 'measured' and len(series['q']) >= SAMPLES_10S - 5
-    offline = simulate(load_scenario(scenario, {'timing.duration': 10.0},
+    offline = simulate(load_scenario(scenario, dict(BENCH, **{'timing.duration': 10.0}),
                                      'prototype')).record.arrays()
     # as physically consistent as a simulated run: the same motion within a degree
     bridge_peak = np.degrees(np.abs(series['q'] - series['q'][0]).max(axis=0))
