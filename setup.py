@@ -30,8 +30,8 @@ setup(
         (f'share/{PACKAGE}/firmware/test', glob('firmware/test/*')),
     ],
     python_requires='>=3.11',
-    install_requires=['setuptools', 'numpy>=1.26', 'scipy>=1.11', 'PyYAML>=6', 'matplotlib>=3.8',
-                      'mcap>=1.2', 'rosbags>=0.10', 'pyserial>=3.5'],
+    install_requires=['setuptools', 'numpy>=1.26', 'numba>=0.58', 'scipy>=1.11', 'PyYAML>=6',
+                      'matplotlib>=3.8', 'mcap>=1.2', 'rosbags>=0.10', 'pyserial>=3.5'],
     extras_require={
         'ros-wheels': ['ros-jazzy-rclpy==7.1.6', 'ros-jazzy-common-interfaces==5.3.6',
                        'ros-jazzy-rmw-fastrtps-cpp==8.4.3'],

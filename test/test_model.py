@@ -62,11 +62,26 @@ def test_batched_dynamics_equal_single(chain, rng):
     dq = rng.normal(size=(4, chain.n))
     tau = rng.normal(size=(4, chain.n - 1))
     batch = chain.forward_dynamics(q, dq, tau)
-    for k in range(4):
-        assert np.allclose(batch[k], chain.forward_dynamics(q[k], dq[k], tau[k]), atol=1e-12)
+    for k in range(4):   # the compiled kernels compute each run on its own: bit for bit
+        assert np.array_equal(batch[k], chain.forward_dynamics(q[k], dq[k], tau[k]))
     qb, dqb = rk4_step(chain, q, dq, tau, 0.002, 2)
     q1, dq1 = rk4_step(chain, q[1], dq[1], tau[1], 0.002, 2)
-    assert np.allclose(qb[1], q1, atol=1e-14) and np.allclose(dqb[1], dq1, atol=1e-12)
+    assert np.array_equal(qb[1], q1) and np.array_equal(dqb[1], dq1)
+
+
+def test_collocated_torques_impose_the_actuated_accelerations(rigid, rng):
+    """The compiled inverse dynamics against the compiled and the independent forward ones."""
+    chain, other = ChainModel(**rigid), JacobianChain(**rigid)
+    q, dq = rng.uniform(-np.pi, np.pi, (5, chain.n)), rng.normal(size=(5, chain.n))
+    knee, wanted = rng.normal(size=5) * 0.05, rng.normal(size=(5, chain.n - 2)) * 10
+    rest = chain.collocated_torques(q, dq, knee, wanted)
+    torques = np.column_stack((knee, rest))
+    assert np.allclose(chain.forward_dynamics(q, dq, torques)[:, 2:], wanted, atol=1e-8)
+    for r in range(5):
+        got = other.accelerations(q[r], dq[r], torques[r])[2:]
+        assert np.allclose(got, wanted[r], atol=1e-7), (got, wanted[r])
+        assert np.array_equal(chain.collocated_torques(q[r], dq[r], knee[r], wanted[r]),
+                              rest[r])
 
 
 def test_kinematics(prototype):
@@ -108,6 +123,9 @@ def test_rigid_links_match_independent_formulation(rigid, rng):
         assert np.allclose(chain.coriolis_forces(q, dq), cdq, rtol=0, atol=1e-13)
         assert np.allclose(chain.coriolis_matrix(q, dq) @ dq, cdq, rtol=0, atol=1e-13)
         assert np.allclose(chain.gravity_vector(q), g, rtol=0, atol=1e-13)
+        tau = rng.normal(size=chain.n - 1) * 0.01
+        assert np.allclose(chain.forward_dynamics(q, dq, tau), other.accelerations(q, dq, tau),
+                           rtol=1e-10, atol=1e-8)
 
 
 def test_rigid_links_invariants(rigid, rng):

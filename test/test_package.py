@@ -72,7 +72,7 @@ def test_installed_node_starts_and_finds_its_config(colcon_install, tmp_path):
 # them for Debian and Ubuntu (looked up by hand: rosdep needs the network); mcap and rosbags
 # have no key and come from pip (package.xml says so)
 ROSDEP_PYTHON_KEYS = {'python3-numpy', 'python3-scipy', 'python3-yaml', 'python3-matplotlib',
-                      'python3-serial', 'python3-pytest'}
+                      'python3-serial', 'python3-pytest', 'python3-numba'}
 
 
 # Jazzy packages that the PyPI wheels of this venv do not register in its ament index

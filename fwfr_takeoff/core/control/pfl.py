@@ -5,7 +5,7 @@ import math
 
 import numpy as np
 
-from ..dynamics.model import ChainModel
+from ..dynamics.model import ChainModel, load_kernels
 from .observer import GainError
 
 
@@ -33,6 +33,7 @@ class PartialFeedbackLinearization:
         p = self.pole
         self._gains = (3.0 * p, 3.0 * p * p, p ** 3) if self.integral else (2.0 * p, p * p, 0.0)
         self.integrator = np.zeros((0, model.n - 2))
+        load_kernels()
 
     def reset(self, runs: int) -> None:
         self.integrator = np.zeros((runs, self.model.n - 2))
@@ -59,14 +60,4 @@ class PartialFeedbackLinearization:
 
     def torques(self, q, dq, knee_torque, v) -> np.ndarray:
         """Return Γ3..Γn (N·m, per run) that make q̈3n = v given the knee torque of each run."""
-        m, h = self.model.mass_matrix_and_bias(q, dq)
-        m12, mc, m3n = m[:, :2, :2], m[:, :2, 2:], m[:, 2:, 2:]
-        rhs = np.empty(mc.shape[:2] + (mc.shape[2] + 1,))
-        rhs[:, :, :-1] = mc
-        rhs[:, 0, -1] = h[:, 0]
-        rhs[:, 1, -1] = h[:, 1] - knee_torque
-        solved = np.linalg.solve(m12, rhs)
-        mc_t = np.swapaxes(mc, 1, 2)
-        reduced = m3n - mc_t @ solved[:, :, :-1]
-        return ((reduced @ v[:, :, None])[:, :, 0] + h[:, 2:]
-                - (mc_t @ solved[:, :, -1:])[:, :, 0])
+        return self.model.collocated_torques(q, dq, knee_torque, v)

@@ -37,8 +37,6 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from scipy.linalg import lapack
-
 from ..batch import rows
 
 MIN_LINKS = 3
@@ -82,9 +80,8 @@ class ChainModel:
     _moment_along: np.ndarray = field(init=False, repr=False, compare=False)
     _moment_across: np.ndarray = field(init=False, repr=False, compare=False)
     _selector: np.ndarray = field(init=False, repr=False, compare=False)
-    _off_axis: bool = field(init=False, repr=False, compare=False)
     _torque_map: np.ndarray = field(init=False, repr=False, compare=False)
-    _differencer: np.ndarray = field(init=False, repr=False, compare=False)
+    _kernel: tuple = field(init=False, repr=False, compare=False)
 
     def __post_init__(self):
         masses = np.asarray(self.masses, dtype=float)
@@ -126,12 +123,15 @@ class ChainModel:
                             ('_sin_coeff', sin_coeff),
                             ('_moment_along', self.gravity * moment_along),
                             ('_moment_across', self.gravity * moment_across),
-                            ('_selector', selector), ('_off_axis', bool(np.any(across)))):
+                            ('_selector', selector)):
             object.__setattr__(self, name, value)
-        # Row vector maps: (Γ2..Γn) -> S⁻ᵀ U, and φ̈ -> q̈ = S⁻¹ φ̈.
-        inverse = np.linalg.inv(selector)
-        object.__setattr__(self, '_torque_map', inverse[1:, :])
-        object.__setattr__(self, '_differencer', inverse.T)
+        # Row vector map (Γ2..Γn) -> S⁻ᵀ U
+        object.__setattr__(self, '_torque_map', np.linalg.inv(selector)[1:, :])
+        # the compiled kernels' coefficients: a leading axis of one chain, or one per run
+        object.__setattr__(self, '_kernel', tuple(
+            np.ascontiguousarray(c).reshape((-1,) + c.shape[c.ndim - tail:])
+            for c, tail in ((cos_coeff, 2), (sin_coeff, 2), (self._moment_along, 1),
+                            (self._moment_across, 1))))
 
     @property
     def n(self) -> int:
@@ -174,24 +174,19 @@ class ChainModel:
         normal = np.stack((-np.sin(phi), np.cos(phi)), axis=-1)
         return base + along * axis + across * normal
 
-    # --- dynamics in absolute angles -------------------------------------------------
+    # --- dynamics in absolute angles (numpy: batches of postures, analysis) ---------------
     def _absolute_terms(self, q, dq):
         """M_φ, C_φ φ̇ and G_φ of the absolute-angle form (written for few numpy calls)."""
         phi = rows(q, self._selector.T)
         dphi = rows(dq, self._selector.T)
         diff = phi[..., :, None] - phi[..., None, :]
         cos_diff, sin_diff = np.cos(diff), np.sin(diff)
-        m_abs = self._cos_coeff * cos_diff
-        velocity_table = self._cos_coeff * sin_diff
-        gravity_abs = self._moment_along * np.cos(phi)
-        if self._off_axis:   # centres of mass off the link axes (checked once, at init)
-            m_abs = m_abs + self._sin_coeff * sin_diff
-            velocity_table = velocity_table - self._sin_coeff * cos_diff
-            gravity_abs = gravity_abs - self._moment_across * np.sin(phi)
+        m_abs = self._cos_coeff * cos_diff + self._sin_coeff * sin_diff
+        velocity_table = self._cos_coeff * sin_diff - self._sin_coeff * cos_diff
+        gravity_abs = self._moment_along * np.cos(phi) - self._moment_across * np.sin(phi)
         coriolis_abs = (velocity_table @ (dphi * dphi)[..., None])[..., 0]
         return m_abs, coriolis_abs, gravity_abs
 
-    # --- dynamics in joint coordinates ----------------------------------------------
     def mass_matrix(self, q):
         """Inertia matrix M(q) (kg·m²), symmetric positive definite."""
         m_abs, _, _ = self._absolute_terms(np.asarray(q, dtype=float), np.zeros(self.n))
@@ -227,11 +222,50 @@ class ChainModel:
         diag = -self._moment_along * np.sin(phi) - self._moment_across * np.cos(phi)
         return self._selector.T @ (diag[..., :, None] * self._selector)
 
-    def mass_matrix_and_bias(self, q, dq):
-        """(M(q), C(q, q̇) q̇ + G(q)) from one evaluation of the trigonometric terms."""
-        m_abs, coriolis_abs, gravity_abs = self._absolute_terms(q, dq)
-        return (self._selector.T @ m_abs @ self._selector,
-                self._outboard_sum(coriolis_abs + gravity_abs))
+    # --- the integrator's and the controller's dynamics (compiled.py, once per sample) ----
+    # The same equations as loops that numba compiles: as numpy calls on arrays of n
+    # entries their overhead was half of a simulated sample. numba is imported at their
+    # first call only: the nodes that never integrate nor linearize by feedback (observer,
+    # trajectory, recorder) start without it.
+    def _rows(self, *arrays):
+        """
+        (batch shape, arrays as contiguous (rows, width), chain coefficients per row).
+
+        The kernels take writable C-contiguous float arrays only: numba compiles another
+        version for each other layout (seconds, at the first call of a run).
+        """
+        arrays = [_writable(a) for a in arrays]
+        chain_shape = self.masses.shape[:-1]
+        # the simulator's case, once per sample: (runs, width) arrays of one chain or of
+        # one chain per run; the general case below costs ten times the kernel's call
+        runs = arrays[0].shape[0] if arrays[0].ndim == 2 else -1
+        if runs >= 0 and chain_shape in ((), (runs,)) and all(
+                a.ndim == 2 and a.shape[0] == runs for a in arrays):
+            return (runs,), arrays, self._kernel
+        shape = np.broadcast_shapes(chain_shape, *(a.shape[:-1] for a in arrays))
+        flat = [np.array(np.broadcast_to(a, shape + a.shape[-1:])).reshape(-1, a.shape[-1])
+                for a in arrays]
+        kernel = self._kernel
+        if chain_shape and chain_shape != shape:   # one chain per run, spread over the batch
+            kernel = tuple(np.array(np.broadcast_to(c.reshape(chain_shape + c.shape[1:]),
+                                                    shape + c.shape[1:]))
+                           .reshape((-1,) + c.shape[1:]) for c in kernel)
+        return shape, flat, kernel
+
+    def collocated_torques(self, q, dq, knee_torque, accelerations):
+        """
+        Collocated inverse dynamics: Γ3..Γn (N·m, shape (..., n-2)) for q̈3..q̈n.
+
+        They impose q̈3..q̈n = accelerations (rad/s²) whatever θ1 and the knee do, given the
+        knee torque Γ2 (N·m, shape (...)).
+        """
+        shape, (q, dq, v), kernel = self._rows(q, dq, accelerations)
+        knee = np.asarray(knee_torque, dtype=float)
+        if knee.shape != shape:
+            knee = np.broadcast_to(knee, shape)
+        torques = np.empty_like(v)
+        _compiled().collocated_torques(q, dq, _writable(knee.reshape(-1)), v, *kernel, torques)
+        return torques.reshape(shape + (self.n - 2,))
 
     def forward_dynamics(self, q, dq, actuated_torque):
         """
@@ -240,24 +274,14 @@ class ChainModel:
         Solved in absolute angles: M_φ φ̈ = S⁻ᵀ U - C_φ φ̇ - G_φ, then q̈ = S⁻¹ φ̈
         (S⁻ᵀ U has entries U_j - U_{j+1}; S⁻¹ takes successive differences).
         """
-        return self._accelerations(np.asarray(q, dtype=float), np.asarray(dq, dtype=float),
-                                   rows(np.asarray(actuated_torque, dtype=float),
-                                        self._torque_map))
+        shape, (q, dq, torque), kernel = self._rows(q, dq, actuated_torque)
+        ddq = np.empty_like(q)
+        _check_spd(_compiled().accelerations(q, dq, self._torque_abs(torque), *kernel, ddq))
+        return ddq.reshape(shape + (self.n,))
 
-    def _accelerations(self, q, dq, torque_abs):
-        """q̈ for S⁻ᵀU = torque_abs already mapped (the integrator maps it once per step)."""
-        m_abs, coriolis_abs, gravity_abs = self._absolute_terms(q, dq)
-        rhs = torque_abs - coriolis_abs - gravity_abs
-        if rhs.ndim == 1:
-            # M_φ is SPD; LAPACK's Cholesky solve costs far less call overhead than
-            # np.linalg.solve for one small system, and this runs 2000 times per second.
-            _, ddphi, info = lapack.dposv(m_abs, rhs)
-            if info != 0:
-                raise np.linalg.LinAlgError(
-                    f'mass matrix not positive definite (dposv info {info})')
-        else:
-            ddphi = np.linalg.solve(m_abs, rhs[..., None])[..., 0]
-        return rows(ddphi, self._differencer)
+    def _torque_abs(self, actuated):
+        """S⁻ᵀ U for U = (0, Γ2..Γn), rows of actuated (rows, n-1) N·m."""
+        return _writable(rows(actuated, self._torque_map))
 
     # --- energy ----------------------------------------------------------------------
     def kinetic_energy(self, q, dq):
@@ -276,20 +300,38 @@ class ChainModel:
         return self.kinetic_energy(q, dq) + self.potential_energy(q)
 
 
+def _compiled():
+    """Return the compiled kernels' module (imported, with numba, at the first call)."""
+    from . import compiled
+    return compiled
+
+
+def load_kernels() -> None:
+    """
+    Import numba and load (or compile, once per machine) the integrator's kernels now.
+
+    The integrator and the feedback linearization call this when they are built, so that
+    the first sample of a real-time run does not wait the 0.3 s this takes.
+    """
+    _compiled().warm()
+
+
+def _writable(values) -> np.ndarray:
+    """Return values as a writable C-contiguous float array (a copy only where needed)."""
+    array = np.ascontiguousarray(values, dtype=float)
+    return array if array.flags.writeable else array.copy()
+
+
+def _check_spd(failed_run: int) -> None:
+    if failed_run >= 0:
+        raise np.linalg.LinAlgError(f'mass matrix not positive definite (run {failed_run})')
+
+
 def rk4_step(model: ChainModel, q, dq, actuated_torque, dt: float, substeps: int = 1):
     """Advance (q, q̇) by dt (s) with the torques held, using `substeps` classical RK4 steps."""
-    h = dt / substeps
-    half, sixth = 0.5 * h, h / 6.0
-    accel = model._accelerations
-    torque = rows(np.asarray(actuated_torque, dtype=float), model._torque_map)
-    for _ in range(substeps):
-        a1 = accel(q, dq, torque)
-        v2 = dq + half * a1
-        a2 = accel(q + half * dq, v2, torque)
-        v3 = dq + half * a2
-        a3 = accel(q + half * v2, v3, torque)
-        v4 = dq + h * a3
-        a4 = accel(q + h * v3, v4, torque)
-        q = q + sixth * (dq + 2.0 * (v2 + v3) + v4)
-        dq = dq + sixth * (a1 + 2.0 * (a2 + a3) + a4)
-    return q, dq
+    shape, (q, dq, torque), kernel = model._rows(q, dq, actuated_torque)
+    q_next, dq_next = np.empty_like(q), np.empty_like(dq)
+    # (numba's stub types a dispatcher's call as a fixed-size one)
+    _check_spd(_compiled().rk4(q, dq, model._torque_abs(torque),   # type: ignore[call-arg]
+                            dt / substeps, int(substeps), *kernel, q_next, dq_next))
+    return q_next.reshape(shape + (model.n,)), dq_next.reshape(shape + (model.n,))

@@ -23,7 +23,7 @@ import numpy as np
 
 from ..batch import rowdot
 from ..contract import seconds
-from ..dynamics.model import ChainModel, rk4_step
+from ..dynamics.model import ChainModel, load_kernels, rk4_step
 from .scenario import Scenario
 
 
@@ -42,6 +42,7 @@ class PlantStage:
         self.q = np.array(q, dtype=float)
         self.dq = np.zeros_like(self.q) if dq is None else np.array(dq, dtype=float)
         self.effort = np.zeros_like(self.q)
+        load_kernels()
 
     def advance(self, torque) -> None:
         """Integrate over one period with the actuated torques (runs, n-1) held."""
