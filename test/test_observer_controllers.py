@@ -142,3 +142,59 @@ def test_lqr_with_integral_action_is_the_augmented_optimum(prototype):
         p = q + ai.T @ p @ ai - ai.T @ p @ bi @ np.linalg.solve(
             5.0 + bi.T @ p @ bi, bi.T @ p @ ai)
     assert np.allclose(gain, np.linalg.solve(5.0 + bi.T @ p @ bi, bi.T @ p @ ai)[0], rtol=1e-6)
+
+
+def test_lqg_sample_equals_its_defining_equations_for_every_run_and_each_alone(rng):
+    """
+    The compiled LQG sample against the filter's equations written out in numpy.
+
+    Kalman prediction with the applied torque and the hip reference's input, correction by
+    the two angles, prediction over the delay with the commands already sent, feedback on
+    the predicted state; batch rows equal the same runs alone, bit for bit.
+    """
+    from fwfr_takeoff.core.sim.scenario import load_scenario
+    scenario = load_scenario('paper_sim', profile='prototype')
+    trajectory = scenario.trajectory
+
+    def make(runs):
+        balancer = scenario.make_controller().balancer
+        balancer.reset(runs)
+        return balancer
+    batch, runs, h = make(3), 3, scenario.sample_period
+    lin = batch.linearization
+    singles = [make(1) for _ in range(runs)]
+    estimate = None
+    sent = np.zeros((runs, batch.delay))
+    for k in range(40):
+        t = 0.5 + k * h   # within the hip's move: the reference's input is not zero
+        q = lin.q0 + rng.normal(scale=0.01, size=(runs, 3))
+        effort = lin.knee_torque0 + rng.normal(scale=0.01, size=runs)
+        target = batch.reference.target(trajectory.derivatives(t))
+        knee = batch.knee_torque(t, q, q * 0, effort, None, target, trajectory)
+        for r, single in enumerate(singles):
+            alone = single.knee_torque(t, q[r:r + 1], q[r:r + 1] * 0, effort[r:r + 1], None,
+                                       target, trajectory)
+            assert np.array_equal(alone, knee[r:r + 1])
+            single.commit(alone)
+
+        def exogenous(at):
+            d = trajectory.derivatives(at)
+            return batch.ed @ np.concatenate((d[0] - lin.q0[2:], d[2]))
+        measured = q[:, :2] - lin.q0[:2]
+        if estimate is None:
+            estimate = np.column_stack((measured, np.zeros((runs, 2))))
+        else:
+            predicted = (estimate @ batch.ad.T + np.outer(effort - lin.knee_torque0, batch.bd)
+                         + exogenous(t - h))
+            estimate = predicted + (measured - predicted[:, :2]) @ batch.kalman_gain.T
+        ahead = estimate
+        for j in range(batch.delay):
+            ahead = ahead @ batch.ad.T + np.outer(sent[:, j], batch.bd) + exogenous(t + j * h)
+        later = batch.reference.target(trajectory.derivatives(t + batch.delay * h))
+        error = ahead - np.concatenate((later.q12, later.dq12))
+        expected = lin.knee_torque0 + later.knee_torque - error @ batch.gain - \
+            batch.integral_gain * (batch.integrator - h * (estimate[:, 0] - target.q12[0]))
+        assert np.allclose(batch.estimate, estimate, rtol=0, atol=1e-12)
+        assert np.allclose(knee, expected, rtol=1e-12, atol=1e-12), (k, knee, expected)
+        batch.commit(knee)
+        sent = np.column_stack((sent[:, 1:], knee - lin.knee_torque0))

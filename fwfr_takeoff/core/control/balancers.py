@@ -20,7 +20,7 @@ import math
 
 import numpy as np
 
-from ..batch import rowdot, rows
+from ..batch import rowdot
 from ..dynamics.linearization import LegLinearization
 from ..dynamics.model import ChainModel
 from .leg_reference import LegReference, LegTarget
@@ -224,8 +224,8 @@ class LqgBalancer(Balancer):
         exogenous[2:, model.n - 2:] = -m12_inv @ m[:2, 2:]
         inputs = np.hstack((linearization.b, exogenous))
         ad, bd_all = zoh_discretize(linearization.a, inputs, sample_period)
-        self.ad, self.bd, self.ed = ad, bd_all[:, 0], bd_all[:, 1:]
-        self._ad_t = ad.T.copy()
+        self.ad, self.bd, self.ed = (np.ascontiguousarray(ad), np.ascontiguousarray(bd_all[:, 0]),
+                                     bd_all[:, 1:])
         self.sample_period = float(sample_period)
         self.delay = delay
         self.reference = reference
@@ -236,14 +236,17 @@ class LqgBalancer(Balancer):
         else:
             ai, bi = _with_integral(ad, bd_all[:, :1], sample_period)
             gain = discrete_lqr(ai, bi, np.diag(weights), np.array([[r_weight]]))[0]
-        self.gain, self.integral_gain = gain[:4], gain[4]
+        self.gain, self.integral_gain = np.ascontiguousarray(gain[:4]), gain[4]
         c = np.zeros((2, 4))
         c[0, 0] = c[1, 1] = 1.0
         disturbance = np.zeros((4, 2))
         disturbance[2:] = np.eye(2) * sample_period
         w = disturbance @ disturbance.T * process_std ** 2 + 1e-18 * np.eye(4)
-        self.kalman_gain = steady_kalman_gain(ad, c, w, np.eye(2) * measurement_std ** 2)
-        self._kalman_t = self.kalman_gain.T.copy()
+        self.kalman_gain = np.ascontiguousarray(
+            steady_kalman_gain(ad, c, w, np.eye(2) * measurement_std ** 2))
+        self._exogenous_at: dict = {}   # t -> Ed (r, r̈) over the sample from t, of:
+        self._exogenous_of = None       # the trajectory they were computed from
+        _lqg_kernels().warm()   # numba's, now rather than at the first sample
         self.estimate = np.zeros((0, 4))
         self.integrator = np.zeros(0)
         self.sent = np.zeros((0, delay))   # Γ2δ already sent, oldest first
@@ -259,39 +262,45 @@ class LqgBalancer(Balancer):
         self._last_t = None
 
     def _exogenous(self, trajectory, t: float) -> np.ndarray:
-        """Ed (r, r̈) of the hip reference held over the sample starting at t."""
-        d = trajectory.derivatives(t)
-        return self.ed @ np.concatenate((d[0] - self.linearization.q0[2:], d[2]))
+        """Ed (r, r̈) of the hip reference held over the sample starting at t (memo of a few t)."""
+        if trajectory is not self._exogenous_of:   # a new reference (the node replaces it)
+            self._exogenous_at, self._exogenous_of = {}, trajectory
+        values = self._exogenous_at.get(t)
+        if values is None:
+            if len(self._exogenous_at) > 2 * self.delay + 4:   # the samples around t
+                self._exogenous_at.clear()
+            d = trajectory.derivatives(t)
+            values = self.ed @ np.concatenate((d[0] - self.linearization.q0[2:], d[2]))
+            self._exogenous_at[t] = values
+        return values
 
     def knee_torque(self, t, q, dq, effort_knee, estimate, target, trajectory):
         lin, h = self.linearization, self.sample_period
-        measured = q[:, :2] - lin.q0[:2]
+        measured = np.ascontiguousarray(q[:, :2] - lin.q0[:2])
         steps = 1
+        correct = self._started
         if not self._started:   # start at the measured angles, at rest
             self.estimate = np.zeros((q.shape[0], 4))
             self.estimate[:, :2] = measured
             self._started = True
-        else:
+        elif self._last_t is not None:
             # samples lost on a link (a bridge's dropped frames) are predicted over, with
             # the torque reported as acting; without losses this is one step
-            steps = 1 if self._last_t is None else max(1, round((t - self._last_t) / h))
-            predicted = self.estimate
-            for back in range(steps, 0, -1):
-                predicted = (rows(predicted, self._ad_t)
-                             + np.multiply.outer(effort_knee - self.knee_torque0, self.bd)
-                             + self._exogenous(trajectory, t - back * h))
-            self.estimate = predicted + rows(measured - predicted[:, :2], self._kalman_t)
+            steps = max(1, round((t - self._last_t) / h))
         self._last_t = t
-        ahead = self.estimate
-        for j in range(self.delay):
-            ahead = (rows(ahead, self._ad_t) + np.multiply.outer(self.sent[:, j], self.bd)
-                     + self._exogenous(trajectory, t + j * h))
+        back = np.array([self._exogenous(trajectory, t - b * h) for b in range(steps, 0, -1)]
+                        if correct else np.zeros((0, 4)))
+        ahead = np.array([self._exogenous(trajectory, t + j * h) for j in range(self.delay)]
+                         ).reshape(self.delay, 4)
         later = target if self.delay == 0 else self.reference.target(
             trajectory.derivatives(t + self.delay * h))
-        error = np.empty_like(ahead)
-        error[:, :2] = ahead[:, :2] - later.q12
-        error[:, 2:] = ahead[:, 2:] - later.dq12
-        knee = (self.knee_torque0 + later.knee_torque - rowdot(error, self.gain)
+        feedback = np.empty(q.shape[0])
+        _lqg_kernels().lqg_sample(
+            self.estimate, measured, np.ascontiguousarray(effort_knee - self.knee_torque0,
+                                                          dtype=float),
+            self.sent, back, ahead, self.ad, self.bd, self.kalman_gain, self.gain,
+            np.concatenate((later.q12, later.dq12)), correct, feedback)
+        knee = (self.knee_torque0 + later.knee_torque + feedback
                 - self.integral_gain * self.integrator)
         self.integrator = self.integrator + steps * h * (self.estimate[:, 0] - target.q12[0])
         return knee
@@ -312,6 +321,12 @@ class LqgBalancer(Balancer):
         self.sent = value[:, 5:].copy()
         self._started = True
         self._last_t = None
+
+
+def _lqg_kernels():
+    """Return the LQG's compiled kernel module (numba is imported with it)."""
+    from . import compiled
+    return compiled
 
 
 def make_balancer(mode: str, model: ChainModel, linearization: LegLinearization,
