@@ -2,10 +2,10 @@
 The serial bridge against the Nucleo emulator (the C firmware core on a pseudo-terminal).
 
 In-process tests drive `NucleoLink` (the PC end) against `NucleoEmulator` in a thread:
-handshake, calibration, corrupt bytes, a frozen link, a port closed and reopened. The graph
-tests run `fwfr-takeoff run --hardware` against `fwfr-takeoff nucleo-emulator` as the user
-would, at 100 Hz: at 200 Hz the graph misses its cycle often enough to lose the inverted
-balance now and then, at 500 Hz always (README, "From the simulator to the bench").
+handshake, calibration, the wire's time, the fixed answer delay, corrupt bytes, a frozen
+link, a port closed and reopened. The graph tests run `fwfr-takeoff run --hardware` against
+`fwfr-takeoff nucleo-emulator` as the user would, at the prototype's own 500 Hz with the
+wire charged at 230400 bit/s and every answer acting two cycles after its sample.
 """
 import json
 import math
@@ -31,12 +31,12 @@ from fwfr_takeoff.hardware.link import LinkError, NucleoLink
 from fwfr_takeoff.ros_env import localhost_by_default
 from graph_helpers import CLI
 
-# the rehearsal rate and the hip tracking that suits it (README, "From the simulator to
-# the bench"); paper_experiment is the hanging balance, paper_sim the inverted one
-BENCH = {'timing.sample_period': 0.01, 'controller.fl_pole': 15.0}
-SAMPLES_10S = round(10.0 / BENCH['timing.sample_period']) + 1
-BENCH_ARGS = ['--profile', 'prototype'] + [a for k, v in BENCH.items() for a in
-                                           ('--set', f'{k}={v}')]
+# the prototype as it is: 500 Hz, answers two cycles after their sample (its profile);
+# paper_experiment is the hanging balance, paper_sim the inverted one
+PERIOD = 0.002
+ANSWER_CYCLES = 2
+SAMPLES_10S = round(10.0 / PERIOD) + 1
+BENCH_ARGS = ['--profile', 'prototype']
 
 
 class Bench:
@@ -45,7 +45,7 @@ class Bench:
     def __init__(self, tmp_path, scenario='paper_experiment', faults=Faults(), stale_s=0.2,
                  firmware='c'):
         self.events, self.states = [], []
-        self.emulator = NucleoEmulator(load_scenario(scenario, BENCH, 'prototype'),
+        self.emulator = NucleoEmulator(load_scenario(scenario, profile='prototype'),
                                        faults=faults, link=tmp_path / 'nucleo',
                                        report=self.events.append, firmware=firmware)
         self.stop = threading.Event()
@@ -54,7 +54,9 @@ class Bench:
         self.thread.start()
         self.link = NucleoLink(str(tmp_path / 'nucleo'), 230400,
                                lambda state, now: self.states.append((state, now)),
+                               period_us=round(PERIOD * 1e6), answer_cycles=ANSWER_CYCLES,
                                stale_s=stale_s, on_event=self.events.append)
+        self.answered = []   # (steady time, COMMAND seq, the sample it answered) as sent
 
     def answer(self, seconds, torques=(0, 0)):
         """Answer every new STATE with an enabled COMMAND for `seconds`."""
@@ -62,7 +64,10 @@ class Bench:
         while time.monotonic() < end:
             if len(self.states) > answered:
                 answered = len(self.states)
-                self.link.send_command(self.states[-1][0].sample, True, *torques)
+                sample = self.states[-1][0].sample
+                seq = self.link.send_command(sample, True, *torques)
+                if seq is not None:
+                    self.answered.append((time.monotonic(), seq, sample))
             time.sleep(0.0005)
 
     def close(self):
@@ -91,7 +96,7 @@ def test_handshake_then_states_read_the_emulated_angles_through_the_calibration(
     b.link.start()
     b.answer(0.5)
     assert any('link up' in e for e in b.events)
-    assert len(b.states) > 0.6 * 0.5 / BENCH['timing.sample_period']   # after the handshake
+    assert len(b.states) > 0.6 * 0.5 / PERIOD   # after the handshake
     samples = [s.sample for s, _ in b.states]
     assert samples == list(range(samples[0], samples[0] + len(samples)))
     angles = Calibration().angles(b.states[-1][0])
@@ -103,17 +108,17 @@ def test_handshake_then_states_read_the_emulated_angles_through_the_calibration(
 
 @pytest.mark.node
 def test_a_port_that_cannot_be_opened_is_named(tmp_path):
-    link = NucleoLink(str(tmp_path / 'no-such-port'), 230400, lambda *_: None)
+    link = NucleoLink(str(tmp_path / 'no-such-port'), 230400, lambda *_: None, period_us=2000,
+                      answer_cycles=2)
     with pytest.raises(LinkError, match='no-such-port'):
         link.start()
 
 
-@pytest.mark.node
-def test_a_nucleo_of_another_protocol_version_is_refused_naming_both(tmp_path):
+def fake_nucleo(ack):
+    """Open a pty whose far end answers every HELLO with the HELLO_ACK `ack`; (path, close)."""
     master, slave = os.openpty()
-    path = os.ttyname(slave)
 
-    def nucleo_v2():   # answers every HELLO as a version-2 firmware would
+    def serve():
         reader = pr.FrameReader()
         while True:
             try:
@@ -122,16 +127,52 @@ def test_a_nucleo_of_another_protocol_version_is_refused_naming_both(tmp_path):
                 return
             for frame in reader.feed(data):
                 if isinstance(frame, pr.Hello):
-                    os.write(master, pr.encode_frame(pr.HelloAck(0, 2, False, 2000)))
-    threading.Thread(target=nucleo_v2, daemon=True).start()
-    link = NucleoLink(path, 230400, lambda *_: None)
-    try:
-        with pytest.raises(LinkError, match='version 2; this bridge speaks 1'):
-            link.start()
-    finally:
-        link.close()
+                    os.write(master, pr.encode_frame(ack))
+    threading.Thread(target=serve, daemon=True).start()
+
+    def close():
         os.close(master)
         os.close(slave)
+    return os.ttyname(slave), close
+
+
+@pytest.mark.node
+@pytest.mark.parametrize('ack, reason', [
+    (pr.HelloAck(0, 3, False, 2000), 'version 3; this bridge speaks 2'),
+    (pr.HelloAck(0, 2, False, 2000), 'refused answers 2 cycles after their sample'),
+    (pr.HelloAck(0, 2, True, 10000), 'cycles every 10000 µs, the PC every 2000 µs'),
+])
+def test_a_nucleo_that_refuses_or_runs_another_cycle_is_refused_with_the_reason(ack, reason):
+    path, close = fake_nucleo(ack)
+    link = NucleoLink(path, 230400, lambda *_: None, period_us=2000, answer_cycles=2)
+    try:
+        with pytest.raises(LinkError, match=reason):
+            link.start()
+        assert link.counters()['commands_sent'] == 0   # no torque was ever sent
+    finally:
+        link.close()
+        close()
+
+
+@pytest.mark.node
+def test_frames_take_their_time_on_the_wire_and_answers_act_two_cycles_later(bench):
+    b = bench()
+    b.link.start()
+    b.answer(2.0, torques=(50, 0))
+    # a STATE leaves at its cycle's start (time_us) and is in when its 20 bytes have
+    # crossed at 230400 bit/s: 0.868 ms (the emulator's clock is this process's)
+    wire = pr.wire_length(pr.STATE) * 10 / 230400
+    lags = [((round(now * 1e6) - s.time_us) % 2 ** 32) / 1e6 for s, now in b.states]
+    assert min(lags) >= wire - 50e-6, (min(lags), wire)
+    # the Nucleo names the command it applies: each acts exactly 2 cycles after its
+    # sample, or later when its answer was late, never earlier
+    delays = []
+    for state, now in b.states:   # the newest COMMAND of that seq sent before the STATE came
+        sent = [sample for at, seq, sample in b.answered if seq == state.command_seq and at < now]
+        if state.flags & pr.ENABLED and sent:
+            delays.append(state.sample - sent[-1])
+    assert len(delays) > 500 and min(delays) == ANSWER_CYCLES, sorted(set(delays))
+    assert delays.count(ANSWER_CYCLES) >= 0.9 * len(delays), np.bincount(delays)
 
 
 @pytest.mark.node
@@ -146,7 +187,7 @@ def test_one_percent_corrupt_bytes_are_counted_on_both_sides_and_the_link_holds(
     assert counts['lost_frames'] > 5                     # STATE frames that were dropped
     assert nucleo['crc_errors'] + nucleo['cobs_errors'] > 5, nucleo
     # at 1 % per byte, a 20-byte STATE survives with probability 0.99^20 = 82 %
-    assert len(b.states) > 0.6 * 2.0 / BENCH['timing.sample_period']
+    assert len(b.states) > 0.6 * 2.0 / PERIOD
 
 
 @pytest.mark.node
@@ -207,16 +248,19 @@ def test_the_graph_holds_the_balance_for_10_s_through_the_bridge(tmp_path, scena
     assert not log.truncated and len(log.messages[ifc.JOINT_STATES]) == SAMPLES_10S
     series = series_from_log(log, 3)
     assert series['state_source'] == 'measured' and len(series['q']) >= SAMPLES_10S - 5
-    offline = simulate(load_scenario(scenario, dict(BENCH, **{'timing.duration': 10.0}),
+    offline = simulate(load_scenario(scenario, {'timing.duration': 10.0},
                                      'prototype')).record.arrays()
     # as physically consistent as a simulated run: the same motion within a degree
     bridge_peak = np.degrees(np.abs(series['q'] - series['q'][0]).max(axis=0))
     offline_peak = np.degrees(np.abs(offline['q'] - offline['q'][0]).max(axis=0))
     assert np.abs(bridge_peak - offline_peak).max() < 1.5, (bridge_peak, offline_peak)
-    # the Nucleo's view of the loop's delay: most answers act in the next cycle
+    # the Nucleo's view of the loop's delay: answers act on their intended cycle (2), never
+    # earlier; the share on time is a timing figure of this machine (bench), loosely held
     values = dict(cdr.decode_diagnostic_array(log.messages[ifc.DIAGNOSTICS][-1][1])[2][0][4])
-    after = dict(item.split(':') for item in values['applied_after_samples'].split())
-    assert int(after['1']) >= 0.8 * sum(map(int, after.values())), after
+    after = {int(k.rstrip('+')): int(n) for k, n in
+             (item.split(':') for item in values['applied_after_samples'].split())}
+    assert min(after) == ANSWER_CYCLES and values['answer_cycles'] == str(ANSWER_CYCLES)
+    assert after[ANSWER_CYCLES] >= 0.8 * sum(after.values()), after
     assert emulator['cycles'] >= SAMPLES_10S - 1, emulator
     assert emulator['frames_ok'] >= 0.95 * SAMPLES_10S, emulator
 
@@ -233,3 +277,23 @@ def test_the_hanging_balance_holds_with_one_percent_corrupt_bytes(tmp_path):
     assert int(values['lost_frames']) > 10
     assert emulator['crc_errors'] + emulator['cobs_errors'] > 10, emulator
     assert re.search(r'stayed upright\s+yes', run.stdout), run.stdout
+
+
+@pytest.mark.graph
+@pytest.mark.parametrize('fault', [('--freeze-at', '3', '--freeze-ms', '200'),
+                                   ('--reopen-at', '3')], ids=['freeze', 'reopen'])
+def test_the_run_goes_on_through_a_frozen_or_reopened_link(tmp_path, fault):
+    """The hanging balance over a link that stops for 0.2-0.3 s: reconnected, completed."""
+    run, emulator, log_path = run_on_emulator(tmp_path, 'paper_experiment', fault, duration=8.0)
+    assert run.returncode == 0, run.stdout + run.stderr
+    assert 'the plant: completed upright (exit 0)' in run.stdout
+    log = read_log(log_path)
+    stamps = np.array([cdr.decode_joint_state(data)[0] for _, data in
+                       log.messages[ifc.JOINT_STATES]]) / 1e9
+    gaps = np.diff(stamps)
+    assert gaps.max() < 1.0, gaps.max()                     # back within a second
+    assert (gaps > 1.5 * PERIOD).sum() == 1, gaps[gaps > 1.5 * PERIOD]   # one gap only
+    values = dict(cdr.decode_diagnostic_array(log.messages[ifc.DIAGNOSTICS][-1][1])[2][0][4])
+    assert values['reconnects'] == '1' and values['link'] == 'up', values
+    if '--freeze-at' in fault:   # the Nucleo's watchdog zeroed the torques in the gap
+        assert emulator['zeroed_after_freeze_ms'] <= 50.0, emulator

@@ -130,6 +130,26 @@ def test_link_budget_is_at_most_half_of_230400_baud_each_way():
     budget = pr.link_budget(baud=230400, rate_hz=500)
     assert budget['nucleo_to_pc'] <= 0.5 and budget['pc_to_nucleo'] <= 0.5
     assert budget['nucleo_to_pc'] == pytest.approx((20 * 500 + 18 * 10) / 23040)
+    # the time on the wire: 10 bits a byte; what is left to the PC for an answer that acts
+    # one cycle (impossible in practice: 0.57 ms) or two cycles after its sample
+    assert budget['state_ms'] == pytest.approx(20 * 10 / 230.4)
+    assert budget['command_ms'] == pytest.approx(13 * 10 / 230.4)
+    assert budget['pc_ms'] == pytest.approx(2.0 - 33 * 10 / 230.4)
+    assert pr.link_budget(230400, 500, answer_cycles=2)['pc_ms'] == pytest.approx(
+        4.0 - 33 * 10 / 230.4)
+
+
+def test_torques_beyond_the_field_are_clamped_to_its_documented_range():
+    from fwfr_takeoff.core.bridge.calibration import Calibration
+    calibration = Calibration()
+    assert calibration.torques_to_counts([5.0, -5.0]) == (32767, -32767)
+    assert calibration.torques_to_counts([0.1234, -0.2]) == (1234, -2000)
+    assert calibration.torques_to_counts([float('nan'), 0.0]) is None
+
+
+def test_a_version_1_hello_decodes_so_that_it_can_be_refused():
+    version1 = bytes.fromhex('020104018deb')   # HELLO seq 0, version 1 (3 bytes)
+    assert pr.decode_frame(version1) == pr.Hello(0, 1, 0)
 
 
 def test_the_c_core_passes_the_shared_vectors_its_logic_and_a_million_frame_fuzz(tmp_path):
@@ -146,7 +166,8 @@ def test_the_python_twin_of_the_firmware_answers_byte_for_byte_like_the_c_core()
     boards = (Board(), Board())
     cores = (FirmwareCore(boards[0], watchdog_cycles=5),
              FirmwareTwin(boards[1], watchdog_cycles=5))
-    frames = [pr.Hello(0), pr.Hello(1, version=2), pr.State(1, 2, 3, 4, 5, 6, 7, 8)]
+    frames = [pr.Hello(0), pr.Hello(1, answer_cycles=3), pr.Hello(2, version=1),
+              pr.Hello(3, answer_cycles=0), pr.State(1, 2, 3, 4, 5, 6, 7, 8)]
     for step in range(20_000):
         data = b''
         if rng.random() < 0.3:

@@ -14,12 +14,18 @@
       velocity: difference        # the Nucleo sends angles only
       velocity_cutoff_hz: 50.0
     actuators:
-      delay_samples: 1            # a command computed from sample k acts from sample k+1
+      # a command computed from sample k acts from sample k+2: at 230400 bit/s a STATE and a
+      # COMMAND take 1.43 ms of the 2 ms cycle on the wire (plus the ST-LINK's USB), so an
+      # answer cannot be counted on within one cycle; the Nucleo applies each command exactly
+      # this many cycles after its sample (firmware/PROTOCOL.md, answer_cycles)
+      delay_samples: 2
       knee_rate: 200.0            # ESCON 36/3 torque loop at 200 Hz (paper)
       hip_backlash_deg: 2.0       # "clearance (around 2 degrees)" of the hip servo (paper)
       hip_backlash_speed_dps: 300.0   # micro-servo no-load speed class
     controller:
       mode: lqg                   # README, "Control on the prototype": why, with numbers
-      delay_samples: 1            # the actuation delay above, compensated by prediction
-      fl_pole: 40.0               # stiffer hip tracking: the clearance and model error need it
+      delay_samples: 2            # the actuation delay above, compensated by prediction
+      # the hip's tracking: stiff for the clearance and the model error, not so stiff that
+      # the two samples of delay make it ring (40 did with one more sample: README)
+      fl_pole: 30.0
       fl_integral: true           # a wrong model leaves no steady hip error

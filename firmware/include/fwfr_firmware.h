@@ -34,11 +34,16 @@ typedef struct {
     fwfr_config config;
     fwfr_reader reader;
     uint8_t session;           /* 1 after an accepted HELLO */
+    uint8_t answer_cycles;     /* the session's fixed delay: a command acts this many cycles
+                                  after the sample it answers (HELLO) */
     uint16_t sample;
     uint8_t state_seq, status_seq, ack_seq;
-    fwfr_command command;      /* the newest valid command */
+    fwfr_command pending[FWFR_MAX_ANSWER_CYCLES];   /* received, not yet due (arrival order) */
+    uint8_t pending_count;
+    fwfr_command command;      /* the command applied (the newest that has come due) */
     uint8_t have_command;
-    uint16_t command_age;      /* cycles since it arrived */
+    uint8_t received;          /* a valid command arrived in this session */
+    uint16_t command_age;      /* cycles since the newest valid command arrived */
     uint8_t watchdog;          /* 1 while the watchdog holds the torques at zero */
     uint16_t last_theta1, last_theta2;
     uint16_t frames_ok, crc_errors, cobs_errors, other_errors, watchdog_trips;

@@ -1,5 +1,5 @@
 /*
- * The Nucleo side of the PC <-> Nucleo protocol, version 1 (firmware/PROTOCOL.md).
+ * The Nucleo side of the PC <-> Nucleo protocol, version 2 (firmware/PROTOCOL.md).
  * C99, no dynamic memory, no I/O: frames in and out as byte buffers.
  */
 #ifndef FWFR_PROTOCOL_H
@@ -8,7 +8,8 @@
 #include <stddef.h>
 #include <stdint.h>
 
-#define FWFR_VERSION 1u
+#define FWFR_VERSION 2u
+#define FWFR_MAX_ANSWER_CYCLES 4u   /* the longest fixed answer delay a HELLO may ask for */
 #define FWFR_MAX_FRAME 64u   /* bytes between delimiters a receiver collects */
 #define FWFR_MAX_WIRE 24u    /* the longest frame of this protocol on the wire */
 
@@ -26,7 +27,9 @@ enum fwfr_error {
     FWFR_OK = 0, FWFR_COBS_ERROR, FWFR_CRC_ERROR, FWFR_UNKNOWN_FRAME, FWFR_LENGTH_ERROR
 };
 
-typedef struct { uint8_t seq, version; } fwfr_hello;
+/* answer_cycles: every COMMAND acts exactly this many cycles after the sample it answers
+ * (0 in a version-1 HELLO, which had no such field) */
+typedef struct { uint8_t seq, version, answer_cycles; } fwfr_hello;
 typedef struct { uint8_t seq, version, accepted; uint16_t period_us; } fwfr_hello_ack;
 typedef struct {
     uint8_t seq; uint16_t sample; uint32_t time_us;

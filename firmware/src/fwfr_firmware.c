@@ -1,4 +1,5 @@
-/* The Nucleo's logic: handshake, watchdog, enable, torque limits, fault flags, 500 Hz cycle. */
+/* The Nucleo's logic: handshake, fixed answer delay, watchdog, enable, torque limits, fault
+ * flags, 500 Hz cycle. */
 #include "fwfr_firmware.h"
 
 #include <string.h>
@@ -52,17 +53,27 @@ static void on_frame(fwfr_firmware *fw, const fwfr_frame *f)
         ack.type = FWFR_HELLO_ACK;
         ack.u.hello_ack.seq = fw->ack_seq++;
         ack.u.hello_ack.version = FWFR_VERSION;
-        ack.u.hello_ack.accepted = f->u.hello.version == FWFR_VERSION;
+        ack.u.hello_ack.accepted = f->u.hello.version == FWFR_VERSION
+            && f->u.hello.answer_cycles >= 1
+            && f->u.hello.answer_cycles <= FWFR_MAX_ANSWER_CYCLES;
         ack.u.hello_ack.period_us = fw->config.period_us;
         /* a new session, or none: the torques are off until a command of this session */
         fw->session = ack.u.hello_ack.accepted;
+        fw->answer_cycles = f->u.hello.answer_cycles;
         fw->sample = 0;
         fw->have_command = 0;
+        fw->received = 0;
+        fw->pending_count = 0;
         fw->hal.set_torques(fw->hal.context, 0, 0, 0);
         send(fw, &ack);
     } else if (f->type == FWFR_COMMAND && fw->session) {
-        fw->command = f->u.command;
-        fw->have_command = 1;
+        if (fw->pending_count == FWFR_MAX_ANSWER_CYCLES) {   /* the oldest gives way */
+            memmove(fw->pending, fw->pending + 1,
+                    sizeof fw->pending[0] * (FWFR_MAX_ANSWER_CYCLES - 1));
+            --fw->pending_count;
+        }
+        fw->pending[fw->pending_count++] = f->u.command;
+        fw->received = 1;
         fw->command_age = 0;
     } else {
         ++fw->other_errors;   /* a frame the Nucleo does not take (or not before HELLO) */
@@ -86,6 +97,24 @@ void fwfr_fw_receive(fwfr_firmware *fw, const uint8_t *bytes, size_t n)
             ++fw->other_errors;
         }
     }
+}
+
+/* the newest pending command whose sample lies answer_cycles or more cycles back becomes
+ * the applied one; it and every command that came before it leave the queue */
+static void take_due(fwfr_firmware *fw)
+{
+    int i, newest = -1;
+    for (i = 0; i < fw->pending_count; ++i) {
+        uint16_t age = (uint16_t)(fw->sample - fw->pending[i].sample);
+        if (age >= fw->answer_cycles && age < 0x8000u)
+            newest = i;
+    }
+    if (newest < 0)
+        return;
+    fw->command = fw->pending[newest];
+    fw->have_command = 1;
+    fw->pending_count = (uint8_t)(fw->pending_count - (newest + 1));
+    memmove(fw->pending, fw->pending + newest + 1, sizeof fw->pending[0] * fw->pending_count);
 }
 
 static int16_t clamp(int16_t value, int16_t limit, uint8_t *clamped)
@@ -115,11 +144,12 @@ void fwfr_fw_cycle(fwfr_firmware *fw)
         fw->last_theta2 = theta2;
     }
     hip = fw->hal.read_hip(fw->hal.context);
-    if (fw->have_command && fw->command_age < 0xFFFFu)
+    if (fw->received && fw->command_age < 0xFFFFu)
         ++fw->command_age;
-    /* the command arrived during the cycle before its age 1: at age watchdog_cycles it is
-     * at most watchdog_ms old, and no older command is ever applied */
-    if (fw->have_command && fw->command_age >= fw->config.watchdog_cycles) {
+    take_due(fw);
+    /* the newest command arrived during the cycle before its age 1: at age watchdog_cycles
+     * no valid command has arrived for watchdog_ms, and the torques go to zero */
+    if (fw->received && fw->command_age >= fw->config.watchdog_cycles) {
         if (!fw->watchdog)
             ++fw->watchdog_trips;
         fw->watchdog = 1;

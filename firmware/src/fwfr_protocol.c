@@ -76,7 +76,7 @@ static uint32_t get32(const uint8_t *p) { return (uint32_t)get16(p) | ((uint32_t
 static size_t payload_length(uint8_t type)
 {
     switch (type) {
-    case FWFR_HELLO: return 3;
+    case FWFR_HELLO: return 4;
     case FWFR_HELLO_ACK: return 6;
     case FWFR_STATE: return 16;
     case FWFR_COMMAND: return 9;
@@ -95,7 +95,7 @@ size_t fwfr_encode(const fwfr_frame *f, uint8_t *out, size_t out_size)
     p[0] = f->type;
     switch (f->type) {
     case FWFR_HELLO:
-        p[1] = f->u.hello.seq; p[2] = f->u.hello.version;
+        p[1] = f->u.hello.seq; p[2] = f->u.hello.version; p[3] = f->u.hello.answer_cycles;
         break;
     case FWFR_HELLO_ACK:
         p[1] = f->u.hello_ack.seq; p[2] = f->u.hello_ack.version;
@@ -142,13 +142,15 @@ enum fwfr_error fwfr_decode(const uint8_t *encoded, size_t n, fwfr_frame *f)
     want = payload_length(p[0]);
     if (want == 0)
         return FWFR_UNKNOWN_FRAME;
-    if (length - 2 != want)
+    /* a version-1 HELLO (3 bytes) is taken too, so that its version can be refused */
+    if (length - 2 != want && !(p[0] == FWFR_HELLO && length - 2 == 3))
         return FWFR_LENGTH_ERROR;
     memset(f, 0, sizeof *f);
     f->type = p[0];
     switch (p[0]) {
     case FWFR_HELLO:
         f->u.hello.seq = p[1]; f->u.hello.version = p[2];
+        f->u.hello.answer_cycles = length - 2 == 4 ? p[3] : 0;
         break;
     case FWFR_HELLO_ACK:
         f->u.hello_ack.seq = p[1]; f->u.hello_ack.version = p[2];

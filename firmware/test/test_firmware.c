@@ -42,6 +42,7 @@ static int frame_from_fields(const char *type, const char *l, fwfr_frame *f)
     if (strcmp(type, "HELLO") == 0) {
         f->type = FWFR_HELLO;
         f->u.hello.seq = (uint8_t)field(l, "seq"); f->u.hello.version = (uint8_t)field(l, "version");
+        f->u.hello.answer_cycles = (uint8_t)field(l, "answer_cycles");
     } else if (strcmp(type, "HELLO_ACK") == 0) {
         f->type = FWFR_HELLO_ACK;
         f->u.hello_ack.seq = (uint8_t)field(l, "seq");
@@ -173,11 +174,11 @@ static void give(fwfr_firmware *fw, const fwfr_frame *f)
     fwfr_fw_receive(fw, wire, n);
 }
 
-static fwfr_frame hello(uint8_t version)
+static fwfr_frame hello(uint8_t version, uint8_t answer_cycles)
 {
     fwfr_frame f;
     memset(&f, 0, sizeof f);
-    f.type = FWFR_HELLO; f.u.hello.version = version;
+    f.type = FWFR_HELLO; f.u.hello.version = version; f.u.hello.answer_cycles = answer_cycles;
     return f;
 }
 
@@ -187,6 +188,13 @@ static fwfr_frame command(uint8_t seq, int16_t knee, int16_t hip, uint8_t enable
     memset(&f, 0, sizeof f);
     f.type = FWFR_COMMAND; f.u.command.seq = seq; f.u.command.enable = enable;
     f.u.command.knee = knee; f.u.command.hip = hip;
+    return f;
+}
+
+static fwfr_frame answer(uint8_t seq, uint16_t sample, int16_t knee)
+{
+    fwfr_frame f = command(seq, knee, 0, 1);
+    f.u.command.sample = sample;
     return f;
 }
 
@@ -218,19 +226,32 @@ static void logic(void)
     start(&fw, &b);
     fwfr_fw_cycle(&fw);
     CHECK(b.out_length == 0, "nothing is sent before the handshake");
-    f = hello(2);
+    f = hello(3, 1);
     give(&fw, &f);
     n = sent(&b, frames, 64);
     CHECK(n == 1 && frames[0].type == FWFR_HELLO_ACK && !frames[0].u.hello_ack.accepted
-          && frames[0].u.hello_ack.version == FWFR_VERSION, "version 2 is refused, naming 1");
+          && frames[0].u.hello_ack.version == FWFR_VERSION, "version 3 is refused, naming 2");
     fwfr_fw_cycle(&fw);
     CHECK(b.out_length == 0 && !b.enabled, "a refused session sends nothing");
+    {   /* a version-1 HELLO (3 bytes, the vector of protocol version 1) */
+        static const uint8_t version1[] = {0x02, 0x01, 0x04, 0x01, 0x8d, 0xeb, 0x00};
+        fwfr_fw_receive(&fw, version1, sizeof version1);
+        n = sent(&b, frames, 64);
+        CHECK(n == 1 && frames[0].type == FWFR_HELLO_ACK && !frames[0].u.hello_ack.accepted
+              && frames[0].u.hello_ack.version == FWFR_VERSION, "a version-1 HELLO is refused");
+    }
+    for (i = 0; i <= (int)FWFR_MAX_ANSWER_CYCLES + 1; i += (int)FWFR_MAX_ANSWER_CYCLES + 1) {
+        f = hello(FWFR_VERSION, (uint8_t)i);
+        give(&fw, &f);
+        n = sent(&b, frames, 64);
+        CHECK(n == 1 && !frames[0].u.hello_ack.accepted, "answer_cycles %d is refused", i);
+    }
 
-    f = hello(FWFR_VERSION);
+    f = hello(FWFR_VERSION, 1);
     give(&fw, &f);
     n = sent(&b, frames, 64);
     CHECK(n == 1 && frames[0].u.hello_ack.accepted && frames[0].u.hello_ack.period_us == 2000,
-          "version 1 accepted");
+          "version 2 accepted");
     b.theta1 = 5006; b.theta2 = 15230; b.hip = 2048;
     fwfr_fw_cycle(&fw);
     n = sent(&b, frames, 64);
@@ -280,6 +301,43 @@ static void logic(void)
           && frames[n - 1].u.state.theta1 == 5006, "an encoder fault: last angle, torques off");
 }
 
+/* answer_cycles 2: a command acts exactly two cycles after its sample, early or not */
+static void fixed_delay(void)
+{
+    static fwfr_firmware fw;
+    board b;
+    fwfr_frame frames[8], f;
+    int n;
+    start(&fw, &b);
+    f = hello(FWFR_VERSION, 2);
+    give(&fw, &f);
+    fwfr_fw_cycle(&fw);                       /* sample 0 */
+    f = answer(0, 0, 111);                    /* its answer, at once */
+    give(&fw, &f);
+    fwfr_fw_cycle(&fw);                       /* sample 1: not due */
+    CHECK(!b.enabled, "an answer to sample 0 is not applied at sample 1");
+    f = answer(1, 1, 222);
+    give(&fw, &f);
+    sent(&b, frames, 8);
+    fwfr_fw_cycle(&fw);                       /* sample 2: the answer to 0 */
+    n = sent(&b, frames, 8);
+    CHECK(b.enabled && b.knee == 111 && n == 1 && frames[0].u.state.command_seq == 0,
+          "the answer to sample 0 acts at sample 2 (STATE names it: command_seq 0)");
+    fwfr_fw_cycle(&fw);                       /* sample 3: the answer to 1 */
+    n = sent(&b, frames, 8);
+    CHECK(b.knee == 222 && frames[0].u.state.command_seq == 1, "the answer to 1 acts at 3");
+    fwfr_fw_cycle(&fw);                       /* sample 4: no answer to 2 came: 222 holds */
+    CHECK(b.knee == 222, "a missing answer holds the last one");
+    f = answer(2, 2, 333);                    /* late: acts at once */
+    give(&fw, &f);
+    f = answer(3, 4, 444);                    /* early: waits for sample 6 */
+    give(&fw, &f);
+    fwfr_fw_cycle(&fw);                       /* sample 5 */
+    CHECK(b.knee == 333, "a late answer acts at the next cycle");
+    fwfr_fw_cycle(&fw);                       /* sample 6 */
+    CHECK(b.knee == 444, "and the next answer on its own cycle");
+}
+
 static uint32_t rng = 12345u;
 static uint32_t next(void) { rng = rng * 1664525u + 1013904223u; return rng >> 8; }
 
@@ -292,7 +350,7 @@ static void fuzz(long frames)
     long i, valid_commands = 0, enabled_without = 0;
     size_t n, k;
     start(&fw, &b);
-    f = hello(FWFR_VERSION);
+    f = hello(FWFR_VERSION, 1);
     give(&fw, &f);
     for (i = 0; i < frames; ++i) {
         if (i % 2) {   /* random bytes */
@@ -332,6 +390,7 @@ int main(int argc, char **argv)
     count = vectors(argv[1]);
     CHECK(count > 20, "only %d vectors read from %s", count, argv[1]);
     logic();
+    fixed_delay();
     fuzz(argc > 2 ? atol(argv[2]) : 1000000L);
     printf("vectors: %d; %s\n", count, failures ? "FAILED" : "all passed");
     return failures ? 1 : 0;

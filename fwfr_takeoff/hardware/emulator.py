@@ -9,9 +9,16 @@ receive path; the firmware reads the sensors (the true plant's angles, with the 
 noise, as counts through the calibration's mounting), applies its command (watchdog,
 limits, enable) and writes STATE (and STATUS); the torques it applies act on the plant
 through the profile's actuators (the ESCON's 200 Hz loop, the hip's clearance) over the
-cycle. The claw holds the robot at the scenario's initial pose until the firmware first
-applies torques (an enabled command): the graph's first answers can take tens of ms
-while its endpoints warm up, and a robot released before would start to fall unheld. The
+cycle. The wire is charged: at the configured baud rate (230400 by default, 10 bits a byte
+in 8N1) a frame reaches the other side when its last byte has crossed, one frame after the
+other each way, so a STATE (20 bytes) arrives 0.87 ms after its cycle began and a COMMAND
+(13 bytes) 0.56 ms after the PC wrote it; the firmware takes it at its next cycle. The PC's
+bytes are read as they come (not once a cycle), so their arrival time is the wire's. The
+USB of the ST-LINK's virtual COM port adds latency on the real board that is not modelled
+here (`--latency-ms` adds some). The claw holds the robot at the scenario's initial pose
+until the firmware first applies torques (an enabled command): the graph's first answers
+can take tens of ms while its endpoints warm up, and a robot released before would start
+to fall unheld. The
 delay of the real link is the link's own: the profile's modelled delays are not added.
 
 Faults (for the bridge's tests and rehearsals): corrupt bytes either way, dropped frames
@@ -23,6 +30,7 @@ from __future__ import annotations
 
 import math
 import os
+import select
 import termios
 import time
 import tty
@@ -42,6 +50,8 @@ from .firmware_twin import FirmwareTwin
 
 
 WATCHDOG_S = 0.05   # the firmware's watchdog_ms (PROTOCOL.md), in cycles of the scenario
+BAUD = 230400       # the link's speed (PROTOCOL.md)
+BITS_PER_BYTE = 10  # 8N1: a start bit, 8 data bits, a stop bit
 
 
 @dataclass
@@ -70,13 +80,18 @@ class NucleoEmulator:
 
     def __init__(self, scenario: Scenario, calibration: Calibration = Calibration(),
                  faults: Faults = Faults(), link: Path | None = None, seed: int = 0,
-                 report=print, firmware: str = 'auto'):
+                 report=print, firmware: str = 'auto', baud: int = BAUD):
         if scenario.model.n != 3:
             raise ValueError(f'the prototype has 3 joints; scenario {scenario.name} has '
                              f'{scenario.model.n}')
         self.scenario = scenario.with_overrides({'actuators.delay_samples': 0})
         self.calibration = calibration
         self.faults = faults
+        if baud < 0:
+            raise ValueError(f'baud must be > 0 (or 0: bytes cross at once), got {baud}')
+        self.byte_s = BITS_PER_BYTE / baud if baud else 0.0   # s per byte on the wire
+        self.wire_free = {'up': 0.0, 'down': 0.0}   # when each direction's wire is idle (s)
+        self.link_up = True
         self.link = link
         self.report = report
         self.rng = np.random.default_rng(seed)
@@ -159,6 +174,12 @@ class NucleoEmulator:
         kept = [f for f in frames if self.rng.random() >= self.faults.drop_rate]
         return b''.join(f + b'\x00' for f in kept)
 
+    def _on_wire(self, direction: str, now: float, size: int) -> float:
+        """Return when the last of `size` bytes sent at `now` (s) has crossed the wire."""
+        start = max(now, self.wire_free[direction])
+        self.wire_free[direction] = start + size * self.byte_s
+        return self.wire_free[direction] + self.faults.latency_ms / 1e3
+
     def _read_pc(self, now: float) -> None:
         while self.master >= 0:
             try:
@@ -171,7 +192,8 @@ class NucleoEmulator:
                 break
             if self.started_at is None:
                 self.started_at = now
-            self.to_nucleo.append((now + self.faults.latency_ms / 1e3, data))
+            if self.link_up:   # bytes written into a frozen link are lost, not delayed
+                self.to_nucleo.append((self._on_wire('down', now, len(data)), data))
 
     def _deliver(self, now: float) -> None:
         while self.to_nucleo and self.to_nucleo[0][0] <= now:
@@ -235,11 +257,9 @@ class NucleoEmulator:
     def step(self, now: float) -> None:
         """One 2 ms cycle of the board at steady time `now` (s)."""
         self.board.time_us = int(now * 1e6)
-        link_up = self._faults_at(now)
-        if link_up:
-            self._read_pc(now)
-        else:   # bytes written into a frozen link are lost, not delayed
-            self._read_pc(now)
+        self.link_up = self._faults_at(now)
+        self._read_pc(now)
+        if not self.link_up:
             self.to_nucleo.clear()
         self._deliver(now)
         self._sense()
@@ -248,9 +268,10 @@ class NucleoEmulator:
         self.released = self.released or self.board.enabled
         output = bytes(self.board.output)   # HELLO_ACK from receive(), STATE from cycle()
         self.board.output.clear()
-        if link_up and output:
-            sent = self._corrupt(self._drop_frames(output))
-            self.to_pc.append((now + self.faults.latency_ms / 1e3, sent))
+        if self.link_up and output:
+            # frame by frame: the PC can use a frame once its last byte is in
+            for frame in self._corrupt(self._drop_frames(output)).split(b'\x00')[:-1]:
+                self.to_pc.append((self._on_wire('up', now, len(frame) + 1), frame + b'\x00'))
         # the UART sends STATE in the cycle it was read, before the emulated physics of the
         # period (on the robot they run beside each other, not one after the other)
         self._flush(now)
@@ -267,13 +288,21 @@ class NucleoEmulator:
         try:
             while not stop() and (duration is None or time.monotonic() - start < duration):
                 now = time.monotonic()
-                if now < next_tick:
-                    time.sleep(next_tick - now)
-                    now = next_tick
-                self.step(now)
-                next_tick += self.period
-                if now - next_tick > 0.1:   # far behind (a stalled machine): do not race
-                    next_tick = now
+                if now >= next_tick:
+                    self.step(now)
+                    next_tick += self.period
+                    if now - next_tick > 0.1:   # far behind (a stalled machine): do not race
+                        next_tick = now
+                    continue
+                # between cycles: frames reach the PC when the wire has carried them, and
+                # the PC's bytes are taken as they come (their time on the wire starts then)
+                self._flush(now)
+                wake = min(next_tick, self.to_pc[0][0]) if self.to_pc else next_tick
+                if self.master >= 0:
+                    select.select([self.master], [], [], max(0.0, wake - now))
+                    self._read_pc(time.monotonic())
+                else:
+                    time.sleep(max(0.0, wake - now))
         finally:
             self.close_port()
             if self.link and self.link.is_symlink() and os.readlink(self.link) == self.path:

@@ -27,8 +27,11 @@ class FirmwareTwin:
         self.session = False
         self.sample = 0
         self.state_seq = self.status_seq = self.ack_seq = 0
-        self.command = None        # the newest valid COMMAND
-        self.command_age = 0
+        self.answer_cycles = 1
+        self.pending: list = []    # valid COMMANDs received and not yet due, arrival order
+        self.command = None        # the COMMAND applied: the newest that has come due
+        self.received = False      # a valid COMMAND arrived in this session
+        self.command_age = 0       # cycles since the newest valid COMMAND arrived
         self.watchdog = False
         self.last_angles = (0, 0)
         self.counts = dict.fromkeys(COUNTERS, 0)
@@ -48,15 +51,18 @@ class FirmwareTwin:
                     item.kind, 'other_errors'))
             elif isinstance(item, pr.Hello):
                 self._count('frames_ok')
-                accepted = item.version == pr.VERSION
+                accepted = item.version == pr.VERSION and \
+                    1 <= item.answer_cycles <= pr.MAX_ANSWER_CYCLES
                 self.board.output += pr.encode_frame(pr.HelloAck(
                     self.ack_seq, pr.VERSION, accepted, self.period_us))
                 self.ack_seq = (self.ack_seq + 1) & 0xFF
                 self.session, self.sample, self.command = accepted, 0, None
+                self.answer_cycles, self.received, self.pending = item.answer_cycles, False, []
                 self._set_torques(0, 0, False)
             elif isinstance(item, pr.Command) and self.session:
                 self._count('frames_ok')
-                self.command, self.command_age = item, 0
+                self.pending = self.pending[1 - pr.MAX_ANSWER_CYCLES:] + [item]
+                self.received, self.command_age = True, 0
             else:   # a frame the Nucleo does not take, or not before HELLO
                 self._count('other_errors')
 
@@ -72,9 +78,13 @@ class FirmwareTwin:
         else:
             theta1, theta2 = self.last_angles = (b.theta1, b.theta2)
         hip = b.hip
-        if self.command is not None and self.command_age < _U16:
+        if self.received and self.command_age < _U16:
             self.command_age += 1
-        if self.command is not None and self.command_age >= self.watchdog_cycles:
+        due = [i for i, c in enumerate(self.pending)
+               if self.answer_cycles <= (self.sample - c.sample) & _U16 < 0x8000]
+        if due:   # the newest due command; it and all before it leave the queue
+            self.command, self.pending = self.pending[due[-1]], self.pending[due[-1] + 1:]
+        if self.received and self.command_age >= self.watchdog_cycles:
             if not self.watchdog:
                 self._count('watchdog_trips')
             self.watchdog = True

@@ -26,11 +26,18 @@ class LinkError(RuntimeError):
 
 
 class NucleoLink:
-    """port, baud; handshake_s: start-up limit (s); stale_s: no STATE this long = link down."""
+    """
+    port, baud; handshake_s: start-up limit (s); stale_s: no STATE this long = link down.
 
-    def __init__(self, port: str, baud: int, on_state, handshake_s: float = 2.0,
-                 stale_s: float = 0.2, on_event=lambda text: None):
+    period_us: the cycle the PC runs at; a Nucleo that announces another one is refused.
+    answer_cycles: asked for in HELLO: every COMMAND acts exactly this many cycles after
+    the sample it answers.
+    """
+
+    def __init__(self, port: str, baud: int, on_state, *, period_us: int, answer_cycles: int,
+                 handshake_s: float = 2.0, stale_s: float = 0.2, on_event=lambda text: None):
         self.port_name, self.baud = port, baud
+        self.period_us, self.answer_cycles = period_us, answer_cycles
         self.on_state, self.on_event = on_state, on_event
         self.handshake_s, self.stale_s = handshake_s, stale_s
         self.port = None
@@ -84,23 +91,34 @@ class NucleoLink:
         self.port.reset_input_buffer()
         while time.monotonic() < deadline and not self.stopping.is_set():
             if time.monotonic() >= next_hello:
-                self._write(pr.encode_frame(pr.Hello(seq=self.hello_seq % 256)))
+                self._write(pr.encode_frame(pr.Hello(self.hello_seq % 256, pr.VERSION,
+                                                     self.answer_cycles)))
                 self.hello_seq += 1
                 next_hello = time.monotonic() + HELLO_EVERY_S
             for item in self.reader.feed(self.port.read(self.port.in_waiting or 1)):
                 if isinstance(item, pr.HelloAck):
-                    if not item.accepted or item.version != pr.VERSION:
+                    if item.version != pr.VERSION:
                         raise LinkError(f'the Nucleo on {self.port_name} speaks protocol '
                                         f'version {item.version}; this bridge speaks '
                                         f'{pr.VERSION}')
+                    if not item.accepted:
+                        raise LinkError(f'the Nucleo on {self.port_name} refused answers '
+                                        f'{self.answer_cycles} cycles after their sample '
+                                        f'(it takes 1 to {pr.MAX_ANSWER_CYCLES})')
+                    if item.period_us != self.period_us:
+                        raise LinkError(f'the Nucleo on {self.port_name} cycles every '
+                                        f'{item.period_us} µs, the PC every {self.period_us} '
+                                        'µs (timing.sample_period): no torque is sent')
                     self.up, self.last_state_s = True, time.monotonic()
                     self.last_state_seq = None
                     self.on_event(f'link up on {self.port_name} (protocol {item.version}, '
-                                  f'{item.period_us} µs cycle)')
+                                  f'{item.period_us} µs cycle, answers act '
+                                  f'{self.answer_cycles} cycles after their sample)')
                     return
                 self._count(item)
         raise LinkError(f'no answer to HELLO from {self.port_name} within '
-                        f'{self.handshake_s:g} s (is the Nucleo connected and flashed?)')
+                        f'{self.handshake_s:g} s (is the Nucleo connected and flashed with '
+                        f'protocol version {pr.VERSION}? a version-1 firmware does not answer)')
 
     # --- the reader thread ------------------------------------------------------------
     def _run(self) -> None:

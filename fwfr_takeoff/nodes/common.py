@@ -295,10 +295,14 @@ class FwfrNode(Node):
         return missing
 
     # --- tracing the path of a sample ---------------------------------------------------
-    def trace(self, event: str, stamp: int) -> None:
-        """Note that `event` (take, publish...) happened now for the sample stamped `stamp`."""
+    def trace(self, event: str, stamp: int, at_ns: Optional[int] = None) -> None:
+        """
+        Note that `event` (take, publish...) happened for the sample stamped `stamp`.
+
+        at_ns: when it happened on CLOCK_MONOTONIC (ns), if not now (another thread's stamp).
+        """
         if self._trace is not None:
-            self._trace.append((event, stamp, time.monotonic_ns()))
+            self._trace.append((event, stamp, time.monotonic_ns() if at_ns is None else at_ns))
 
     def write_trace(self) -> None:
         if self._trace:

@@ -4,7 +4,14 @@ The plant's serial backend: the Nucleo's STATE frames in, COMMAND frames out.
 The Nucleo keeps the time (500 Hz): every STATE becomes /clock and /joint_states stamped
 `sample · period` (the sample counter unwrapped), with the angles from the calibration and
 the rates as the filtered differences of the sensor model (the Nucleo sends angles only).
-A command answering the newest sample is sent at once; the command-hold policy of the core
+The Nucleo applies every command exactly `actuators.delay_samples` cycles after the sample
+it answers (asked for in HELLO; protocol version 2), so the robot's actuation delay is the
+one the controller compensates, whatever the link's jitter within that window: at 500 Hz
+and 230400 bit/s a STATE and a COMMAND take 1.43 ms of the 2 ms cycle on the wire, and
+the prototype's profile asks for 2 cycles. A Nucleo announcing another cycle period than
+the scenario's is refused. A command is sent at once if the cycle it is for has not begun
+(an answer to the sample before the newest can still make it); the command-hold policy of
+the core
 (`CommandHold`) says when the torques must go to zero: then `enable = 0` is sent every
 cycle until commands come back. A NaN or infinite torque is never sent (counted). The
 run ends after the scenario's duration or a fall, with `enable = 0`.
@@ -17,7 +24,7 @@ from collections import deque
 import numpy as np
 
 from ..core.bridge.calibration import Calibration, CalibrationError
-from ..core.bridge.protocol import ENABLED
+from ..core.bridge.protocol import ENABLED, MAX_ANSWER_CYCLES
 from ..core.control.limits import saturate
 from ..core.logs.cdr_fixed import pack_clock
 from ..core.sim.metrics import fallen
@@ -46,8 +53,17 @@ class SerialBridge:
             raise NodeStartError(f'plant: {exc}') from None
         self.rates = SensorModel(3, scenario.sample_period, velocity='difference',
                                  velocity_cutoff_hz=scenario.params['sensors.velocity_cutoff_hz'])
+        self.answer_cycles = scenario.params['actuators.delay_samples']
+        if not 1 <= self.answer_cycles <= MAX_ANSWER_CYCLES:
+            raise NodeStartError(
+                f'plant: the Nucleo applies a command 1 to {MAX_ANSWER_CYCLES} cycles after its '
+                f'sample; actuators.delay_samples is {self.answer_cycles} (the prototype '
+                'profile sets 2)')
         self.link = NucleoLink(p['serial.port'], p['serial.baud'], self._on_state,
-                               p['serial.handshake_s'], p['serial.stale_s'], self._on_event)
+                               period_us=round(scenario.sample_period * 1e6),
+                               answer_cycles=self.answer_cycles,
+                               handshake_s=p['serial.handshake_s'], stale_s=p['serial.stale_s'],
+                               on_event=self._on_event)
         try:
             self.link.open()   # a port that cannot be opened stops the node now, named
         except LinkError as exc:
@@ -67,6 +83,9 @@ class SerialBridge:
         self.sent: dict = {}            # COMMAND seq -> the torques it asked for (N·m)
         self.acting = np.zeros(2)       # the torques acting over the current cycle (N·m)
         self.answered: dict = {}        # COMMAND seq -> the sample it answered
+        self.arrived_ns = 0             # steady time the newest STATE was read off the port
+        self.answered_samples: set = set()   # samples (unwrapped) answered, not yet due
+        node.counts['limited_commands'] = 0     # commands beyond the actuators' limits
         self.delays = [0] * 6           # cycles from a sample to the cycle applying its answer
 
     # --- the link's thread -----------------------------------------------------------
@@ -98,9 +117,13 @@ class SerialBridge:
         node = self.node
         while self.events:
             text = self.events.popleft()
-            node.last_fault = text if text.startswith('link down') else node.last_fault
-            (node.get_logger().error if text.startswith('link down')
-             else node.get_logger().info)(text)
+            # one logging call per severity: rclpy ties a call site to one severity (the
+            # same line logging info and error raised "Logger severity cannot be changed")
+            if text.startswith('link down'):
+                node.last_fault = text
+                node.get_logger().error(text)
+            else:
+                node.get_logger().info(text)
             node.publish_diagnostics(text)
         while self.incoming and self.final_stamp is None:
             self._publish(*self.incoming.popleft())
@@ -120,12 +143,15 @@ class SerialBridge:
             self.k += step
         self.new_session = False
         self.last_raw, self.last_time_us = state.sample, state.time_us
-        previous = node.current_stamp if node.started else None
         node.started = True
         node.k = self.k
         stamp = self.k * node.period_ns
-        if previous is not None and not node.hold.answers(previous):
+        # the sample whose answer acts from this cycle on: if none was sent for it, its
+        # answer is late (it acts later, or never; the Nucleo holds the last one meanwhile)
+        due = self.k - self.answer_cycles
+        if due >= 0 and due not in self.answered_samples:
             node.counts['late_commands'] += 1
+        self.answered_samples = {k for k in self.answered_samples if k > due}
         angles = self.calibration.angles(state)
         if not self.calibration.in_range(state):
             node.counts.setdefault('out_of_range', 0)
@@ -148,6 +174,8 @@ class SerialBridge:
         msg = node.state_layout.pack(stamp, angles, rates[0], effort)
         node.current_message = msg
         node.published_at = time.monotonic_ns()
+        self.arrived_ns = round(steady_s * 1e9)   # when the reader thread had the STATE
+        node.trace('arrive', stamp, self.arrived_ns)
         node.trace('publish', stamp)
         node.state_pub.publish(msg)
         node.clock_pub.publish(pack_clock(stamp))
@@ -193,24 +221,45 @@ class SerialBridge:
         if not node.hold.offer(stamp, effort, now / 1e9, node.current_stamp):
             node.counts['stale_commands'] = node.hold.stale
             return
-        if stamp != node.current_stamp:
-            return   # an answer to an older sample: held, but the Nucleo has moved on
-        counts = self.calibration.torques_to_counts(effort)
+        behind = (node.current_stamp - stamp) // node.period_ns   # samples behind the newest
+        if behind >= self.answer_cycles:
+            return   # the cycle it was for has begun at the Nucleo: held, not sent
+        # the bridge is the robot's plant: it applies the actuators' limits itself, before
+        # the Nucleo does (defence in depth)
+        effort = np.asarray(effort, dtype=float)
+        limited = saturate(effort, node.scenario.torque_limits)
+        if np.any(np.isfinite(effort) & (limited != effort)):
+            node.counts['limited_commands'] += 1
+        counts = self.calibration.torques_to_counts(limited)
         if counts is None:
             node.counts['refused_commands'] += 1
             node.get_logger().warning(f'command {list(effort)} refused (not finite): not sent')
             return
-        node.latencies.add(now - node.published_at)
-        seq = self.link.send_command(self.last_raw, True, *counts)
+        seq = self.link.send_command((self.last_raw - behind) % 65536, True, *counts)
         if seq is not None:
+            self.answered_samples.add(self.k - behind)
+            # where the Nucleo would measure it: the STATE's arrival at the port (its last
+            # byte read) to the COMMAND's write, the bridge's own I/O included
+            node.latencies.add(time.monotonic_ns() - self.arrived_ns)
+            node.trace('write', stamp)
             self.sent[seq] = self.calibration.counts_to_torques(*counts)
-            self.answered[seq] = self.k
+            self.answered[seq] = self.k - behind
 
     def link_counters(self) -> dict:
-        """Return the link's counters, and how many samples after its sample answers acted."""
-        return dict(self.link.counters(), applied_after_samples=' '.join(
-            f'{k}{"+" if k == len(self.delays) - 1 else ""}:{n}'
-            for k, n in enumerate(self.delays) if n))
+        """
+        Return the link's counters, and how many samples after its sample answers acted.
+
+        on_intended_cycle_percent: the share of the applied answers that acted on the cycle
+        asked for in HELLO (answer_cycles), as the Nucleo's STATEs report them.
+        """
+        applied = sum(self.delays)
+        on_time = self.delays[self.answer_cycles]
+        return dict(self.link.counters(), answer_cycles=self.answer_cycles,
+                    on_intended_cycle_percent=(f'{100.0 * on_time / applied:.2f}'
+                                               if applied else 'n/a'),
+                    applied_after_samples=' '.join(
+                        f'{k}{"+" if k == len(self.delays) - 1 else ""}:{n}'
+                        for k, n in enumerate(self.delays) if n))
 
     def close(self):
         self.link.close()

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .protocol import ENCODER_COUNTS, HIP_COUNTS, TORQUE_UNIT, State
+from .protocol import ENCODER_COUNTS, HIP_COUNTS, TORQUE_FIELD_MAX, TORQUE_UNIT, State
 
 DEFAULT_SCALES = (2 * math.pi / ENCODER_COUNTS, 2 * math.pi / ENCODER_COUNTS,
                   2 * math.pi / HIP_COUNTS)
@@ -81,10 +81,14 @@ class Calibration:
         return tuple(out)
 
     def torques_to_counts(self, torques_nm) -> tuple | None:
-        """(knee, hip) N·m -> COMMAND counts; None if any is not finite (nothing is sent)."""
+        """
+        (knee, hip) N·m -> COMMAND counts; None if any is not finite (nothing is sent).
+
+        Within the field's documented range, ±32767 (±3.2767 N·m): -32768 is never sent.
+        """
         if len(torques_nm) != 2 or not all(math.isfinite(t) for t in torques_nm):
             return None
-        return tuple(max(-32768, min(32767, round(g * t / TORQUE_UNIT)))
+        return tuple(max(-TORQUE_FIELD_MAX, min(TORQUE_FIELD_MAX, round(g * t / TORQUE_UNIT)))
                      for g, t in zip(self.torque_gains, torques_nm))
 
     def counts_to_torques(self, knee: int, hip: int) -> np.ndarray:

@@ -13,9 +13,11 @@ import struct
 from dataclasses import dataclass
 from typing import Union
 
-VERSION = 1
+VERSION = 2
+MAX_ANSWER_CYCLES = 4   # the longest fixed answer delay a HELLO may ask for (cycles)
 MAX_FRAME = 64          # bytes between delimiters a receiver collects before giving up
 TORQUE_UNIT = 1e-4      # N·m per count of a COMMAND torque
+TORQUE_FIELD_MAX = 32767   # |counts| a COMMAND torque may carry (±3.2767 N·m)
 ENCODER_COUNTS = 1 << 14   # AS5047, counts per turn
 HIP_COUNTS = 1 << 12       # 12-bit ADC
 
@@ -36,8 +38,11 @@ class ProtocolError(ValueError):
 
 @dataclass(frozen=True)
 class Hello:
+    """answer_cycles: every COMMAND acts exactly this many cycles after its sample."""
+
     seq: int
     version: int = VERSION
+    answer_cycles: int = 1
 
 
 @dataclass(frozen=True)
@@ -89,7 +94,7 @@ Frame = Union[Hello, HelloAck, State, Command, Status]
 
 # type -> (class, struct layout after the type byte); the one table of field widths
 _LAYOUT = {
-    HELLO: (Hello, struct.Struct('<BB')),
+    HELLO: (Hello, struct.Struct('<BBB')),
     HELLO_ACK: (HelloAck, struct.Struct('<BBBH')),
     STATE: (State, struct.Struct('<BHIHHHBB')),
     COMMAND: (Command, struct.Struct('<BHBhh')),
@@ -164,6 +169,8 @@ def decode_frame(encoded: bytes) -> Frame:
     if layout is None:
         raise ProtocolError('unknown_frames', f'unknown frame type {payload[0]:#04x}')
     cls, fields = layout
+    if cls is Hello and len(payload) == 3:   # version 1 (no answer_cycles): to be refused
+        return Hello(payload[1], payload[2], 0)
     if len(payload) != 1 + fields.size:
         raise ProtocolError('length_errors', f'{cls.__name__} of {len(payload)} bytes, '
                                              f'expected {1 + fields.size}')
@@ -217,10 +224,22 @@ class FrameReader:
 STATUS_EVERY = 50   # cycles between two STATUS frames (10 Hz at 500 Hz)
 
 
-def link_budget(baud: int, rate_hz: float) -> dict:
-    """Share of the UART (8N1: 10 bits a byte) each direction uses at this cycle rate."""
+def link_budget(baud: int, rate_hz: float, answer_cycles: int = 1) -> dict:
+    """
+    Share of the UART (8N1: 10 bits a byte) each direction uses at this cycle rate, and time.
+
+    state_ms / command_ms: a STATE's and a COMMAND's time on the wire; pc_ms: what is left
+    to the PC (its USB, its read, the graph, its write) for an answer to act
+    `answer_cycles` cycles after its sample: answer_cycles periods minus both frames' wire
+    time (the STATE leaves at the start of its cycle; the COMMAND must be in before the
+    cycle that applies it starts). STATUS, sent behind a STATE, is left out.
+    """
     bytes_per_s = baud / 10
     up = rate_hz * wire_length(STATE) + rate_hz / STATUS_EVERY * wire_length(STATUS)
     down = rate_hz * wire_length(COMMAND)
+    state_ms = 1e3 * wire_length(STATE) / bytes_per_s
+    command_ms = 1e3 * wire_length(COMMAND) / bytes_per_s
     return {'bytes_per_s': bytes_per_s, 'nucleo_to_pc_bytes': up, 'pc_to_nucleo_bytes': down,
-            'nucleo_to_pc': up / bytes_per_s, 'pc_to_nucleo': down / bytes_per_s}
+            'nucleo_to_pc': up / bytes_per_s, 'pc_to_nucleo': down / bytes_per_s,
+            'state_ms': state_ms, 'command_ms': command_ms,
+            'pc_ms': 1e3 * answer_cycles / rate_hz - state_ms - command_ms}

@@ -333,5 +333,5 @@ def rk4_step(model: ChainModel, q, dq, actuated_torque, dt: float, substeps: int
     q_next, dq_next = np.empty_like(q), np.empty_like(dq)
     # (numba's stub types a dispatcher's call as a fixed-size one)
     _check_spd(_compiled().rk4(q, dq, model._torque_abs(torque),   # type: ignore[call-arg]
-                            dt / substeps, int(substeps), *kernel, q_next, dq_next))
+                               dt / substeps, int(substeps), *kernel, q_next, dq_next))
     return q_next.reshape(shape + (model.n,)), dq_next.reshape(shape + (model.n,))

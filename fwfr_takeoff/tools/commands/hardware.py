@@ -27,6 +27,12 @@ def cmd_protocol(args) -> int:
               'the link')
     worst = max(budget['nucleo_to_pc'], budget['pc_to_nucleo'])
     print(f"  {'within' if worst <= 0.5 else 'OVER'} the budget of 50 % each way")
+    print(f"  time on the wire: STATE {budget['state_ms']:.3f} ms, COMMAND "
+          f"{budget['command_ms']:.3f} ms, of a {1e3 / args.rate:g} ms cycle")
+    print('  left to the PC (USB, the graph) for an answer acting k cycles after its sample:')
+    for k in range(1, pr.MAX_ANSWER_CYCLES + 1):
+        left = pr.link_budget(args.baud, args.rate, k)['pc_ms']
+        print(f"    k = {k}: {left:.3f} ms" + ('  (impossible)' if left <= 0 else ''))
     return 0 if worst <= 0.5 else 1
 
 
@@ -42,7 +48,7 @@ def cmd_emulator(args) -> int:
         emulator = NucleoEmulator(scenario, calibration, faults,
                                   Path(args.link) if args.link else None, args.seed,
                                   report=lambda text: print(text, flush=True),
-                                  firmware=args.firmware)
+                                  firmware=args.firmware, baud=args.baud)
     except (CalibrationError, ValueError) as exc:
         raise ConfigError(str(exc)) from None
     except FirmwareBuildError as exc:
@@ -89,6 +95,9 @@ def register(sub) -> None:
                    help='probability that a byte is corrupted, either way')
     p.add_argument('--drop-rate', type=float, default=0.0, metavar='P',
                    help='probability that a frame from the Nucleo is dropped')
+    p.add_argument('--baud', type=int, default=230400, metavar='BIT_PER_S',
+                   help='the wire\'s speed: each frame takes its bytes\' time (8N1) to cross '
+                        '(default 230400, as PROTOCOL.md; 0 = bytes cross at once)')
     p.add_argument('--latency-ms', type=float, default=0.0, help='added latency each way (ms)')
     p.add_argument('--freeze-at', type=float, default=-1.0, metavar='S',
                    help='freeze the link at S s after the first byte from the PC')
