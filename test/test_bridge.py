@@ -297,3 +297,17 @@ def test_the_run_goes_on_through_a_frozen_or_reopened_link(tmp_path, fault):
     assert values['reconnects'] == '1' and values['link'] == 'up', values
     if '--freeze-at' in fault:   # the Nucleo's watchdog zeroed the torques in the gap
         assert emulator['zeroed_after_freeze_ms'] <= 50.0, emulator
+
+
+@pytest.mark.graph
+def test_a_refused_session_stops_the_run_with_the_reason_printed(tmp_path):
+    path, close = fake_nucleo(pr.HelloAck(0, 2, True, 10000))   # a 100 Hz Nucleo
+    try:
+        run = subprocess.run(CLI + ['run', 'paper_experiment', *BENCH_ARGS, '--hardware', path,
+                                    '--no-plots', '-o', str(tmp_path / 'run')],
+                             capture_output=True, text=True, timeout=120,
+                             env=localhost_by_default(dict(os.environ)))
+    finally:
+        close()
+    assert run.returncode == 2, run.stdout + run.stderr
+    assert 'cycles every 10000 µs, the PC every 2000 µs' in run.stderr, run.stderr

@@ -114,11 +114,14 @@ def test_bad_parameters_stop_the_node(context):
         make(ControllerNode, context, **{'controller.mode': 'pid'})
     with pytest.raises(NodeStartError, match='needs serial.port'):
         make(PlantNode, context, backend='serial')
-    with pytest.raises(NodeStartError, match='cannot open serial port /no/such/tty'):
+    with pytest.raises(NodeStartError, match='actuators.delay_samples is 0'):
         make(PlantNode, context, backend='serial', **{'serial.port': '/no/such/tty'})
+    serial = {'serial.port': '/no/such/tty', 'actuators.delay_samples': 2}
+    with pytest.raises(NodeStartError, match='cannot open serial port /no/such/tty'):
+        make(PlantNode, context, backend='serial', **serial)
     with pytest.raises(NodeStartError, match='calibration.directions must each be 1 or -1'):
-        make(PlantNode, context, backend='serial', **{'serial.port': '/no/such/tty',
-                                                      'calibration.directions': [1.0, 2.0, 1.0]})
+        make(PlantNode, context, backend='serial',
+             **dict(serial, **{'calibration.directions': [1.0, 2.0, 1.0]}))
     with pytest.raises(NodeStartError, match='carries 3 joints'):
         make(PlantNode, context, backend='serial', **{'scenario.name': 'bird5',
                                                       'serial.port': '/dev/null'})

@@ -48,6 +48,7 @@ class NucleoLink:
         self.hello_seq = 0
         self.last_state_s = None
         self.last_state_seq = None
+        self.last_sample = None   # `sample` of the newest STATE of this session
         self.status = None
         self.stopping = threading.Event()
         self.counts = {'frames_ok': 0, 'crc_errors': 0, 'cobs_errors': 0,
@@ -69,10 +70,10 @@ class NucleoLink:
         self.thread.start()
 
     def close(self) -> None:
-        """Disable the actuators (enable 0) and stop the thread and the port."""
+        """Disable the actuators (enable 0, answering the newest STATE) and stop the link."""
         self.stopping.set()
-        if self.up:
-            self.send_command(0, False, 0, 0)
+        if self.up and self.last_sample is not None:
+            self.send_command(self.last_sample, False, 0, 0)
         if self.thread.is_alive():
             self.thread.join(timeout=1.0)
         if self.port is not None:
@@ -110,12 +111,15 @@ class NucleoLink:
                                         f'{item.period_us} µs, the PC every {self.period_us} '
                                         'µs (timing.sample_period): no torque is sent')
                     self.up, self.last_state_s = True, time.monotonic()
-                    self.last_state_seq = None
+                    self.last_state_seq = self.last_sample = None
                     self.on_event(f'link up on {self.port_name} (protocol {item.version}, '
                                   f'{item.period_us} µs cycle, answers act '
                                   f'{self.answer_cycles} cycles after their sample)')
                     return
-                self._count(item)
+                if isinstance(item, (pr.State, pr.Status)):   # a session still streaming
+                    self.counts['frames_ok'] += 1
+                else:
+                    self._count(item)
         raise LinkError(f'no answer to HELLO from {self.port_name} within '
                         f'{self.handshake_s:g} s (is the Nucleo connected and flashed with '
                         f'protocol version {pr.VERSION}? a version-1 firmware does not answer)')
@@ -148,6 +152,7 @@ class NucleoLink:
         if self.last_state_seq is not None:
             self.counts['lost_frames'] += (state.seq - self.last_state_seq - 1) % 256
         self.last_state_seq, self.last_state_s = state.seq, now
+        self.last_sample = state.sample
         self.on_state(state, now)
 
     def _count(self, item) -> None:

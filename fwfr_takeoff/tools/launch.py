@@ -179,8 +179,12 @@ def exit_code(proc: GraphProcess) -> int:
 
 
 def log_tail(path: Path, lines: int = 8) -> str:
+    """Return a node's last error lines (its reasons), then the last `lines` of its log."""
     try:
         text = path.read_text(errors='replace').strip().splitlines()
     except OSError:
         return ''
-    return '\n'.join('      ' + line for line in text[-lines:])
+    # a teardown traceback after the reason would push it out of the tail
+    errors = [line for line in text if line.lstrip().startswith('[ERROR]')][-3:]
+    shown = errors + [line for line in text[-lines:] if line not in errors]
+    return '\n'.join('      ' + line for line in shown)

@@ -56,6 +56,9 @@ class Balancer:
         self.knee_torque0 = linearization.knee_torque0
         self.runs = 0
 
+    def load_kernels(self) -> None:
+        """Load the compiled code the balancer's samples run, if any (before the first)."""
+
     def reset(self, runs: int) -> None:
         """Start a batch of `runs` runs from rest (subclasses add their own state)."""
         self.runs = runs
@@ -246,12 +249,14 @@ class LqgBalancer(Balancer):
             steady_kalman_gain(ad, c, w, np.eye(2) * measurement_std ** 2))
         self._exogenous_at: dict = {}   # t -> Ed (r, r̈) over the sample from t, of:
         self._exogenous_of = None       # the trajectory they were computed from
-        _lqg_kernels().warm()   # numba's, now rather than at the first sample
         self.estimate = np.zeros((0, 4))
         self.integrator = np.zeros(0)
         self.sent = np.zeros((0, delay))   # Γ2δ already sent, oldest first
         self._started = False
         self._last_t = None                # time of the last sample (s); None: one step
+
+    def load_kernels(self) -> None:
+        _lqg_kernels().warm()
 
     def reset(self, runs: int) -> None:
         super().reset(runs)

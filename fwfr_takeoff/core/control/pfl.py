@@ -5,7 +5,7 @@ import math
 
 import numpy as np
 
-from ..dynamics.model import ChainModel, load_kernels
+from ..dynamics.model import ChainModel
 from .observer import GainError
 
 
@@ -33,7 +33,6 @@ class PartialFeedbackLinearization:
         p = self.pole
         self._gains = (3.0 * p, 3.0 * p * p, p ** 3) if self.integral else (2.0 * p, p * p, 0.0)
         self.integrator = np.zeros((0, model.n - 2))
-        load_kernels()
 
     def reset(self, runs: int) -> None:
         self.integrator = np.zeros((runs, self.model.n - 2))

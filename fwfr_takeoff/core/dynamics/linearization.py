@@ -16,7 +16,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import brentq
 
 from .model import ChainModel
 
@@ -28,6 +27,29 @@ class EquilibriumError(ValueError):
 def passive_joint_residual(model: ChainModel, q) -> float:
     """Torque (N·m) the passive joint would need to hold q still; zero at an equilibrium."""
     return float(model.gravity_vector(np.asarray(q, dtype=float))[0])
+
+
+def _bisect(function, low: float, high: float, at_low: float) -> float:
+    """
+    Return the root of function in [low, high], where it changes sign, to the last bit.
+
+    Bisection rather than scipy's brentq: about 55 halvings of a bracket a grid point wide
+    cost a millisecond, and every node builds its scenario at start, where importing
+    scipy.optimize cost 0.2-0.4 s a process.
+    """
+    if at_low == 0.0:
+        return low
+    while True:
+        middle = 0.5 * (low + high)
+        if not low < middle < high:   # adjacent floats: nothing left to halve
+            return middle
+        value = function(middle)
+        if value == 0.0:
+            return middle
+        if (value < 0.0) == (at_low < 0.0):
+            low, at_low = middle, value
+        else:
+            high = middle
 
 
 def solve_knee_equilibrium(model: ChainModel, theta1: float, theta_rest, theta2_guess: float,
@@ -49,7 +71,7 @@ def solve_knee_equilibrium(model: ChainModel, theta1: float, theta_rest, theta2_
 
     grid = np.linspace(theta2_guess - search_range, theta2_guess + search_range, 241)
     values = np.array([residual(t) for t in grid])
-    roots = [brentq(residual, a, b, xtol=1e-15, rtol=4 * np.finfo(float).eps)
+    roots = [_bisect(residual, a, b, fa)
              for a, b, fa, fb in zip(grid[:-1], grid[1:], values[:-1], values[1:])
              if fa == 0.0 or fa * fb < 0.0]
     if not roots:

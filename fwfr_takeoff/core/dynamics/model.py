@@ -310,8 +310,8 @@ def load_kernels() -> None:
     """
     Import numba and load (or compile, once per machine) the integrator's kernels now.
 
-    The integrator and the feedback linearization call this when they are built, so that
-    the first sample of a real-time run does not wait the 0.3 s this takes.
+    The plant's and the controller's stages call this when they are built, so that the
+    first sample of a real-time run does not wait the 0.3 s this takes.
     """
     _compiled().warm()
 

@@ -14,8 +14,17 @@ from functools import lru_cache
 import numpy as np
 from rosbags.typesys import Stores, get_typestore
 
-TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
-_T = TYPESTORE.types
+
+@lru_cache(maxsize=None)
+def _store():
+    """Return rosbags' Jazzy type store, built at its first use (0.1 s; not every node uses it)."""
+    return get_typestore(Stores.ROS2_JAZZY)
+
+
+def _type(name: str):
+    return _store().types[name]
+
+
 _JOINT_STATE = 'sensor_msgs/msg/JointState'
 _ARRAY = 'std_msgs/msg/Float64MultiArray'
 _CLOCK = 'rosgraph_msgs/msg/Clock'
@@ -31,23 +40,23 @@ class CdrError(ValueError):
 @lru_cache(maxsize=None)
 def schema(msgtype: str) -> str:
     """Return the ros2msg schema text of a message type, with its dependencies."""
-    return TYPESTORE.generate_msgdef(msgtype, ros_version=2)[0]
+    return _store().generate_msgdef(msgtype, ros_version=2)[0]
 
 
 def _decode(data: bytes, msgtype: str):
     try:
-        return TYPESTORE.deserialize_cdr(bytes(data), msgtype)
+        return _store().deserialize_cdr(bytes(data), msgtype)
     except Exception as exc:   # rosbags raises several kinds for malformed bytes
         raise CdrError(f'not a valid {msgtype}: {exc}') from None
 
 
 def _stamp(stamp_ns: int):
     sec, nanosec = divmod(int(stamp_ns), 1_000_000_000)
-    return _T['builtin_interfaces/msg/Time'](sec=sec, nanosec=nanosec)
+    return _type('builtin_interfaces/msg/Time')(sec=sec, nanosec=nanosec)
 
 
 def _header(stamp_ns: int, frame_id: str = ''):
-    return _T['std_msgs/msg/Header'](stamp=_stamp(stamp_ns), frame_id=frame_id)
+    return _type('std_msgs/msg/Header')(stamp=_stamp(stamp_ns), frame_id=frame_id)
 
 
 def _ns(stamp) -> int:
@@ -55,11 +64,11 @@ def _ns(stamp) -> int:
 
 
 def encode_joint_state(stamp_ns, names, position=(), velocity=(), effort=(), frame_id=''):
-    msg = _T[_JOINT_STATE](header=_header(stamp_ns, frame_id), name=list(names),
-                           position=np.asarray(position, dtype=np.float64),
-                           velocity=np.asarray(velocity, dtype=np.float64),
-                           effort=np.asarray(effort, dtype=np.float64))
-    return bytes(TYPESTORE.serialize_cdr(msg, _JOINT_STATE))
+    msg = _type(_JOINT_STATE)(header=_header(stamp_ns, frame_id), name=list(names),
+                              position=np.asarray(position, dtype=np.float64),
+                              velocity=np.asarray(velocity, dtype=np.float64),
+                              effort=np.asarray(effort, dtype=np.float64))
+    return bytes(_store().serialize_cdr(msg, _JOINT_STATE))
 
 
 def decode_joint_state(data: bytes):
@@ -70,11 +79,11 @@ def decode_joint_state(data: bytes):
 
 
 def encode_float64_array(data, dims=(), data_offset=0):
-    layout = _T['std_msgs/msg/MultiArrayLayout'](
-        dim=[_T['std_msgs/msg/MultiArrayDimension'](label=label, size=size, stride=stride)
+    layout = _type('std_msgs/msg/MultiArrayLayout')(
+        dim=[_type('std_msgs/msg/MultiArrayDimension')(label=label, size=size, stride=stride)
              for label, size, stride in dims], data_offset=data_offset)
-    msg = _T[_ARRAY](layout=layout, data=np.asarray(data, dtype=np.float64))
-    return bytes(TYPESTORE.serialize_cdr(msg, _ARRAY))
+    msg = _type(_ARRAY)(layout=layout, data=np.asarray(data, dtype=np.float64))
+    return bytes(_store().serialize_cdr(msg, _ARRAY))
 
 
 def decode_float64_array(data: bytes):
@@ -85,7 +94,7 @@ def decode_float64_array(data: bytes):
 
 
 def encode_clock(stamp_ns):
-    return bytes(TYPESTORE.serialize_cdr(_T[_CLOCK](clock=_stamp(stamp_ns)), _CLOCK))
+    return bytes(_store().serialize_cdr(_type(_CLOCK)(clock=_stamp(stamp_ns)), _CLOCK))
 
 
 def decode_clock(data: bytes) -> int:
@@ -93,7 +102,7 @@ def decode_clock(data: bytes) -> int:
 
 
 def encode_uint64(value: int):
-    return bytes(TYPESTORE.serialize_cdr(_T[_UINT64](data=int(value)), _UINT64))
+    return bytes(_store().serialize_cdr(_type(_UINT64)(data=int(value)), _UINT64))
 
 
 def decode_uint64(data: bytes) -> int:
@@ -102,12 +111,12 @@ def decode_uint64(data: bytes) -> int:
 
 def encode_diagnostic_array(stamp_ns, statuses, frame_id=''):
     """statuses: [(level, name, message, hardware_id, [(key, value), ...]), ...]."""
-    status = [_T['diagnostic_msgs/msg/DiagnosticStatus'](
+    status = [_type('diagnostic_msgs/msg/DiagnosticStatus')(
         level=level, name=name, message=message, hardware_id=hardware_id,
-        values=[_T['diagnostic_msgs/msg/KeyValue'](key=k, value=v) for k, v in values])
+        values=[_type('diagnostic_msgs/msg/KeyValue')(key=k, value=v) for k, v in values])
         for level, name, message, hardware_id, values in statuses]
-    msg = _T[_DIAGNOSTICS](header=_header(stamp_ns, frame_id), status=status)
-    return bytes(TYPESTORE.serialize_cdr(msg, _DIAGNOSTICS))
+    msg = _type(_DIAGNOSTICS)(header=_header(stamp_ns, frame_id), status=status)
+    return bytes(_store().serialize_cdr(msg, _DIAGNOSTICS))
 
 
 def decode_diagnostic_array(data: bytes):

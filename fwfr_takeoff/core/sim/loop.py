@@ -94,6 +94,10 @@ class ControllerStage:
 
     def __init__(self, scenario: Scenario, mode: Optional[str] = None, trajectory=None):
         self.controller = scenario.make_controller(mode, trajectory)
+        # the compiled code of the samples (numba), loaded now rather than at the first
+        # sample; a scenario's own check of its controller does not need it
+        load_kernels()
+        self.controller.balancer.load_kernels()
 
     @property
     def needs_observer(self) -> bool:

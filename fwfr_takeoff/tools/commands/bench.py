@@ -5,7 +5,8 @@ Each figure is a ratio of two times measured in the same call on the same machin
 busy machine shifts both sides: offline single run against real time; the batch
 simulator against a loop of single runs; lockstep over the graph against real time and
 against offline; start-up from `run` to the plant's first sample; real time at the
-sample rate (latency p50 / p99 / max from the plant's /diagnostics, late commands). The
+sample rate (latency p50 / p99 / max from the plant's /diagnostics, late commands); the
+same through the serial bridge and the Nucleo emulator (answers on their cycle). The
 floor of the transport (tools/ring.py: three processes, the same message types, no
 control) is measured in the same call, lockstep and at 500 Hz, and the graph's figures
 are also given as multiples of it.
@@ -98,6 +99,28 @@ def realtime(folder: Path, seconds: float, period: float = 0.002) -> dict:
             'late_commands_percent': 100.0 * late / samples}
 
 
+def bridge(folder: Path, seconds: float) -> dict:
+    """Run the inverted prototype through graph + bridge + `nucleo-emulator` (wire charged)."""
+    link = folder / 'nucleo'
+    folder.mkdir(parents=True, exist_ok=True)
+    emulator = subprocess.Popen(CLI + ['nucleo-emulator', 'paper_sim', '--profile', 'prototype',
+                                       '--link', str(link)],
+                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 60
+        while not link.exists() and time.monotonic() < deadline and emulator.poll() is None:
+            time.sleep(0.05)
+        graph_run(folder, 'paper_sim', '--profile', 'prototype', '--set',
+                  f'timing.duration={seconds}', '--hardware', str(link))
+    finally:
+        emulator.terminate()
+        emulator.wait(timeout=30)
+    log = read_log(folder / 'paper_sim.mcap')
+    values = dict(cdr.decode_diagnostic_array(log.messages['/diagnostics'][-1][1])[2][0][4])
+    return {'bridge_on_intended_percent': float(values['on_intended_cycle_percent']),
+            'bridge_latency_p99_ms': float(values['latency_p99_ms'])}
+
+
 def floor(seconds: float) -> dict:
     """Measure the ring's lockstep rate and its latency at 500 Hz (tools/ring.py)."""
     lock = ring.measure(0, 3000)
@@ -129,6 +152,10 @@ ROWS = [  # (key, label, format, goal)
     ('latency_p99_over_floor', 'real time p99 / floor ring p99', '{:.1f}x', ''),
     ('khz_latency_p99_ms', 'real time 1 kHz: latency p99 (ms)', '{:.3f}', ''),
     ('khz_late_commands_percent', 'real time 1 kHz: late commands (%)', '{:.2f}', ''),
+    ('bridge_on_intended_percent', 'bridge + emulator 500 Hz, inverted: on their cycle (%)',
+     '{:.2f}', '>= 99.9 %'),
+    ('bridge_latency_p99_ms', 'bridge: STATE in to COMMAND out, p99 (ms)', '{:.3f}', ''),
+    ('bridge_latency_p99_over_floor', 'bridge p99 / floor ring p99', '{:.1f}x', ''),
 ]
 
 
@@ -155,6 +182,10 @@ def cmd_bench(args) -> int:
         result.update(realtime(folder / 'realtime', seconds))
         result['latency_p99_over_floor'] = (result['latency_p99_ms']
                                             / result['floor_latency_p99_ms'])
+        step(f'the same through the serial bridge and the Nucleo emulator, {seconds:g} s')
+        result.update(bridge(folder / 'bridge', seconds))
+        result['bridge_latency_p99_over_floor'] = (result['bridge_latency_p99_ms']
+                                                   / result['floor_latency_p99_ms'])
         if not args.quick:
             step(f'real-time run of {seconds:g} s at 1 kHz')
             khz = realtime(folder / 'realtime_1khz', seconds, 0.001)

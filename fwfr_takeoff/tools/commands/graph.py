@@ -12,7 +12,6 @@ from pathlib import Path
 
 from ...core import contract as ifc
 from ...core.control.balancers import MODES
-from ...core.dynamics.model import load_kernels
 from ...core.logs import cdr
 from ...core.logs.mcap_log import read_log
 from ...core.logs.runlog import completeness, segment_path, series_from_log
@@ -135,7 +134,6 @@ def cmd_run(args) -> int:
         args.realtime = True
     write_parameter_file(parameter_file, str(scenario_path(args.scenario).resolve()),
                          scenario.params, graph_parameters)
-    load_kernels()   # compiled once per machine (numba's cache), not in each node at once
     domain = DomainLock()
     env = graph_environment(domain.domain)
     graph = Graph(env, parameter_file, out_dir / 'nodes')
