@@ -152,7 +152,7 @@ ROWS = [  # (key, label, format, goal)
     ('latency_p99_over_floor', 'real time p99 / floor ring p99', '{:.1f}x', ''),
     ('khz_latency_p99_ms', 'real time 1 kHz: latency p99 (ms)', '{:.3f}', ''),
     ('khz_late_commands_percent', 'real time 1 kHz: late commands (%)', '{:.2f}', ''),
-    ('bridge_on_intended_percent', 'bridge + emulator 500 Hz, inverted: on their cycle (%)',
+    ('bridge_on_intended_percent', 'bridge + emulator, 500 Hz: on their cycle (%)',
      '{:.2f}', '>= 99.9 %'),
     ('bridge_latency_p99_ms', 'bridge: STATE in to COMMAND out, p99 (ms)', '{:.3f}', ''),
     ('bridge_latency_p99_over_floor', 'bridge p99 / floor ring p99', '{:.1f}x', ''),
