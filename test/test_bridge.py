@@ -256,7 +256,10 @@ def test_the_graph_holds_the_balance_for_10_s_through_the_bridge(tmp_path, scena
     assert np.abs(bridge_peak - offline_peak).max() < 1.5, (bridge_peak, offline_peak)
     # the Nucleo's view of the loop's delay: answers act on their intended cycle (2), never
     # earlier; the share on time is a timing figure of this machine (bench), loosely held
-    values = dict(cdr.decode_diagnostic_array(log.messages[ifc.DIAGNOSTICS][-1][1])[2][0][4])
+    pairs = cdr.decode_diagnostic_array(log.messages[ifc.DIAGNOSTICS][-1][1])[2][0][4]
+    keys = [key for key, _ in pairs]
+    assert len(keys) == len(set(keys)), keys   # each key once (last_fault was twice)
+    values = dict(pairs)
     after = {int(k.rstrip('+')): int(n) for k, n in
              (item.split(':') for item in values['applied_after_samples'].split())}
     assert min(after) == ANSWER_CYCLES and values['answer_cycles'] == str(ANSWER_CYCLES)

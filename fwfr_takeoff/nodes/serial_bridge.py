@@ -254,7 +254,10 @@ class SerialBridge:
         """
         applied = sum(self.delays)
         on_time = self.delays[self.answer_cycles]
-        return dict(self.link.counters(), answer_cycles=self.answer_cycles,
+        counters = self.link.counters()
+        # the link's own last fault (a failed reconnect, say) beside the node's last_fault
+        counters['link_fault'] = counters.pop('last_fault')
+        return dict(counters, answer_cycles=self.answer_cycles,
                     on_intended_cycle_percent=(f'{100.0 * on_time / applied:.2f}'
                                                if applied else 'n/a'),
                     applied_after_samples=' '.join(
