@@ -11,9 +11,8 @@ and 230400 bit/s a STATE and a COMMAND take 1.43 ms of the 2 ms cycle on the wir
 the prototype's profile asks for 2 cycles. A Nucleo announcing another cycle period than
 the scenario's is refused. A command is sent at once if the cycle it is for has not begun
 (an answer to the sample before the newest can still make it); the command-hold policy of
-the core
-(`CommandHold`) says when the torques must go to zero: then `enable = 0` is sent every
-cycle until commands come back. A NaN or infinite torque is never sent (counted). The
+the core (`CommandHold`) says when the torques must go to zero: then `enable = 0` is sent
+every cycle until commands come back. A NaN or infinite torque is never sent (counted). The
 run ends after the scenario's duration or a fall, with `enable = 0`.
 """
 from __future__ import annotations
@@ -83,7 +82,7 @@ class SerialBridge:
         self.sent: dict = {}            # COMMAND seq -> the torques it asked for (N·m)
         self.acting = np.zeros(2)       # the torques acting over the current cycle (N·m)
         self.answered: dict = {}        # COMMAND seq -> the sample it answered
-        self.arrived_ns = 0             # steady time the newest STATE was read off the port
+        self.arrived_ns: dict = {}      # sample (unwrapped) -> steady time read off the port
         self.answered_samples: set = set()   # samples (unwrapped) answered, not yet due
         node.counts['limited_commands'] = 0     # commands beyond the actuators' limits
         self.delays = [0] * 6           # cycles from a sample to the cycle applying its answer
@@ -152,6 +151,7 @@ class SerialBridge:
         if due >= 0 and due not in self.answered_samples:
             node.counts['late_commands'] += 1
         self.answered_samples = {k for k in self.answered_samples if k > due}
+        self.arrived_ns = {k: t for k, t in self.arrived_ns.items() if k > due}
         angles = self.calibration.angles(state)
         if not self.calibration.in_range(state):
             node.counts.setdefault('out_of_range', 0)
@@ -174,8 +174,8 @@ class SerialBridge:
         msg = node.state_layout.pack(stamp, angles, rates[0], effort)
         node.current_message = msg
         node.published_at = time.monotonic_ns()
-        self.arrived_ns = round(steady_s * 1e9)   # when the reader thread had the STATE
-        node.trace('arrive', stamp, self.arrived_ns)
+        self.arrived_ns[self.k] = round(steady_s * 1e9)   # when the reader thread had it
+        node.trace('arrive', stamp, self.arrived_ns[self.k])
         node.trace('publish', stamp)
         node.state_pub.publish(msg)
         node.clock_pub.publish(pack_clock(stamp))
@@ -238,9 +238,11 @@ class SerialBridge:
         seq = self.link.send_command((self.last_raw - behind) % 65536, True, *counts)
         if seq is not None:
             self.answered_samples.add(self.k - behind)
-            # where the Nucleo would measure it: the STATE's arrival at the port (its last
+            # where the Nucleo would measure it: its STATE's arrival at the port (the last
             # byte read) to the COMMAND's write, the bridge's own I/O included
-            node.latencies.add(time.monotonic_ns() - self.arrived_ns)
+            arrived = self.arrived_ns.get(self.k - behind)
+            if arrived is not None:
+                node.latencies.add(time.monotonic_ns() - arrived)
             node.trace('write', stamp)
             self.sent[seq] = self.calibration.counts_to_torques(*counts)
             self.answered[seq] = self.k - behind
