@@ -44,10 +44,6 @@ class CommandHold:
         self.stamp, self.effort, self.received_s = stamp_ns, np.asarray(effort, float), now_s
         return True
 
-    def answers(self, stamp_ns: int) -> bool:
-        """Tell whether the held command answers this sample."""
-        return self.stamp == stamp_ns
-
     def apply(self, now_s: float, newest_stamp_ns: int) -> Applied:
         """Return the torques for the sample after newest_stamp_ns."""
         missing = self.received_s is None

@@ -83,16 +83,21 @@ def lockstep(folder: Path, offline_wall: float) -> dict:
             'startup_s': run['startup_s']}
 
 
+def final_status(folder: Path) -> tuple:
+    """(message, values) of the plant's last /diagnostics in the run's log in folder."""
+    log = read_log(folder / 'paper_sim.mcap')
+    status = cdr.decode_diagnostic_array(log.messages['/diagnostics'][-1][1])[2][0]
+    return status[2], dict(status[4])
+
+
 def realtime(folder: Path, seconds: float, period: float = 0.002) -> dict:
     """Run the inverted prototype in real time; figures from the plant's last /diagnostics."""
     run = graph_run(folder, 'paper_sim', '--profile', 'prototype', '--realtime',
                     '--set', f'timing.duration={seconds}',
                     '--set', f'timing.sample_period={period}')
-    log = read_log(folder / 'paper_sim.mcap')
-    status = cdr.decode_diagnostic_array(log.messages['/diagnostics'][-1][1])[2][0]
-    values = dict(status[4])
+    verdict, values = final_status(folder)
     samples, late = int(values['sample']), int(values['late_commands'])
-    return {'realtime_verdict': status[2], 'realtime_rate_hz': samples / run['loop_s'],
+    return {'realtime_verdict': verdict, 'realtime_rate_hz': samples / run['loop_s'],
             'latency_p50_ms': float(values['latency_p50_ms']),
             'latency_p99_ms': float(values['latency_p99_ms']),
             'latency_max_ms': float(values['latency_max_ms']),
@@ -115,8 +120,7 @@ def bridge(folder: Path, seconds: float) -> dict:
     finally:
         emulator.terminate()
         emulator.wait(timeout=30)
-    log = read_log(folder / 'paper_sim.mcap')
-    values = dict(cdr.decode_diagnostic_array(log.messages['/diagnostics'][-1][1])[2][0][4])
+    _, values = final_status(folder)
     return {'bridge_on_intended_percent': float(values['on_intended_cycle_percent']),
             'bridge_latency_p99_ms': float(values['latency_p99_ms'])}
 
