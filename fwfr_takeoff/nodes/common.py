@@ -171,7 +171,7 @@ class FwfrNode(Node):
             'scheduler', _priority_check))
         self._refuse_unknown_overrides()
         try:
-            self.scenario = build_scenario(values)
+            self.scenario = build_scenario(values, check_controller=stage == 'controller')
         except ScenarioError as exc:
             raise NodeStartError(f'{name}: {exc}') from None
         self.n = self.scenario.model.n

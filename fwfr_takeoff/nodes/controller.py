@@ -25,7 +25,9 @@ from .common import STEADY, FwfrNode, qos, run
 class ControllerNode(FwfrNode):
     def __init__(self, **node_options):
         super().__init__('controller', 'controller', **node_options)
-        self.stage = ControllerStage(self.scenario)
+        # the compiled code of its samples (numba, about a second of CPU) is loaded last,
+        # while DDS discovers the endpoints created before it in its own threads
+        self.stage = ControllerStage(self.scenario, load_kernels=False)
         self.stage.reset(1)
         self.mode = self.stage.controller.mode
         self.actuated = ifc.actuated_joint_names(self.n)
@@ -47,6 +49,7 @@ class ControllerNode(FwfrNode):
             self.create_subscription(Float64MultiArray, ifc.OBSERVER, self.on_observer,
                                      qos(ifc.OBSERVER), raw=True)
         self.ready_timer = self.create_timer(0.05, self.offer_commands, clock=STEADY)
+        self.stage.load_kernels()
         self.get_logger().info(f'mode {self.mode}: waiting for {ifc.TRAJECTORY}'
                                + (f' and {ifc.OBSERVER}' if self.stage.needs_observer else ''))
 

@@ -103,8 +103,6 @@ class PlantNode(FwfrNode):
             raise NodeStartError('plant: owns the time and publishes /clock; it cannot run '
                                  'with use_sim_time:=true')
         scenario = self.scenario
-        self.stage = PlantStage(scenario.plant_model, scenario.sample_period,
-                                scenario.params['timing.substeps'], [scenario.initial_q])
         self.sensors = scenario.make_sensors()
         self.actuators = scenario.make_actuators()
         self.period_ns = scenario.sample_period_ns
@@ -145,6 +143,12 @@ class PlantNode(FwfrNode):
                                                     self.on_command, qos(ifc.JOINT_COMMANDS),
                                                     raw=True)
         self.bridge = SerialBridge(self) if p['backend'] == 'serial' else None
+        # the simulated chain (none behind the serial bridge: the robot is the plant), built
+        # last: it loads the integrator's compiled code (numba, about a second of CPU)
+        # while DDS discovers the endpoints above in its own threads
+        self.stage = None if self.bridge is not None else PlantStage(
+            scenario.plant_model, scenario.sample_period, scenario.params['timing.substeps'],
+            [scenario.initial_q])
         self.startup_timer = self.create_timer(0.05, self.try_start, clock=STEADY)
         self.last_wait_report = 0.0
         self.complete_since = None

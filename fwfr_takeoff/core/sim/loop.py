@@ -23,7 +23,7 @@ import numpy as np
 
 from ..batch import rowdot
 from ..contract import seconds
-from ..dynamics.model import ChainModel, load_kernels, rk4_step
+from ..dynamics.model import ChainModel, load_kernels as load_chain_kernels, rk4_step
 from .scenario import Scenario
 
 
@@ -42,7 +42,7 @@ class PlantStage:
         self.q = np.array(q, dtype=float)
         self.dq = np.zeros_like(self.q) if dq is None else np.array(dq, dtype=float)
         self.effort = np.zeros_like(self.q)
-        load_kernels()
+        load_chain_kernels()
 
     def advance(self, torque) -> None:
         """Integrate over one period with the actuated torques (runs, n-1) held."""
@@ -92,11 +92,20 @@ class ObserverStage:
 class ControllerStage:
     """The cascade controller for one sample (batch); trajectory may be replaced at run time."""
 
-    def __init__(self, scenario: Scenario, mode: Optional[str] = None, trajectory=None):
+    def __init__(self, scenario: Scenario, mode: Optional[str] = None, trajectory=None,
+                 load_kernels: bool = True):
         self.controller = scenario.make_controller(mode, trajectory)
-        # the compiled code of the samples (numba), loaded now rather than at the first
-        # sample; a scenario's own check of its controller does not need it
-        load_kernels()
+        if load_kernels:
+            self.load_kernels()
+
+    def load_kernels(self) -> None:
+        """
+        Load the compiled code of the samples (numba) now rather than at the first sample.
+
+        A scenario's own check of its controller does not need it; the controller node calls
+        it once its endpoints exist.
+        """
+        load_chain_kernels()
         self.controller.balancer.load_kernels()
 
     @property

@@ -220,8 +220,15 @@ def chain_models(p: dict):
     return model, plant
 
 
-def build_scenario(values: dict, overrides: Optional[dict] = None) -> Scenario:
-    """Resolve parameters and build the scenario; every user mistake raises ScenarioError."""
+def build_scenario(values: dict, overrides: Optional[dict] = None,
+                   check_controller: bool = True) -> Scenario:
+    """
+    Resolve parameters and build the scenario; every user mistake raises ScenarioError.
+
+    check_controller=False skips building the controller (its design: scipy's Riccati
+    solvers, 0.15 s to import): for the nodes that never run it, whose start-up it would
+    lengthen; the command line and the controller node check it.
+    """
     p = P.resolve(values, overrides)
     try:
         model, plant = chain_models(p)
@@ -244,7 +251,8 @@ def build_scenario(values: dict, overrides: Optional[dict] = None) -> Scenario:
         scenario = Scenario(p, model, plant, q0, linearization, LegReference(model, q0),
                             trajectory, q0 + offset)
         scenario.make_observer()
-        scenario.make_controller()
+        if check_controller:
+            scenario.make_controller()
     except (ModelError, EquilibriumError, GainError, TrajectoryError) as exc:
         raise ScenarioError(str(exc)) from None
     return scenario
