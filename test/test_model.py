@@ -2,6 +2,7 @@
 import numpy as np
 import pytest
 
+from fwfr_takeoff.core.control.pfl import PartialFeedbackLinearization
 from fwfr_takeoff.core.dynamics.model import ChainModel, ModelError, rk4_step
 from fwfr_takeoff.core.dynamics.verification import JacobianChain
 
@@ -69,19 +70,25 @@ def test_batched_dynamics_equal_single(chain, rng):
     assert np.array_equal(qb[1], q1) and np.array_equal(dqb[1], dq1)
 
 
-def test_collocated_torques_impose_the_actuated_accelerations(rigid, rng):
-    """The compiled inverse dynamics against the compiled and the independent forward ones."""
+def test_feedback_linearization_imposes_the_actuated_accelerations(rigid, rng):
+    """The compiled tracking torques against the compiled and the independent forward ones."""
     chain, other = ChainModel(**rigid), JacobianChain(**rigid)
+    pfl = PartialFeedbackLinearization(chain, 15.0)
+    pfl.reset(5)
     q, dq = rng.uniform(-np.pi, np.pi, (5, chain.n)), rng.normal(size=(5, chain.n))
-    knee, wanted = rng.normal(size=5) * 0.05, rng.normal(size=(5, chain.n - 2)) * 10
-    rest = chain.collocated_torques(q, dq, knee, wanted)
-    torques = np.column_stack((knee, rest))
-    assert np.allclose(chain.forward_dynamics(q, dq, torques)[:, 2:], wanted, atol=1e-8)
+    knee, reference = rng.normal(size=5) * 0.05, rng.normal(size=(3, chain.n - 2))
+    limits = np.full(chain.n - 1, 1e3)
+    commanded, limited = pfl.track(q, dq, knee, reference, limits)
+    wanted = reference[2] - 30.0 * (dq[:, 2:] - reference[1]) - 225.0 * (q[:, 2:] - reference[0])
+    assert np.array_equal(commanded, limited) and np.array_equal(commanded[:, 0], knee)
+    assert np.allclose(chain.forward_dynamics(q, dq, commanded)[:, 2:], wanted, atol=1e-8)
     for r in range(5):
-        got = other.accelerations(q[r], dq[r], torques[r])[2:]
+        got = other.accelerations(q[r], dq[r], commanded[r])[2:]
         assert np.allclose(got, wanted[r], atol=1e-7), (got, wanted[r])
-        assert np.array_equal(chain.collocated_torques(q[r], dq[r], knee[r], wanted[r]),
-                              rest[r])
+        alone = PartialFeedbackLinearization(chain, 15.0)
+        alone.reset(1)
+        assert np.array_equal(alone.track(q[r:r + 1], dq[r:r + 1], knee[r:r + 1], reference,
+                                          limits)[0][0], commanded[r])
 
 
 def test_kinematics(prototype):

@@ -59,15 +59,26 @@ def test_non_hurwitz_observer_gains_refused(kwargs):
         GpiObserver(H, 1.0, **kwargs)
 
 
-def test_feedback_linearization_gives_commanded_acceleration(chain, rng):
-    pfl = PartialFeedbackLinearization(chain, 15.0)
+@pytest.mark.parametrize('integral', [False, True])
+def test_feedback_linearization_acts_with_the_limited_knee_torque(chain, rng, integral):
+    """Γ3..Γn impose q̈3n = v with the knee torque the plant may apply, not the demanded one."""
+    pfl = PartialFeedbackLinearization(chain, 15.0, integral, H)
+    pfl.reset(1)
+    limits = np.array([0.1] + [1e3] * (chain.n - 2))
+    gains = (45.0, 675.0, 3375.0) if integral else (30.0, 225.0, 0.0)
     for _ in range(20):
-        q, dq = rng.uniform(-np.pi, np.pi, chain.n), rng.normal(size=chain.n)
-        knee = rng.normal() * 0.3
-        v = rng.normal(size=chain.n - 2) * 5
-        rest = pfl.torques(q[None], dq[None], np.array([knee]), v[None])[0]
-        ddq = chain.forward_dynamics(q, dq, np.concatenate(([knee], rest)))
-        assert np.allclose(ddq[2:], v, rtol=0, atol=1e-9)
+        q, dq = rng.uniform(-np.pi, np.pi, (1, chain.n)), rng.normal(size=(1, chain.n))
+        knee = np.array([rng.choice([-1.0, 1.0]) * rng.uniform(0.2, 1.0)])   # beyond its limit
+        reference = rng.normal(size=(3, chain.n - 2))
+        integrator = pfl.integrator.copy()
+        commanded, limited = pfl.track(q, dq, knee, reference, limits)
+        error = q[0, 2:] - reference[0]
+        v = reference[2] - gains[0] * (dq[0, 2:] - reference[1]) - gains[1] * error \
+            - gains[2] * integrator[0]
+        assert commanded[0, 0] == knee[0] and limited[0, 0] == np.sign(knee[0]) * 0.1
+        ddq = chain.forward_dynamics(q[0], dq[0], limited[0])
+        assert np.allclose(ddq[2:], v, rtol=0, atol=1e-8)
+        assert np.allclose(pfl.integrator[0], integrator[0] + (H * error if integral else 0.0))
 
 
 def test_adrc_law_imposes_the_designed_tracking_error_dynamics(prototype, rng):

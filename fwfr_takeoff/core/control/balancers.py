@@ -56,9 +56,6 @@ class Balancer:
         self.knee_torque0 = linearization.knee_torque0
         self.runs = 0
 
-    def load_kernels(self) -> None:
-        """Load the compiled code the balancer's samples run, if any (before the first)."""
-
     def reset(self, runs: int) -> None:
         """Start a batch of `runs` runs from rest (subclasses add their own state)."""
         self.runs = runs
@@ -254,9 +251,6 @@ class LqgBalancer(Balancer):
         self.sent = np.zeros((0, delay))   # Γ2δ already sent, oldest first
         self._started = False
         self._last_t = None                # time of the last sample (s); None: one step
-
-    def load_kernels(self) -> None:
-        _lqg_kernels().warm()
 
     def reset(self, runs: int) -> None:
         super().reset(runs)

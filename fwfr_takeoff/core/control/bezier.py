@@ -11,6 +11,7 @@ The flat encoding (`PiecewiseBezier.to_flat` / `from_flat`) is the payload of th
 """
 from __future__ import annotations
 
+import bisect
 import math
 from dataclasses import dataclass, field
 
@@ -33,7 +34,6 @@ class BezierSegment:
     control_points: np.ndarray
     _tables: np.ndarray = field(init=False, repr=False, compare=False)
     _binomials: np.ndarray = field(init=False, repr=False, compare=False)
-    _powers: np.ndarray = field(init=False, repr=False, compare=False)
 
     def __post_init__(self):
         points = np.atleast_2d(np.asarray(self.control_points, dtype=float))
@@ -60,7 +60,6 @@ class BezierSegment:
         object.__setattr__(self, '_tables', tables)
         binomials = np.array([math.comb(degree, i) for i in range(degree + 1)], dtype=float)
         object.__setattr__(self, '_binomials', binomials)
-        object.__setattr__(self, '_powers', np.arange(degree + 1))
 
     @property
     def degree(self) -> int:
@@ -70,21 +69,11 @@ class BezierSegment:
     def end(self) -> float:
         return self.start + self.duration
 
-    def _basis(self, t: float):
-        """Bernstein basis at t (clamped) and whether t lies outside the segment."""
-        s = (t - self.start) / self.duration
-        outside = s < 0.0 or s > 1.0
-        s = min(max(s, 0.0), 1.0)
-        return self._binomials * s ** self._powers * (1.0 - s) ** self._powers[::-1], outside
-
     def evaluate(self, t: float, order: int = 0) -> np.ndarray:
         """Evaluate the order-th time derivative (rad/s^order) at t, clamped outside."""
         if not 0 <= order <= MAX_ORDER:
             raise TrajectoryError(f'derivatives are provided for orders 0..{MAX_ORDER}')
-        basis, outside = self._basis(t)
-        if outside and order > 0:
-            return np.zeros(self.control_points.shape[0])
-        return self._tables[order] @ basis
+        return self.derivatives(t)[order]
 
     def reference(self, t: float):
         """(q*, q̇*, q̈*) at t in one evaluation."""
@@ -92,13 +81,22 @@ class BezierSegment:
         return values[0], values[1], values[2]
 
     def derivatives(self, t: float) -> np.ndarray:
-        """Evaluate every derivative of orders 0..MAX_ORDER at t: (MAX_ORDER + 1, joints)."""
-        basis, outside = self._basis(t)
-        if outside:
-            values = np.zeros(self._tables.shape[:2])
-            values[0] = self._tables[0] @ basis
-            return values
-        return self._tables @ basis
+        """
+        Evaluate every derivative of orders 0..MAX_ORDER at t: (MAX_ORDER + 1, joints).
+
+        The controller's reference at every sample, compiled (control/compiled.py): as
+        numpy calls on a basis of eight entries it cost more than the rest of the cascade.
+        """
+        values = np.empty(self._tables.shape[:2])
+        _kernels().bezier_derivatives(self._tables, self._binomials, self.start, self.duration,
+                                      float(t), values)
+        return values
+
+
+def _kernels():
+    """Return the controller's compiled kernels (numba is imported with them)."""
+    from . import compiled
+    return compiled
 
 
 def rest_to_rest(start: float, duration: float, q_from, q_to, degree: int = 7) -> BezierSegment:
@@ -148,7 +146,7 @@ class PiecewiseBezier:
         if any(seg.control_points.shape[0] != joints for seg in segments):
             raise TrajectoryError('all Bezier segments must have the same number of joints')
         self.segments = tuple(segments)
-        self._starts = np.array([seg.start for seg in segments])
+        self._starts = [seg.start for seg in segments]
         self._recent: dict = {}   # t -> derivatives(t), the last few times asked for
 
     @property
@@ -160,7 +158,7 @@ class PiecewiseBezier:
         return self.segments[-1].end
 
     def segment_at(self, t: float) -> BezierSegment:
-        index = int(np.searchsorted(self._starts, t, side='right')) - 1
+        index = bisect.bisect_right(self._starts, t) - 1
         return self.segments[max(index, 0)]
 
     def evaluate(self, t: float, order: int = 0) -> np.ndarray:

@@ -11,7 +11,6 @@ import numpy as np
 
 from ..dynamics.linearization import LegLinearization
 from .leg_reference import LegReference
-from .limits import saturate
 from .pfl import PartialFeedbackLinearization
 
 
@@ -35,6 +34,10 @@ class CascadeController:
     @property
     def mode(self) -> str:
         return self.balancer.mode
+
+    def load_kernels(self) -> None:
+        """Load the compiled code of a sample (numba) now rather than at the first sample."""
+        self.pfl.load_kernels()
 
     def reset(self, runs: int) -> None:
         self.balancer.reset(runs)
@@ -65,11 +68,6 @@ class CascadeController:
         target = self.reference.target(derivatives)
         knee = self.balancer.knee_torque(t, q, dq, effort_knee, estimate, target,
                                          self.trajectory)
-        knee_limited = saturate(knee, self.torque_limits[0])
-        v = self.pfl.outer_loop(q[:, 2:], dq[:, 2:], derivatives[:3])
-        commanded = np.empty((q.shape[0], self.torque_limits.size))
-        commanded[:, 0] = knee
-        commanded[:, 1:] = self.pfl.torques(q, dq, knee_limited, v)
-        limited = saturate(commanded, self.torque_limits)
+        commanded, limited = self.pfl.track(q, dq, knee, derivatives[:3], self.torque_limits)
         self.balancer.commit(limited[:, 0])
         return commanded, limited, derivatives

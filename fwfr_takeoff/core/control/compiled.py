@@ -1,18 +1,96 @@
 """
-The LQG balancer's sample, compiled (numba), one run at a time.
+The controller's per-sample computations, compiled (numba), one run at a time.
 
-The formulas are balancers.py's `LqgBalancer` (Kalman prediction and correction, the
-prediction over the loop's delay with the commands already sent, the feedback with
-integral action), written as loops over one run: as some forty numpy calls on arrays of
-four entries they were the largest part of the controller's time per sample. Each run of a
-batch is computed on its own, so run r of a batch equals the same run alone bit for bit.
-numba is imported with this module, which only the LQG balancer imports (at its first
-sample: `LqgBalancer.__init__` loads it).
+* `tracking_sample`: what the cascade does once the balancer has its knee torque (the
+  knee's limit, the outer loop of links 3..n with its integrators, the collocated inverse
+  dynamics of pfl.py, the limits of every torque);
+* `bezier_derivatives`: the reference's derivatives at a sample (bezier.py);
+* `lqg_sample`: balancers.py's `LqgBalancer` (Kalman prediction and correction, the
+  prediction over the loop's delay with the commands already sent, the feedback with
+  integral action).
+
+As numpy calls on arrays of two to five entries they were most of the controller's time
+per sample. Each run of a batch is computed on its own, so run r of a batch equals the
+same run alone bit for bit. numba is imported with this module, which the controller's
+stage loads when it is built (`ControllerStage.load_kernels`).
 """
 from __future__ import annotations
 
 import numpy as np
 from numba import njit
+
+from ..dynamics.compiled import row_collocated
+
+
+@njit(cache=True, error_model='numpy')
+def bezier_derivatives(tables, binomials, start, duration, t, out):
+    """
+    Every derivative of a Bezier segment at t (s) into out (orders, joints): bezier.py's.
+
+    tables (orders, joints, d+1): the control points of each derivative's curve, degree
+    d; binomials (d+1,): C(d, i). Outside [start, start + duration] the segment holds its
+    end value: order 0 at the clamped time, the others zero.
+    """
+    orders, joints, size = tables.shape
+    s = (t - start) / duration
+    outside = s < 0.0 or s > 1.0
+    s = min(max(s, 0.0), 1.0)
+    basis = np.empty(size)
+    for i in range(size):
+        basis[i] = binomials[i] * s ** i * (1.0 - s) ** (size - 1 - i)
+    for order in range(orders):
+        for j in range(joints):
+            total = 0.0
+            if order == 0 or not outside:
+                for i in range(size):
+                    total += tables[order, j, i] * basis[i]
+            out[order, j] = total
+
+
+@njit(cache=True, error_model='numpy')
+def _clip(torque, limit):
+    """saturate() of limits.py for one value: NaN stays NaN (the actuators refuse it)."""
+    if torque > limit:
+        return limit
+    if torque < -limit:
+        return -limit
+    return torque
+
+
+@njit(cache=True, error_model='numpy')
+def tracking_sample(q, dq, knee, reference, gains, integral, integrator, sample_period,
+                    limits, cos_coeff, sin_coeff, moment_along, moment_across, commanded,
+                    limited):
+    """
+    Γ2..Γn for every run, commanded (runs, n-1) and limited, from the balancer's knee torque.
+
+    q, dq (runs, n): the measured state; knee (runs,): the balancer's Γ2 (N·m); reference
+    (3, n-2): q*, q̇*, q̈* of links 3..n; gains: (kd, kp, ki) of the outer loop
+    v = q̈* - kd ė - kp e - ki ι (ki = 0 without integral action); integrator (runs, n-2):
+    ι, advanced by h e in place when integral; limits (n-1,) N·m. Γ3..Γn impose q̈3n = v
+    given the limited knee torque (the one the plant may apply); commanded holds the
+    knee's before its limit. The chain's coefficients: `ChainModel.kernel_coefficients`.
+    """
+    runs, n = q.shape
+    actuated = n - 2
+    kd, kp, ki = gains[0], gains[1], gains[2]
+    matrices, vectors = np.empty((2, n, n)), np.empty((4, n))
+    m, h = np.empty((n, n)), np.empty(n)
+    v = np.empty(actuated)
+    for r in range(runs):
+        c = r if cos_coeff.shape[0] > 1 else 0
+        for i in range(actuated):
+            error = q[r, 2 + i] - reference[0, i]
+            v[i] = reference[2, i] - kd * (dq[r, 2 + i] - reference[1, i]) - kp * error
+            if integral:
+                v[i] = v[i] - ki * integrator[r, i]
+                integrator[r, i] = integrator[r, i] + sample_period * error
+        row_collocated(q[r], dq[r], _clip(knee[r], limits[0]), v, cos_coeff[c], sin_coeff[c],
+                       moment_along[c], moment_across[c], commanded[r, 1:], m, h, matrices,
+                       vectors)
+        commanded[r, 0] = knee[r]
+        for j in range(n - 1):
+            limited[r, j] = _clip(commanded[r, j], limits[j])
 
 
 @njit(cache=True, error_model='numpy')
@@ -67,7 +145,12 @@ def lqg_sample(estimate, measured, applied, sent, exogenous_back, exogenous_ahea
 
 
 def warm() -> None:
-    """Compile (first call on a machine) or load the kernel."""
+    """Compile (first call on a machine) or load the kernels, on a chain of three links."""
+    bezier_derivatives(np.zeros((5, 1, 8)), np.ones(8), 0.0, 1.0, 0.5, np.empty((5, 1)))
+    state, square, moments = np.ones((1, 3)), np.eye(3)[None] + 1.0, np.ones((1, 3))
+    tracking_sample(state, state, np.zeros(1), np.zeros((3, 1)), np.zeros(3), True,
+                    np.zeros((1, 1)), 1e-3, np.ones(2), square, square * 0.0, moments,
+                    moments, np.empty((1, 2)), np.empty((1, 2)))
     estimate = np.zeros((1, 4))
     lqg_sample(estimate, np.zeros((1, 2)), np.zeros(1), np.zeros((1, 1)), np.zeros((1, 4)),
                np.zeros((1, 4)), np.eye(4), np.zeros(4), np.zeros((4, 2)), np.zeros(4),

@@ -70,6 +70,7 @@ class LegReference:
         for order in range(ORDERS):
             blocks[7 + order] = (kappa - m[0, 2:]) @ row(order)
         self._map = blocks
+        self._origin = np.concatenate((q0[2:], np.zeros((ORDERS - 1) * r)))   # r = q3n - q3n0
         self._balance_slope = -k[0, 2:] / k[0, 1]
 
     def balanced_posture(self, q3n) -> np.ndarray:
@@ -85,7 +86,5 @@ class LegReference:
 
     def target(self, derivatives) -> LegTarget:
         """Return the LegTarget for the actuated links' reference derivatives (5, n-2), rad/s^k."""
-        stacked = np.array(derivatives, dtype=float)
-        stacked[0] -= self.q0[2:]
-        out = self._map @ stacked.reshape(-1)
+        out = self._map @ (np.asarray(derivatives, dtype=float).reshape(-1) - self._origin)
         return LegTarget(out[0:2], out[2:4], out[4:6], float(out[6]), out[7:])

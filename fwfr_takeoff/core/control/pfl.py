@@ -5,7 +5,7 @@ import math
 
 import numpy as np
 
-from ..dynamics.model import ChainModel
+from ..dynamics.model import ChainModel, kernel_array
 from .observer import GainError
 
 
@@ -31,7 +31,8 @@ class PartialFeedbackLinearization:
         self.integral = bool(integral)
         self.sample_period = float(sample_period)
         p = self.pole
-        self._gains = (3.0 * p, 3.0 * p * p, p ** 3) if self.integral else (2.0 * p, p * p, 0.0)
+        self._gains = np.array((3.0 * p, 3.0 * p * p, p ** 3) if self.integral
+                               else (2.0 * p, p * p, 0.0))
         self.integrator = np.zeros((0, model.n - 2))
 
     def reset(self, runs: int) -> None:
@@ -46,17 +47,31 @@ class PartialFeedbackLinearization:
     def state(self, value) -> None:
         self.integrator = np.array(value, dtype=float)
 
-    def outer_loop(self, q3n, dq3n, reference) -> np.ndarray:
-        """Return v (rad/s²) from the actuated-joint state and the reference (q*, q̇*, q̈*)."""
-        q_ref, dq_ref, ddq_ref = reference
-        kd, kp, ki = self._gains
-        error = q3n - q_ref
-        v = ddq_ref - kd * (dq3n - dq_ref) - kp * error
-        if self.integral:
-            v = v - ki * self.integrator
-            self.integrator = self.integrator + self.sample_period * error
-        return v
+    def load_kernels(self) -> None:
+        """Load (or compile, once per machine) the compiled code of `track` now."""
+        _kernels().warm()
 
-    def torques(self, q, dq, knee_torque, v) -> np.ndarray:
-        """Return Γ3..Γn (N·m, per run) that make q̈3n = v given the knee torque of each run."""
-        return self.model.collocated_torques(q, dq, knee_torque, v)
+    def track(self, q, dq, knee, reference, limits):
+        """
+        (commanded, limited) Γ2..Γn (N·m, (runs, n-1)) for the balancer's knee torques.
+
+        q, dq: the measured state (runs, n); knee: Γ2 (runs,); reference: (q*, q̇*, q̈*) of
+        links 3..n, shape (3, n-2); limits: (n-1,) N·m. The knee's torque is limited
+        first; Γ3..Γn then impose q̈3n = v (the outer loop) given that limited torque, so
+        they act with the torque the plant may apply; limited is every torque within its
+        limit. With integral action the tracking integrators advance by one sample.
+        """
+        runs = q.shape[0]
+        commanded = np.empty((runs, self.model.n - 1))
+        limited = np.empty_like(commanded)
+        _kernels().tracking_sample(
+            kernel_array(q), kernel_array(dq), kernel_array(knee), kernel_array(reference),
+            self._gains, self.integral, self.integrator, self.sample_period,
+            kernel_array(limits), *self.model.kernel_coefficients, commanded, limited)
+        return commanded, limited
+
+
+def _kernels():
+    """Return the controller's compiled kernels (numba is imported with them)."""
+    from . import compiled
+    return compiled

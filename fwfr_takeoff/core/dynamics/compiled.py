@@ -1,5 +1,8 @@
 """
-The chain's forward dynamics and RK4 integrator, compiled (numba), one run at a time.
+The chain's forward dynamics, RK4 integrator and collocated inverse dynamics, compiled.
+
+The inverse dynamics (`row_collocated`) is the feedback linearization's, which the
+controller's compiled sample calls (control/compiled.py `tracking_sample`).
 
 The formulas are model.py's (absolute angles: M_φ φ̈ = S⁻ᵀ U - C_φ φ̇ - G_φ, q̈ = S⁻¹ φ̈;
 M = Sᵀ M_φ S), written as loops over one chain so that numba compiles them to machine code:
@@ -12,12 +15,12 @@ on its own, so run r of a batch equals the same run alone bit for bit (no BLAS, 
 summation order depends on the batch size). M_φ is symmetric positive definite: solved by
 Cholesky.
 
-Arrays: q, dq (rows, n) rad, rad/s; torque_abs (rows, n) = S⁻ᵀ U (N·m); the chain's
+Arrays: q, dq (rows, n) rad, rad/s; torque (rows, n-1) the actuated Γ2..Γn (N·m); the chain's
 coefficients carry a leading axis of 1 (one chain) or rows (one chain per run), see
-`ChainModel._kernel`. Compiled once per machine (about 10 s) and cached beside this file (numba's
-cache; where that folder is read-only numba uses the user's cache directory): `warm()`
-compiles or loads every kernel, so that `run` does it once before it starts the nodes and
-`scripts/bootstrap.sh` at installation.
+`ChainModel.kernel_coefficients`. Compiled once per machine (about 10 s) and cached beside
+this file (numba's cache; where that folder is read-only numba uses the user's cache
+directory): `warm()` compiles or loads every kernel; `scripts/bootstrap.sh` calls it at
+installation, and the stages that run the kernels when they are built.
 """
 from __future__ import annotations
 
@@ -86,6 +89,15 @@ def _solve_spd(a, b, lower, out):
 
 
 @njit(cache=True, error_model='numpy')
+def _absolute_torques(torque, out):
+    """S⁻ᵀ U for U = (0, Γ2..Γn) of one run into out (n,): entries U_j - U_{j+1}."""
+    n = out.shape[0]
+    for j in range(n):
+        here = torque[j - 1] if j > 0 else 0.0
+        out[j] = here - torque[j] if j < n - 1 else here
+
+
+@njit(cache=True, error_model='numpy')
 def _row_accelerations(q, dq, torque_abs, cos_coeff, sin_coeff, moment_along, moment_across,
                        out, matrices, vectors):
     """Joint accelerations of one chain into out; False if M_φ is not positive definite."""
@@ -105,13 +117,15 @@ def _row_accelerations(q, dq, torque_abs, cos_coeff, sin_coeff, moment_along, mo
 
 
 @njit(cache=True, error_model='numpy')
-def accelerations(q, dq, torque_abs, cos_coeff, sin_coeff, moment_along, moment_across, out):
+def accelerations(q, dq, torque, cos_coeff, sin_coeff, moment_along, moment_across, out):
     """q̈ (rows, n) into out; returns -1, or the first run whose M_φ is not SPD."""
     rows, n = q.shape
     matrices, vectors = np.empty((2, n, n)), np.empty((4, n))
+    torque_abs = np.empty(n)
     for r in range(rows):
         p = r if cos_coeff.shape[0] > 1 else 0
-        if not _row_accelerations(q[r], dq[r], torque_abs[r], cos_coeff[p], sin_coeff[p],
+        _absolute_torques(torque[r], torque_abs)
+        if not _row_accelerations(q[r], dq[r], torque_abs, cos_coeff[p], sin_coeff[p],
                                   moment_along[p], moment_across[p], out[r], matrices,
                                   vectors):
             return r
@@ -119,7 +133,7 @@ def accelerations(q, dq, torque_abs, cos_coeff, sin_coeff, moment_along, moment_
 
 
 @njit(cache=True, error_model='numpy')
-def rk4(q, dq, torque_abs, h, substeps, cos_coeff, sin_coeff, moment_along, moment_across,
+def rk4(q, dq, torque, h, substeps, cos_coeff, sin_coeff, moment_along, moment_across,
         q_out, dq_out):
     """Classical RK4: `substeps` steps of h (s) per run, torques held, into q_out, dq_out."""
     rows, n = q.shape
@@ -127,7 +141,7 @@ def rk4(q, dq, torque_abs, h, substeps, cos_coeff, sin_coeff, moment_along, mome
     stages = np.empty((7, n))
     a1, a2, a3, a4, v2, v3, v4 = (stages[0], stages[1], stages[2], stages[3], stages[4],
                                   stages[5], stages[6])
-    probe = np.empty(n)
+    probe, u = np.empty(n), np.empty(n)
     half, sixth = 0.5 * h, h / 6.0
     for r in range(rows):
         p = r if cos_coeff.shape[0] > 1 else 0
@@ -135,7 +149,7 @@ def rk4(q, dq, torque_abs, h, substeps, cos_coeff, sin_coeff, moment_along, mome
         x, v = q_out[r], dq_out[r]
         x[:] = q[r]
         v[:] = dq[r]
-        u = torque_abs[r]
+        _absolute_torques(torque[r], u)
         for _ in range(substeps):
             ok = _row_accelerations(x, v, u, cc, sc, ga, gc, a1, matrices, vectors)
             for i in range(n):
@@ -187,34 +201,31 @@ def _joint_terms(q, dq, cos_coeff, sin_coeff, moment_along, moment_across, m, bi
 
 
 @njit(cache=True, error_model='numpy')
-def collocated_torques(q, dq, knee_torque, v, cos_coeff, sin_coeff, moment_along,
-                       moment_across, out):
+def row_collocated(q, dq, knee_torque, v, cos_coeff, sin_coeff, moment_along, moment_across,
+                   out, m, h, matrices, vectors):
     """
-    Γ3..Γn (rows, n-2) that give q̈3n = v (rows, n-2) whatever the knee torque (rows,) does.
+    Γ3..Γn (n-2,) of one chain into out that give q̈3n = v whatever the knee torque does.
 
     τ3n = M3n v + h3n - Mcᵀ z with M12 z = Mc v + h12 - (0, Γ2): the paper's eq. 10,
-    (M3n - Mcᵀ M12⁻¹ Mc) v + h3n - Mcᵀ M12⁻¹ (h12 - τ12), with one 2×2 solve.
+    (M3n - Mcᵀ M12⁻¹ Mc) v + h3n - Mcᵀ M12⁻¹ (h12 - τ12), with one 2×2 solve. m (n, n), h
+    (n,), matrices (2, n, n) and vectors (4, n) are work arrays.
     """
-    rows, n = q.shape
-    matrices, vectors = np.empty((2, n, n)), np.empty((4, n))
-    m, h = np.empty((n, n)), np.empty(n)
-    for r in range(rows):
-        p = r if cos_coeff.shape[0] > 1 else 0
-        _joint_terms(q[r], dq[r], cos_coeff[p], sin_coeff[p], moment_along[p],
-                     moment_across[p], m, h, matrices, vectors)
-        b0 = h[0]
-        b1 = h[1] - knee_torque[r]
+    n = q.shape[0]
+    _joint_terms(q, dq, cos_coeff, sin_coeff, moment_along, moment_across, m, h, matrices,
+                 vectors)
+    b0 = h[0]
+    b1 = h[1] - knee_torque
+    for k in range(n - 2):
+        b0 += m[0, 2 + k] * v[k]
+        b1 += m[1, 2 + k] * v[k]
+    det = m[0, 0] * m[1, 1] - m[0, 1] * m[1, 0]
+    z0 = (m[1, 1] * b0 - m[0, 1] * b1) / det
+    z1 = (m[0, 0] * b1 - m[1, 0] * b0) / det
+    for i in range(n - 2):
+        total = h[2 + i] - m[0, 2 + i] * z0 - m[1, 2 + i] * z1
         for k in range(n - 2):
-            b0 += m[0, 2 + k] * v[r, k]
-            b1 += m[1, 2 + k] * v[r, k]
-        det = m[0, 0] * m[1, 1] - m[0, 1] * m[1, 0]
-        z0 = (m[1, 1] * b0 - m[0, 1] * b1) / det
-        z1 = (m[0, 0] * b1 - m[1, 0] * b0) / det
-        for i in range(n - 2):
-            total = h[2 + i] - m[0, 2 + i] * z0 - m[1, 2 + i] * z1
-            for k in range(n - 2):
-                total += m[2 + i, 2 + k] * v[r, k]
-            out[r, i] = total
+            total += m[2 + i, 2 + k] * v[k]
+        out[i] = total
 
 
 def warm() -> None:
@@ -225,9 +236,7 @@ def warm() -> None:
     square = np.eye(n)[None]
     cos_coeff, sin_coeff = square + 1.0, square * 0.0
     moments = np.ones((1, n))
-    out = np.empty((rows, n))
-    accelerations(state, state, state, cos_coeff, sin_coeff, moments, moments, out)
-    rk4(state, state, state, 1e-3, 1, cos_coeff, sin_coeff, moments, moments, out,
+    out, torque = np.empty((rows, n)), np.zeros((rows, n - 1))
+    accelerations(state, state, torque, cos_coeff, sin_coeff, moments, moments, out)
+    rk4(state, state, torque, 1e-3, 1, cos_coeff, sin_coeff, moments, moments, out,
         np.empty((rows, n)))
-    collocated_torques(state, state, np.zeros(rows), np.zeros((rows, n - 2)), cos_coeff,
-                       sin_coeff, moments, moments, np.empty((rows, n - 2)))

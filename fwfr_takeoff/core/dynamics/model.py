@@ -80,8 +80,7 @@ class ChainModel:
     _moment_along: np.ndarray = field(init=False, repr=False, compare=False)
     _moment_across: np.ndarray = field(init=False, repr=False, compare=False)
     _selector: np.ndarray = field(init=False, repr=False, compare=False)
-    _torque_map: np.ndarray = field(init=False, repr=False, compare=False)
-    _kernel: tuple = field(init=False, repr=False, compare=False)
+    kernel_coefficients: tuple = field(init=False, repr=False, compare=False)
 
     def __post_init__(self):
         masses = np.asarray(self.masses, dtype=float)
@@ -125,10 +124,8 @@ class ChainModel:
                             ('_moment_across', self.gravity * moment_across),
                             ('_selector', selector)):
             object.__setattr__(self, name, value)
-        # Row vector map (Γ2..Γn) -> S⁻ᵀ U
-        object.__setattr__(self, '_torque_map', np.linalg.inv(selector)[1:, :])
         # the compiled kernels' coefficients: a leading axis of one chain, or one per run
-        object.__setattr__(self, '_kernel', tuple(
+        object.__setattr__(self, 'kernel_coefficients', tuple(
             np.ascontiguousarray(c).reshape((-1,) + c.shape[c.ndim - tail:])
             for c, tail in ((cos_coeff, 2), (sin_coeff, 2), (self._moment_along, 1),
                             (self._moment_across, 1))))
@@ -222,11 +219,12 @@ class ChainModel:
         diag = -self._moment_along * np.sin(phi) - self._moment_across * np.cos(phi)
         return self._selector.T @ (diag[..., :, None] * self._selector)
 
-    # --- the integrator's and the controller's dynamics (compiled.py, once per sample) ----
+    # --- the integrator's dynamics (compiled.py, once per sample) -----------------------
     # The same equations as loops that numba compiles: as numpy calls on arrays of n
     # entries their overhead was half of a simulated sample. numba is imported at their
     # first call only: the nodes that never integrate nor linearize by feedback (observer,
-    # trajectory, recorder) start without it.
+    # trajectory, recorder) start without it. The feedback linearization's inverse
+    # dynamics is compiled with the controller's sample (control/compiled.py).
     def _rows(self, *arrays):
         """
         (batch shape, arrays as contiguous (rows, width), chain coefficients per row).
@@ -234,38 +232,23 @@ class ChainModel:
         The kernels take writable C-contiguous float arrays only: numba compiles another
         version for each other layout (seconds, at the first call of a run).
         """
-        arrays = [_writable(a) for a in arrays]
+        arrays = [kernel_array(a) for a in arrays]
         chain_shape = self.masses.shape[:-1]
         # the simulator's case, once per sample: (runs, width) arrays of one chain or of
         # one chain per run; the general case below costs ten times the kernel's call
         runs = arrays[0].shape[0] if arrays[0].ndim == 2 else -1
         if runs >= 0 and chain_shape in ((), (runs,)) and all(
                 a.ndim == 2 and a.shape[0] == runs for a in arrays):
-            return (runs,), arrays, self._kernel
+            return (runs,), arrays, self.kernel_coefficients
         shape = np.broadcast_shapes(chain_shape, *(a.shape[:-1] for a in arrays))
         flat = [np.array(np.broadcast_to(a, shape + a.shape[-1:])).reshape(-1, a.shape[-1])
                 for a in arrays]
-        kernel = self._kernel
+        kernel = self.kernel_coefficients
         if chain_shape and chain_shape != shape:   # one chain per run, spread over the batch
             kernel = tuple(np.array(np.broadcast_to(c.reshape(chain_shape + c.shape[1:]),
                                                     shape + c.shape[1:]))
                            .reshape((-1,) + c.shape[1:]) for c in kernel)
         return shape, flat, kernel
-
-    def collocated_torques(self, q, dq, knee_torque, accelerations):
-        """
-        Collocated inverse dynamics: Γ3..Γn (N·m, shape (..., n-2)) for q̈3..q̈n.
-
-        They impose q̈3..q̈n = accelerations (rad/s²) whatever θ1 and the knee do, given the
-        knee torque Γ2 (N·m, shape (...)).
-        """
-        shape, (q, dq, v), kernel = self._rows(q, dq, accelerations)
-        knee = np.asarray(knee_torque, dtype=float)
-        if knee.shape != shape:
-            knee = np.broadcast_to(knee, shape)
-        torques = np.empty_like(v)
-        _compiled().collocated_torques(q, dq, _writable(knee.reshape(-1)), v, *kernel, torques)
-        return torques.reshape(shape + (self.n - 2,))
 
     def forward_dynamics(self, q, dq, actuated_torque):
         """
@@ -276,12 +259,8 @@ class ChainModel:
         """
         shape, (q, dq, torque), kernel = self._rows(q, dq, actuated_torque)
         ddq = np.empty_like(q)
-        _check_spd(_compiled().accelerations(q, dq, self._torque_abs(torque), *kernel, ddq))
+        _check_spd(_compiled().accelerations(q, dq, torque, *kernel, ddq))
         return ddq.reshape(shape + (self.n,))
-
-    def _torque_abs(self, actuated):
-        """S⁻ᵀ U for U = (0, Γ2..Γn), rows of actuated (rows, n-1) N·m."""
-        return _writable(rows(actuated, self._torque_map))
 
     # --- energy ----------------------------------------------------------------------
     def kinetic_energy(self, q, dq):
@@ -316,8 +295,13 @@ def load_kernels() -> None:
     _compiled().warm()
 
 
-def _writable(values) -> np.ndarray:
-    """Return values as a writable C-contiguous float array (a copy only where needed)."""
+def kernel_array(values) -> np.ndarray:
+    """
+    Return values as a writable C-contiguous float array (a copy only where needed).
+
+    What every compiled kernel takes: numba compiles another version for each other
+    layout (seconds, at the first call of a run).
+    """
     array = np.ascontiguousarray(values, dtype=float)
     return array if array.flags.writeable else array.copy()
 
@@ -332,6 +316,6 @@ def rk4_step(model: ChainModel, q, dq, actuated_torque, dt: float, substeps: int
     shape, (q, dq, torque), kernel = model._rows(q, dq, actuated_torque)
     q_next, dq_next = np.empty_like(q), np.empty_like(dq)
     # (numba's stub types a dispatcher's call as a fixed-size one)
-    _check_spd(_compiled().rk4(q, dq, model._torque_abs(torque),   # type: ignore[call-arg]
+    _check_spd(_compiled().rk4(q, dq, torque,   # type: ignore[call-arg]
                                dt / substeps, int(substeps), *kernel, q_next, dq_next))
     return q_next.reshape(shape + (model.n,)), dq_next.reshape(shape + (model.n,))

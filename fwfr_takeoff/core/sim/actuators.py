@@ -64,8 +64,8 @@ class ActuatorModel:
     def apply(self, k: int, command) -> np.ndarray:
         """Return the torques (runs, n-1) acting over [t_k, t_k+1] for the command of sample k."""
         command = np.asarray(command, dtype=float)
-        finite = np.all(np.isfinite(command), axis=1)
-        if not np.all(finite):
+        if not np.isfinite(command).all():
+            finite = np.all(np.isfinite(command), axis=1)
             self.refused += ~finite
             command = np.where(finite[:, None], command, 0.0)
         if self.delay:

@@ -105,8 +105,7 @@ class ControllerStage:
         A scenario's own check of its controller does not need it; the controller node calls
         it once its endpoints exist.
         """
-        load_chain_kernels()
-        self.controller.balancer.load_kernels()
+        self.controller.load_kernels()
 
     @property
     def needs_observer(self) -> bool:

@@ -72,13 +72,13 @@ class SensorModel:
         self.velocity = velocity
         self.smoothing = math.exp(-2.0 * math.pi * velocity_cutoff_hz * sample_period)
         self.seeds = list(seeds)
+        self.quantized = self.step > 0
+        self.quantizing = bool(self.quantized.any())
+        self._divisor = np.where(self.quantized, self.step, 1.0)
+        # the frame is the true state, undelayed
+        self.ideal = (not self.quantizing and self.noise_std == 0.0 and self.delay == 0
+                      and self.velocity == 'true')
         self.reset(len(self.seeds))
-
-    @property
-    def ideal(self) -> bool:
-        """Tell whether the frame is the true state, undelayed."""
-        return (not np.any(self.step) and self.noise_std == 0.0 and self.delay == 0
-                and self.velocity == 'true')
 
     def reset(self, runs: int) -> None:
         """Forget the history (the next frame starts the rate estimate and the delay line)."""
@@ -101,10 +101,9 @@ class SensorModel:
         angles = q
         if self.noise_std:
             angles = angles + self.noise_std * self.noise.draw()
-        if np.any(self.step):
-            quantized = self.step > 0
-            angles = np.where(quantized, np.round(angles / np.where(quantized, self.step, 1.0))
-                              * self.step, angles)
+        if self.quantizing:
+            angles = np.where(self.quantized, np.round(angles / self._divisor) * self.step,
+                              angles)
         if self.velocity == 'difference':
             previous = angles if self.previous is None else self.previous
             smoothing = self.smoothing ** periods
