@@ -17,6 +17,8 @@ setup(
     name=PACKAGE,
     version='0.2.0',
     packages=find_packages(exclude=['test']),
+    # the kernels compiled ahead of time, where scripts/bootstrap.sh built them (core/kernels.py)
+    package_data={f'{PACKAGE}.core': ['_aot.*.so']},
     data_files=[
         ('share/ament_index/resource_index/packages', [f'resource/{PACKAGE}']),
         (f'share/{PACKAGE}', ['package.xml']),

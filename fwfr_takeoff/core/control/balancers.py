@@ -23,6 +23,7 @@ import numpy as np
 from ..batch import rowdot
 from ..dynamics.linearization import LegLinearization
 from ..dynamics.model import ChainModel
+from ..kernels import kernels
 from .leg_reference import LegReference, LegTarget
 from .linear import discrete_lqr, steady_kalman_gain, zoh_discretize
 from .observer import GainError, controller_gains
@@ -294,7 +295,7 @@ class LqgBalancer(Balancer):
         later = target if self.delay == 0 else self.reference.target(
             trajectory.derivatives(t + self.delay * h))
         feedback = np.empty(q.shape[0])
-        _lqg_kernels().lqg_sample(
+        kernels().lqg_sample(
             self.estimate, measured, np.ascontiguousarray(effort_knee - self.knee_torque0,
                                                           dtype=float),
             self.sent, back, ahead, self.ad, self.bd, self.kalman_gain, self.gain,
@@ -320,12 +321,6 @@ class LqgBalancer(Balancer):
         self.sent = value[:, 5:].copy()
         self._started = True
         self._last_t = None
-
-
-def _lqg_kernels():
-    """Return the LQG's compiled kernel module (numba is imported with it)."""
-    from . import compiled
-    return compiled
 
 
 def make_balancer(mode: str, model: ChainModel, linearization: LegLinearization,

@@ -17,6 +17,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..kernels import kernels
+
 
 class TrajectoryError(ValueError):
     """Raised for an ill-formed trajectory definition."""
@@ -88,15 +90,9 @@ class BezierSegment:
         numpy calls on a basis of eight entries it cost more than the rest of the cascade.
         """
         values = np.empty(self._tables.shape[:2])
-        _kernels().bezier_derivatives(self._tables, self._binomials, self.start, self.duration,
-                                      float(t), values)
+        kernels().bezier_derivatives(self._tables, self._binomials, self.start,
+                                     self.duration, float(t), values)
         return values
-
-
-def _kernels():
-    """Return the controller's compiled kernels (numba is imported with them)."""
-    from . import compiled
-    return compiled
 
 
 def rest_to_rest(start: float, duration: float, q_from, q_to, degree: int = 7) -> BezierSegment:

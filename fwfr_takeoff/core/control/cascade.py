@@ -35,10 +35,6 @@ class CascadeController:
     def mode(self) -> str:
         return self.balancer.mode
 
-    def load_kernels(self) -> None:
-        """Load the compiled code of a sample (numba) now rather than at the first sample."""
-        self.pfl.load_kernels()
-
     def reset(self, runs: int) -> None:
         self.balancer.reset(runs)
         self.pfl.reset(runs)

@@ -11,8 +11,8 @@ The controller's per-sample computations, compiled (numba), one run at a time.
 
 As numpy calls on arrays of two to five entries they were most of the controller's time
 per sample. Each run of a batch is computed on its own, so run r of a batch equals the
-same run alone bit for bit. numba is imported with this module, which the controller's
-stage loads when it is built (`ControllerStage.load_kernels`).
+same run alone bit for bit. Loaded through core/kernels.py (compiled ahead of time, or
+by numba's JIT: `warm()`).
 """
 from __future__ import annotations
 

@@ -6,6 +6,7 @@ import math
 import numpy as np
 
 from ..dynamics.model import ChainModel, kernel_array
+from ..kernels import kernels
 from .observer import GainError
 
 
@@ -47,10 +48,6 @@ class PartialFeedbackLinearization:
     def state(self, value) -> None:
         self.integrator = np.array(value, dtype=float)
 
-    def load_kernels(self) -> None:
-        """Load (or compile, once per machine) the compiled code of `track` now."""
-        _kernels().warm()
-
     def track(self, q, dq, knee, reference, limits):
         """
         (commanded, limited) Γ2..Γn (N·m, (runs, n-1)) for the balancer's knee torques.
@@ -64,14 +61,8 @@ class PartialFeedbackLinearization:
         runs = q.shape[0]
         commanded = np.empty((runs, self.model.n - 1))
         limited = np.empty_like(commanded)
-        _kernels().tracking_sample(
+        kernels().tracking_sample(
             kernel_array(q), kernel_array(dq), kernel_array(knee), kernel_array(reference),
             self._gains, self.integral, self.integrator, self.sample_period,
             kernel_array(limits), *self.model.kernel_coefficients, commanded, limited)
         return commanded, limited
-
-
-def _kernels():
-    """Return the controller's compiled kernels (numba is imported with them)."""
-    from . import compiled
-    return compiled

@@ -17,10 +17,9 @@ Cholesky.
 
 Arrays: q, dq (rows, n) rad, rad/s; torque (rows, n-1) the actuated Γ2..Γn (N·m); the chain's
 coefficients carry a leading axis of 1 (one chain) or rows (one chain per run), see
-`ChainModel.kernel_coefficients`. Compiled once per machine (about 10 s) and cached beside
-this file (numba's cache; where that folder is read-only numba uses the user's cache
-directory): `warm()` compiles or loads every kernel; `scripts/bootstrap.sh` calls it at
-installation, and the stages that run the kernels when they are built.
+`ChainModel.kernel_coefficients`. Loaded through core/kernels.py: compiled ahead of time
+at installation, or by numba's JIT (`warm()`, cached beside this file; where that folder
+is read-only numba uses the user's cache directory).
 """
 from __future__ import annotations
 

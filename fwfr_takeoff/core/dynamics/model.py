@@ -38,6 +38,7 @@ from typing import Any
 
 import numpy as np
 from ..batch import rows
+from ..kernels import kernels
 
 MIN_LINKS = 3
 
@@ -221,10 +222,10 @@ class ChainModel:
 
     # --- the integrator's dynamics (compiled.py, once per sample) -----------------------
     # The same equations as loops that numba compiles: as numpy calls on arrays of n
-    # entries their overhead was half of a simulated sample. numba is imported at their
-    # first call only: the nodes that never integrate nor linearize by feedback (observer,
-    # trajectory, recorder) start without it. The feedback linearization's inverse
-    # dynamics is compiled with the controller's sample (control/compiled.py).
+    # entries their overhead was half of a simulated sample. They load at their first
+    # call (core/kernels.py): the nodes that never integrate nor linearize by feedback
+    # (observer, trajectory, recorder) start without them. The feedback linearization's
+    # inverse dynamics is compiled with the controller's sample (control/compiled.py).
     def _rows(self, *arrays):
         """
         (batch shape, arrays as contiguous (rows, width), chain coefficients per row).
@@ -259,7 +260,7 @@ class ChainModel:
         """
         shape, (q, dq, torque), kernel = self._rows(q, dq, actuated_torque)
         ddq = np.empty_like(q)
-        _check_spd(_compiled().accelerations(q, dq, torque, *kernel, ddq))
+        _check_spd(kernels().accelerations(q, dq, torque, *kernel, ddq))
         return ddq.reshape(shape + (self.n,))
 
     # --- energy ----------------------------------------------------------------------
@@ -277,22 +278,6 @@ class ChainModel:
     def total_energy(self, q, dq):
         """Kinetic plus potential energy (J)."""
         return self.kinetic_energy(q, dq) + self.potential_energy(q)
-
-
-def _compiled():
-    """Return the compiled kernels' module (imported, with numba, at the first call)."""
-    from . import compiled
-    return compiled
-
-
-def load_kernels() -> None:
-    """
-    Import numba and load (or compile, once per machine) the integrator's kernels now.
-
-    The plant's and the controller's stages call this when they are built, so that the
-    first sample of a real-time run does not wait the 0.3 s this takes.
-    """
-    _compiled().warm()
 
 
 def kernel_array(values) -> np.ndarray:
@@ -315,7 +300,6 @@ def rk4_step(model: ChainModel, q, dq, actuated_torque, dt: float, substeps: int
     """Advance (q, q̇) by dt (s) with the torques held, using `substeps` classical RK4 steps."""
     shape, (q, dq, torque), kernel = model._rows(q, dq, actuated_torque)
     q_next, dq_next = np.empty_like(q), np.empty_like(dq)
-    # (numba's stub types a dispatcher's call as a fixed-size one)
-    _check_spd(_compiled().rk4(q, dq, torque,   # type: ignore[call-arg]
-                               dt / substeps, int(substeps), *kernel, q_next, dq_next))
+    _check_spd(kernels().rk4(q, dq, torque, dt / substeps, int(substeps), *kernel, q_next,
+                             dq_next))
     return q_next.reshape(shape + (model.n,)), dq_next.reshape(shape + (model.n,))

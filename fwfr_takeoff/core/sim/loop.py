@@ -23,7 +23,8 @@ import numpy as np
 
 from ..batch import rowdot
 from ..contract import seconds
-from ..dynamics.model import ChainModel, load_kernels as load_chain_kernels, rk4_step
+from ..dynamics.model import ChainModel, rk4_step
+from ..kernels import kernels
 from .scenario import Scenario
 
 
@@ -42,7 +43,7 @@ class PlantStage:
         self.q = np.array(q, dtype=float)
         self.dq = np.zeros_like(self.q) if dq is None else np.array(dq, dtype=float)
         self.effort = np.zeros_like(self.q)
-        load_chain_kernels()
+        kernels()   # loaded now rather than at the first sample
 
     def advance(self, torque) -> None:
         """Integrate over one period with the actuated torques (runs, n-1) held."""
@@ -100,12 +101,12 @@ class ControllerStage:
 
     def load_kernels(self) -> None:
         """
-        Load the compiled code of the samples (numba) now rather than at the first sample.
+        Load the compiled kernels of the samples (core/kernels.py) now, not at the first one.
 
-        A scenario's own check of its controller does not need it; the controller node calls
-        it once its endpoints exist.
+        A scenario's own check of its controller does not need them; the controller node
+        calls this once its endpoints exist (through numba's JIT it takes about a second).
         """
-        self.controller.load_kernels()
+        kernels()
 
     @property
     def needs_observer(self) -> bool:

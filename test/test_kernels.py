@@ -1,0 +1,90 @@
+"""The per-sample kernels: built ahead of time here, equal to numba's JIT bit for bit."""
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from fwfr_takeoff.core import kernels as K
+from fwfr_takeoff.core.control import compiled as control_jit
+from fwfr_takeoff.core.dynamics import compiled as dynamics_jit
+from fwfr_takeoff.core.dynamics.model import ChainModel
+
+pytestmark = pytest.mark.unit
+
+
+@pytest.fixture(scope='module')
+def aot():
+    module = K.ahead_of_time()
+    assert module is not None, ('the ahead-of-time kernels are not built or stale: '
+                                'scripts/bootstrap.sh builds them')
+    return module
+
+
+def _arguments(rng):
+    """Arguments of every kernel on a rigid 4-link chain, each call's outputs fresh."""
+    chain = ChainModel(masses=[0.15, 0.03, 0.02, 0.01], lengths=[0.08, 0.12, 0.15, 0.1],
+                       gravity=9.81, com_along=[0.05, 0.07, 0.1, 0.05],
+                       com_across=[0.0, 0.01, -0.01, 0.0], inertia=[1e-5, 2e-5, 3e-5, 1e-5])
+    coefficients = chain.kernel_coefficients
+    runs, n = 3, chain.n
+    q, dq = rng.uniform(-np.pi, np.pi, (runs, n)), rng.normal(size=(runs, n))
+    torque = rng.normal(size=(runs, n - 1)) * 0.05
+    return {
+        'rk4': lambda: (q, dq, torque, 0.002, 2, *coefficients, np.empty((runs, n)),
+                        np.empty((runs, n))),
+        'accelerations': lambda: (q, dq, torque, *coefficients, np.empty((runs, n))),
+        'bezier_derivatives': lambda: (rng.normal(size=(5, 2, 8)), np.arange(1.0, 9.0), 0.5,
+                                       2.0, 1.3, np.empty((5, 2))),
+        'tracking_sample': lambda: (q, dq, torque[:, 0] * 10, rng.normal(size=(3, n - 2)),
+                                    np.array([45.0, 675.0, 3375.0]), True,
+                                    rng.normal(size=(runs, n - 2)), 0.002,
+                                    np.array([0.1, 0.2, 0.2]), *coefficients,
+                                    np.empty((runs, n - 1)), np.empty((runs, n - 1))),
+        'lqg_sample': lambda: (rng.normal(size=(runs, 4)), rng.normal(size=(runs, 2)),
+                               rng.normal(size=runs), rng.normal(size=(runs, 2)),
+                               rng.normal(size=(1, 4)), rng.normal(size=(2, 4)),
+                               rng.normal(size=(4, 4)) * 0.3, rng.normal(size=4),
+                               rng.normal(size=(4, 2)), rng.normal(size=4),
+                               rng.normal(size=4), True, np.empty(runs)),
+    }
+
+
+@pytest.mark.parametrize('name', sorted(K.SIGNATURES))
+def test_ahead_of_time_equals_the_jit_bit_for_bit(aot, name):
+    jit = {**vars(dynamics_jit), **vars(control_jit)}[name]
+    make = _arguments(np.random.default_rng(4))[name]
+    for _ in range(5):
+        arguments = make()
+        copies = [np.copy(a) if isinstance(a, np.ndarray) else a for a in arguments]
+        assert getattr(aot, name)(*arguments) == jit(*copies)
+        for mine, theirs in zip(arguments, copies):   # outputs and arrays updated in place
+            if isinstance(mine, np.ndarray):
+                assert np.array_equal(mine, theirs, equal_nan=True)
+
+
+def test_ahead_of_time_keeps_numpy_floating_point_rules(aot):
+    """0/0 gives NaN, as in the JIT's error_model='numpy', not ZeroDivisionError."""
+    out, expected = np.empty((5, 1)), np.empty((5, 1))
+    aot.bezier_derivatives(np.ones((5, 1, 8)), np.ones(8), 0.0, 0.0, 0.0, out)
+    control_jit.bezier_derivatives(np.ones((5, 1, 8)), np.ones(8), 0.0, 0.0, 0.0, expected)
+    assert np.isnan(out[0, 0]) and np.array_equal(out, expected, equal_nan=True)
+
+
+def test_a_stale_module_is_never_used(aot, monkeypatch, capsys):
+    monkeypatch.setattr(K, 'source_hash', lambda: aot.source_hash() + 1)
+    assert K.ahead_of_time(warn_if_stale=True) is None
+    assert 'older than their source' in capsys.readouterr().err
+    assert K.kernels.__wrapped__().rk4 is dynamics_jit.rk4
+
+
+def test_the_nodes_and_the_simulator_run_without_numba(aot):
+    """With the module built, a simulation never imports numba (a second of start-up)."""
+    script = ('import sys\nfrom fwfr_takeoff.core.sim.scenario import load_scenario\n'
+              'from fwfr_takeoff.core.sim.simulator import simulate\n'
+              "simulate(load_scenario('paper_sim', {'timing.duration': 0.1}, "
+              "profile='prototype'))\nprint('numba' in sys.modules)")
+    out = subprocess.run([sys.executable, '-c', script], capture_output=True, text=True,
+                         timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == 'False'
