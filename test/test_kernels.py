@@ -9,6 +9,7 @@ from fwfr_takeoff.core import kernels as K
 from fwfr_takeoff.core.control import compiled as control_jit
 from fwfr_takeoff.core.dynamics import compiled as dynamics_jit
 from fwfr_takeoff.core.dynamics.model import ChainModel
+from fwfr_takeoff.core.sim import compiled as sim_jit
 
 pytestmark = pytest.mark.unit
 
@@ -41,6 +42,16 @@ def _arguments(rng):
                                     rng.normal(size=(runs, n - 2)), 0.002,
                                     np.array([0.1, 0.2, 0.2]), *coefficients,
                                     np.empty((runs, n - 1)), np.empty((runs, n - 1))),
+        'gpi_update': lambda: (rng.normal(size=(runs, 5)), rng.normal(size=runs),
+                               rng.normal(size=runs), rng.normal(size=(5, 5)),
+                               rng.normal(size=5), rng.normal(size=5)),
+        'measured_angles': lambda: (q, rng.normal(size=(runs, n)), 0.01,
+                                    np.array([0.0, 1e-3, 2e-3, 0.0]), np.empty((runs, n))),
+        'filtered_rates': lambda: (q, q + rng.normal(size=(runs, n)) * 1e-3,
+                                   rng.normal(size=(runs, n)), 0.6, 0.002),
+        'hip_clearance': lambda: (rng.choice([-1.0, 0.0, 1.0], 6) * rng.uniform(0, 1, 6),
+                                  np.array([np.nan, 0.0, 0.01, -0.01, 0.004, np.nan]), 0.01,
+                                  0.003, np.empty(6)),
         'lqg_sample': lambda: (rng.normal(size=(runs, 4)), rng.normal(size=(runs, 2)),
                                rng.normal(size=runs), rng.normal(size=(runs, 2)),
                                rng.normal(size=(1, 4)), rng.normal(size=(2, 4)),
@@ -52,7 +63,7 @@ def _arguments(rng):
 
 @pytest.mark.parametrize('name', sorted(K.SIGNATURES))
 def test_ahead_of_time_equals_the_jit_bit_for_bit(aot, name):
-    jit = {**vars(dynamics_jit), **vars(control_jit)}[name]
+    jit = {**vars(dynamics_jit), **vars(control_jit), **vars(sim_jit)}[name]
     make = _arguments(np.random.default_rng(4))[name]
     for _ in range(5):
         arguments = make()

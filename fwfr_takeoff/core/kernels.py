@@ -2,10 +2,11 @@
 The compiled kernels of a sample: built ahead of time where they were, else numba's JIT.
 
 The kernels are written once, as numba functions: dynamics/compiled.py (the integrator,
-the forward and the collocated inverse dynamics) and control/compiled.py (the reference,
-the cascade after the balancer, the LQG). `scripts/bootstrap.sh` compiles them ahead of
-time (`python -m fwfr_takeoff.tools.build_kernels`) into the extension module `_aot`
-beside this file, which imports in about a millisecond and without numba. Loading them
+the forward and the collocated inverse dynamics), control/compiled.py (the reference, the
+observer, the cascade after the balancer, the LQG) and sim/compiled.py (the sensors, the
+hip's clearance). `scripts/bootstrap.sh` compiles them ahead of time (`python -m
+fwfr_takeoff.tools.build_kernels`) into the extension module `_aot` beside this file,
+which imports in about a millisecond and without numba. Loading them
 through numba instead costs about a second of CPU in every process that runs them
 (numba's import, which imports scipy, and the set-up of its compiler before the first
 call, even from its cache): on a 2-core machine, with the plant and the controller
@@ -24,21 +25,39 @@ import importlib.util
 import sys
 from types import SimpleNamespace
 
+import numpy as np
+
 # where each kernel lives (its numba source) and its ahead-of-time signature: C-contiguous
-# float64 arrays (what `dynamics.model.kernel_array` makes) and scalars
+# float64 arrays (what `kernel_array` makes) and scalars
 _A1, _A2, _A3 = 'f8[::1]', 'f8[:,::1]', 'f8[:,:,::1]'
 _CHAIN = f'{_A3},{_A3},{_A2},{_A2}'   # ChainModel.kernel_coefficients
 DYNAMICS, CONTROL = 'fwfr_takeoff.core.dynamics.compiled', 'fwfr_takeoff.core.control.compiled'
+SIM = 'fwfr_takeoff.core.sim.compiled'
 SIGNATURES = {
     'rk4': (DYNAMICS, f'i8({_A2},{_A2},{_A2},f8,i8,{_CHAIN},{_A2},{_A2})'),
     'accelerations': (DYNAMICS, f'i8({_A2},{_A2},{_A2},{_CHAIN},{_A2})'),
     'bezier_derivatives': (CONTROL, f'void({_A3},{_A1},f8,f8,f8,{_A2})'),
     'tracking_sample': (CONTROL, f'void({_A2},{_A2},{_A1},{_A2},{_A1},b1,{_A2},f8,{_A1},'
                                  f'{_CHAIN},{_A2},{_A2})'),
+    'gpi_update': (CONTROL, f'void({_A2},{_A1},{_A1},{_A2},{_A1},{_A1})'),
+    'measured_angles': (SIM, f'void({_A2},{_A2},f8,{_A1},{_A2})'),
+    'filtered_rates': (SIM, f'void({_A2},{_A2},{_A2},f8,f8)'),
+    'hip_clearance': (SIM, f'void({_A1},{_A1},f8,f8,{_A1})'),
     'lqg_sample': (CONTROL, f'void({_A2},{_A2},{_A1},{_A2},{_A2},{_A2},{_A2},{_A1},{_A2},'
                             f'{_A1},{_A1},b1,{_A1})'),
 }
 AOT_MODULE = 'fwfr_takeoff.core._aot'
+
+
+def kernel_array(values) -> np.ndarray:
+    """
+    Return values as a writable C-contiguous float array (a copy only where needed).
+
+    What every compiled kernel takes: numba compiles another version for each other
+    layout (seconds, at the first call of a run).
+    """
+    array = np.ascontiguousarray(values, dtype=float)
+    return array if array.flags.writeable else array.copy()
 
 
 def source_hash() -> int:

@@ -1,10 +1,11 @@
 """
-The controller's per-sample computations, compiled (numba), one run at a time.
+The control side's per-sample computations, compiled (numba), one run at a time.
 
 * `tracking_sample`: what the cascade does once the balancer has its knee torque (the
   knee's limit, the outer loop of links 3..n with its integrators, the collocated inverse
   dynamics of pfl.py, the limits of every torque);
 * `bezier_derivatives`: the reference's derivatives at a sample (bezier.py);
+* `gpi_update`: the GPI observer's sample (observer.py);
 * `lqg_sample`: balancers.py's `LqgBalancer` (Kalman prediction and correction, the
   prediction over the loop's delay with the commands already sent, the feedback with
   integral action).
@@ -45,6 +46,27 @@ def bezier_derivatives(tables, binomials, start, duration, t, out):
                 for i in range(size):
                     total += tables[order, j, i] * basis[i]
             out[order, j] = total
+
+
+@njit(cache=True, error_model='numpy')
+def gpi_update(state, y, applied, phi, input_row, gain):
+    """
+    One sample of observer.py's GpiObserver for every run, state (runs, 5) in place.
+
+    x⁻ = Φ x + Γ u / K0 (input_row = Γ / K0, applied = u: the knee's Γ2δ, N·m, runs,),
+    then x = x⁻ + L (y - x⁻[0]) with the measured flat outputs y (runs,).
+    """
+    runs, order = state.shape
+    predicted = np.empty(order)
+    for r in range(runs):
+        for i in range(order):
+            total = applied[r] * input_row[i]
+            for j in range(order):
+                total += phi[i, j] * state[r, j]
+            predicted[i] = total
+        innovation = y[r] - predicted[0]
+        for i in range(order):
+            state[r, i] = predicted[i] + innovation * gain[i]
 
 
 @njit(cache=True, error_model='numpy')
@@ -147,6 +169,7 @@ def lqg_sample(estimate, measured, applied, sent, exogenous_back, exogenous_ahea
 def warm() -> None:
     """Compile (first call on a machine) or load the kernels, on a chain of three links."""
     bezier_derivatives(np.zeros((5, 1, 8)), np.ones(8), 0.0, 1.0, 0.5, np.empty((5, 1)))
+    gpi_update(np.zeros((1, 5)), np.zeros(1), np.zeros(1), np.eye(5), np.zeros(5), np.zeros(5))
     state, square, moments = np.ones((1, 3)), np.eye(3)[None] + 1.0, np.ones((1, 3))
     tracking_sample(state, state, np.zeros(1), np.zeros((3, 1)), np.zeros(3), True,
                     np.zeros((1, 1)), 1e-3, np.ones(2), square, square * 0.0, moments,

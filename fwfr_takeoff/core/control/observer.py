@@ -23,7 +23,7 @@ import math
 
 import numpy as np
 
-from ..batch import rows
+from ..kernels import kernel_array, kernels
 
 ORDER = 5
 FIELDS = ('y', 'dy', 'ddy', 'dddy', 'z')
@@ -89,7 +89,6 @@ class GpiObserver:
         self.continuous_poles = observer_poles(zeta, omega, t_pole)
         self.phi, self.gamma = integrator_chain(sample_period)
         self.gain = self._discrete_gain()
-        self._phi_t = self.phi.T.copy()
         self._input_row = self.gamma * self.input_gain
         self.state = np.zeros((0, ORDER))
         self.initialized = False
@@ -129,7 +128,6 @@ class GpiObserver:
         """
         if not self.initialized:
             return self.reset(y)
-        predicted = rows(self.state, self._phi_t) + np.multiply.outer(applied_input,
-                                                                      self._input_row)
-        self.state = predicted + np.multiply.outer(y - predicted[:, 0], self.gain)
+        kernels().gpi_update(self.state, kernel_array(y), kernel_array(applied_input),
+                             self.phi, self._input_row, self.gain)
         return self.state.copy()

@@ -5,8 +5,8 @@ import math
 
 import numpy as np
 
-from ..dynamics.model import ChainModel, kernel_array
-from ..kernels import kernels
+from ..dynamics.model import ChainModel
+from ..kernels import kernel_array, kernels
 from .observer import GainError
 
 

@@ -38,7 +38,7 @@ from typing import Any
 
 import numpy as np
 from ..batch import rows
-from ..kernels import kernels
+from ..kernels import kernel_array, kernels
 
 MIN_LINKS = 3
 
@@ -278,17 +278,6 @@ class ChainModel:
     def total_energy(self, q, dq):
         """Kinetic plus potential energy (J)."""
         return self.kinetic_energy(q, dq) + self.potential_energy(q)
-
-
-def kernel_array(values) -> np.ndarray:
-    """
-    Return values as a writable C-contiguous float array (a copy only where needed).
-
-    What every compiled kernel takes: numba compiles another version for each other
-    layout (seconds, at the first call of a run).
-    """
-    array = np.ascontiguousarray(values, dtype=float)
-    return array if array.flags.writeable else array.copy()
 
 
 def _check_spd(failed_run: int) -> None:

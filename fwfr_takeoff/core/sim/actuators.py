@@ -26,6 +26,7 @@ import math
 import numpy as np
 
 from ..control.limits import saturate
+from ..kernels import kernel_array, kernels
 
 
 class ActuatorModel:
@@ -80,14 +81,10 @@ class ActuatorModel:
         return torque
 
     def _through_clearance(self, hip):
-        half = 0.5 * self.hip_backlash
-        flank = np.where(hip > 0, half, np.where(hip < 0, -half, np.nan))
-        self.gap = np.where(np.isnan(self.gap), flank, self.gap)
-        flank = np.where(np.isnan(flank), self.gap, flank)
-        touching = np.isnan(self.gap) | (np.abs(flank - self.gap) <= 1e-12)
-        self.gap = np.where(touching, self.gap,
-                            self.gap + np.clip(flank - self.gap, -self.gap_step, self.gap_step))
-        return np.where(touching, hip, 0.0)
+        transmitted = np.empty_like(hip)
+        kernels().hip_clearance(kernel_array(hip), self.gap, 0.5 * self.hip_backlash,
+                                self.gap_step, transmitted)
+        return transmitted
 
     # --- state as one vector per run (for the linear analysis of the whole loop) ------
     @property

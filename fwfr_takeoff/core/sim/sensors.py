@@ -20,6 +20,8 @@ import math
 
 import numpy as np
 
+from ..kernels import kernel_array, kernels
+
 VELOCITY_SOURCES = ('true', 'difference')
 NOISE_BLOCK = 512
 
@@ -35,17 +37,17 @@ class NoiseSource:
     def __init__(self, seeds, width: int):
         self.generators = [np.random.default_rng(int(seed)) for seed in seeds]
         self.width = width
-        self.block = np.zeros((len(self.generators), 0, width))
+        self.block = np.zeros((0, len(self.generators), width))   # (draws, runs, width)
         self.used = 0
 
     def draw(self) -> np.ndarray:
-        """One (runs, width) sample of N(0, 1)."""
-        if self.used == self.block.shape[1]:
+        """One (runs, width) sample of N(0, 1) (C-contiguous)."""
+        if self.used == self.block.shape[0]:
             self.block = np.stack([g.standard_normal((NOISE_BLOCK, self.width))
-                                   for g in self.generators])
+                                   for g in self.generators], axis=1)
             self.used = 0
         self.used += 1
-        return self.block[:, self.used - 1]
+        return self.block[self.used - 1]
 
 
 class SensorModel:
@@ -72,11 +74,8 @@ class SensorModel:
         self.velocity = velocity
         self.smoothing = math.exp(-2.0 * math.pi * velocity_cutoff_hz * sample_period)
         self.seeds = list(seeds)
-        self.quantized = self.step > 0
-        self.quantizing = bool(self.quantized.any())
-        self._divisor = np.where(self.quantized, self.step, 1.0)
         # the frame is the true state, undelayed
-        self.ideal = (not self.quantizing and self.noise_std == 0.0 and self.delay == 0
+        self.ideal = (not np.any(self.step) and self.noise_std == 0.0 and self.delay == 0
                       and self.velocity == 'true')
         self.reset(len(self.seeds))
 
@@ -98,17 +97,13 @@ class SensorModel:
         """
         if self.ideal:
             return q.copy(), dq.copy(), effort.copy()
-        angles = q
-        if self.noise_std:
-            angles = angles + self.noise_std * self.noise.draw()
-        if self.quantizing:
-            angles = np.where(self.quantized, np.round(angles / self._divisor) * self.step,
-                              angles)
+        angles = np.empty_like(q)
+        kernels().measured_angles(kernel_array(q), self.noise.draw() if self.noise_std
+                                  else angles, self.noise_std, self.step, angles)
         if self.velocity == 'difference':
-            previous = angles if self.previous is None else self.previous
-            smoothing = self.smoothing ** periods
-            self.rates = (smoothing * self.rates + (1.0 - smoothing) * (angles - previous)
-                          / (periods * self.sample_period))
+            kernels().filtered_rates(angles, angles if self.previous is None else self.previous,
+                                     self.rates, self.smoothing ** periods,
+                                     periods * self.sample_period)
             rates = self.rates.copy()
         else:
             rates = dq.copy()
