@@ -145,17 +145,7 @@ class SerialBridge:
         node.started = True
         node.k = self.k
         stamp = self.k * node.period_ns
-        # the sample whose answer acts from this cycle on: if none was sent for it, its
-        # answer is late (it acts later, or never; the Nucleo holds the last one meanwhile)
-        due = self.k - self.answer_cycles
-        if due >= 0 and due not in self.answered_samples:
-            node.counts['late_commands'] += 1
-        self.answered_samples = {k for k in self.answered_samples if k > due}
-        self.arrived_ns = {k: t for k, t in self.arrived_ns.items() if k > due}
         angles = self.calibration.angles(state)
-        if not self.calibration.in_range(state):
-            node.counts.setdefault('out_of_range', 0)
-            node.counts['out_of_range'] += 1
         _, rates, _ = self.rates.measure(angles[None], np.zeros((1, 3)), np.zeros((1, 3)),
                                          periods=max(1, self.k - previous_k))
         # /joint_states carries the torque that acted over the last period: the command the
@@ -177,8 +167,18 @@ class SerialBridge:
         self.arrived_ns[self.k] = round(steady_s * 1e9)   # when the reader thread had it
         node.trace('arrive', stamp, self.arrived_ns[self.k])
         node.trace('publish', stamp)
-        node.state_pub.publish(msg)
+        node.state_pub.publish(msg)   # first: the graph's answer waits for it
         node.clock_pub.publish(pack_clock(stamp))
+        # the sample whose answer acts from this cycle on: if none was sent for it, its
+        # answer is late (it acts later, or never; the Nucleo holds the last one meanwhile)
+        due = self.k - self.answer_cycles
+        if due >= 0 and due not in self.answered_samples:
+            node.counts['late_commands'] += 1
+        self.answered_samples = {k for k in self.answered_samples if k > due}
+        self.arrived_ns = {k: t for k, t in self.arrived_ns.items() if k > due}
+        if not self.calibration.in_range(state):
+            node.counts.setdefault('out_of_range', 0)
+            node.counts['out_of_range'] += 1
         applied = node.hold.apply(steady_s, stamp)
         if applied.timed_out or (applied.missing and self.k > 0):
             node.counts['zeroed_samples'] += 1

@@ -12,12 +12,12 @@ from __future__ import annotations
 from functools import lru_cache
 
 import numpy as np
-from rosbags.typesys import Stores, get_typestore
 
 
 @lru_cache(maxsize=None)
 def _store():
     """Return rosbags' Jazzy type store, built at its first use (0.1 s; not every node uses it)."""
+    from rosbags.typesys import Stores, get_typestore
     return get_typestore(Stores.ROS2_JAZZY)
 
 

@@ -11,6 +11,9 @@ yields every message up to its last complete chunk (`LogData.truncated` says so)
 
 Repair: `repair_log` rewrites such a file, keeping every complete record, as a complete
 MCAP (summary, indexes, footer) that rosbags and the mcap tools accept.
+
+The mcap library is imported by the functions that read or write: every node imports
+this module (its LogError), and mcap's import costs a node about 0.08 s of its start-up.
 """
 from __future__ import annotations
 
@@ -20,11 +23,6 @@ import json
 import struct
 from dataclasses import dataclass, field
 from pathlib import Path
-
-from mcap.exceptions import McapError
-from mcap.records import Channel, Header, Message, Metadata, Schema
-from mcap.stream_reader import StreamReader
-from mcap.writer import CompressionType, Writer
 
 from .cdr import TYPES, schema
 
@@ -79,6 +77,7 @@ class LogWriter:
 
     def __init__(self, path, metadata: Optional[dict] = None, chunk_size: int = 64 * 1024,
                  flush_chunks: bool = False):
+        from mcap.writer import CompressionType, Writer
         self.path = Path(path)
         self._stream = _FlushingFile(self.path) if flush_chunks else open(self.path, 'wb')
         self._writer = Writer(cast(Any, self._stream), chunk_size=chunk_size,
@@ -182,6 +181,8 @@ def _scan(path, result: _ScanResult):
     Stops quietly at the first record that is cut short or malformed; `result` then holds
     the reason and how many bytes were readable. `FileNotFoundError`/bad magic: `LogError`.
     """
+    from mcap.exceptions import McapError
+    from mcap.stream_reader import StreamReader
     with open(_check_mcap(path), 'rb') as stream:
         try:
             for record in StreamReader(stream).records:
@@ -197,6 +198,7 @@ def _scan(path, result: _ScanResult):
 
 def read_log(path) -> LogData:
     """Read every message of an MCAP file, tolerating a truncated end."""
+    from mcap.records import Channel, Message, Metadata, Schema
     path = _check_mcap(path)
     log = LogData(path)
     schemas, channels = {}, {}
@@ -241,6 +243,8 @@ def repair_log(source, output) -> RepairReport:
     the result. The bytes after the last complete top-level record are lost: with the
     recorder's flushed chunks, at most one chunk of messages.
     """
+    from mcap.records import Channel, Header, Message, Metadata, Schema
+    from mcap.writer import CompressionType, Writer
     source, output = _check_mcap(source), Path(output)
     if source.resolve() == output.resolve():
         raise LogError(f'{output}: the repaired log must go to another file than its source')

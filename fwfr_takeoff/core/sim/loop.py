@@ -49,7 +49,10 @@ class PlantStage:
         """Integrate over one period with the actuated torques (runs, n-1) held."""
         self.q, self.dq = rk4_step(self.model, self.q, self.dq, torque, self.period,
                                    self.substeps)
-        self.effort = np.column_stack((np.zeros(len(torque)), torque))
+        effort = np.empty_like(self.q)
+        effort[:, 0] = 0.0   # the passive joint
+        effort[:, 1:] = torque
+        self.effort = effort
 
     @property
     def state(self) -> np.ndarray:

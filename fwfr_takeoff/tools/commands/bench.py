@@ -26,7 +26,6 @@ from ...core.logs import cdr
 from ...core.logs.mcap_log import read_log
 from ...core.sim.scenario import load_scenario
 from ...core.sim.simulator import simulate, simulate_batch
-from .. import ring
 
 CLI = [sys.executable, '-m', 'fwfr_takeoff.tools.cli']
 # rcl's console lines carry the wall-clock time in seconds since the epoch
@@ -127,6 +126,7 @@ def bridge(folder: Path, seconds: float) -> dict:
 
 def floor(seconds: float) -> dict:
     """Measure the ring's lockstep rate and its latency at 500 Hz (tools/ring.py)."""
+    from .. import ring   # rclpy: not for the other commands of the command line
     lock = ring.measure(0, 3000)
     timed = ring.measure(500, int(500 * seconds))
     return {'floor_lockstep_ms_per_sample': 1e3 * lock['wall_s'] / lock['samples'],
