@@ -89,15 +89,13 @@ def simulate_batch(scenario: Scenario, runs: int = 1, mode: Optional[str] = None
     alive = np.ones(runs, dtype=bool)
     frozen = None   # the state at which each fallen run stopped (it is held there)
     threshold, q0 = scenario.fall_threshold, scenario.q0
+    columns = [store[name] for name in FIELDS]
     for k in range(steps + 1):
         s = loop.sample(k)
-        for name, value in (('q', s.q), ('dq', s.dq), ('effort', s.effort),
-                            ('q_measured', s.q_measured), ('dq_measured', s.dq_measured),
-                            ('effort_measured', s.effort_measured), ('commanded', s.commanded),
-                            ('limited', s.limited), ('observer', s.estimate),
-                            ('reference', s.derivatives[0]),
-                            ('reference_velocity', s.derivatives[1])):
-            store[name][k] = value
+        for column, value in zip(columns, (s.q, s.dq, s.effort, s.q_measured, s.dq_measured,
+                                           s.effort_measured, s.commanded, s.limited,
+                                           s.estimate, s.derivatives[0], s.derivatives[1])):
+            column[k] = value
         down = alive & fallen(s.q, q0, threshold)
         if np.any(down):
             length[down] = k + 1
