@@ -27,6 +27,8 @@ def test_bench_prints_ratios_measured_in_the_same_call():
     assert out.returncode == 0, out.stderr
     figures = json.loads(out.stdout)
     assert figures['offline_x_real_time'] == pytest.approx(5.0 / figures['offline_wall_s'])
+    assert figures['offline_prototype_x_real_time'] == pytest.approx(
+        5.0 / figures['offline_prototype_wall_s'])
     assert figures['batch_speedup'] == pytest.approx(
         figures['singles_wall_s'] / figures['batch_wall_s'])
     assert figures['batch_speedup'] > 1.0   # the point of the batch simulator

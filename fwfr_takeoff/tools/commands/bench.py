@@ -44,10 +44,14 @@ def _best_wall(job, repeats: int) -> float:
 
 
 def offline(repeats: int) -> dict:
-    scenario = load_scenario('paper_sim')
-    wall = _best_wall(lambda: simulate(scenario), repeats)
-    duration = scenario.params['timing.duration']
-    return {'offline_wall_s': wall, 'offline_x_real_time': duration / wall}
+    """paper_sim offline, a single run, ideal and with the prototype profile."""
+    result = {}
+    for profile, prefix in ((None, 'offline'), ('prototype', 'offline_prototype')):
+        scenario = load_scenario('paper_sim', profile=profile)
+        wall = _best_wall(lambda: simulate(scenario), repeats)
+        result.update({f'{prefix}_wall_s': wall,
+                       f'{prefix}_x_real_time': scenario.params['timing.duration'] / wall})
+    return result
 
 
 def batch(runs: int) -> dict:
@@ -137,6 +141,8 @@ def floor(seconds: float) -> dict:
 
 ROWS = [  # (key, label, format, goal)
     ('offline_x_real_time', 'offline paper_sim, single run / real time', '{:.1f}x', '>= 30x'),
+    ('offline_prototype_x_real_time', 'offline, the same with --profile prototype',
+     '{:.1f}x', '>= 30x'),
     ('batch_speedup', 'batch simulator / loop of single runs', '{:.1f}x', ''),
     ('lockstep_x_real_time', 'lockstep over the graph / real time', '{:.2f}x', '>= 3x'),
     ('lockstep_over_offline', 'lockstep wall / offline wall', '{:.1f}x', '<= 5x'),
