@@ -8,12 +8,13 @@ SCHED_FIFO where allowed), and nothing else: what rclpy and Fast DDS cost on thi
 `fwfr-takeoff bench` measures it in the same call as the graph, so that each graph figure
 reads as a multiple of this floor.
 
-    python -m fwfr_takeoff.tools.ring [--rate HZ] [--samples N] [--priority P]
+    python -m fwfr_takeoff.tools.ring [--rate HZ] [--samples N] [--priority P] [--listener]
 
 rate 0 runs lockstep (the plant publishes sample k+1 once the answer to k is in) and
 reports samples per second; a rate runs the plant on absolute steady deadlines and
 reports the latency from publishing a sample to taking its answer, and the share of
-answers that missed the next deadline. Prints one JSON line.
+answers that missed the next deadline. --listener adds a fourth process that reads every
+message and drops it (a recorder's readership without its work). Prints one JSON line.
 """
 from __future__ import annotations
 
@@ -41,7 +42,7 @@ from ..nodes.spin import LeanSpin  # noqa: E402
 
 _STATES = ifc.joint_states_layout(3)
 _COMMANDS = ifc.commands_layout(3)
-_ROLES = ('observer', 'controller', 'plant')
+_ROLES = ('observer', 'controller', 'plant', 'listener')
 
 
 def _fifo(priority: int) -> None:
@@ -76,6 +77,17 @@ class _Relay(Node):
         values = ifc.OBSERVER_WIRE.unpack(data)
         stamp = int(values[5]) * 1_000_000_000 + int(values[6])
         self.out.publish(_COMMANDS.pack(stamp, (0.0, 0.0)))
+
+
+class _Listener(Node):
+    """Reads every message of the ring and drops it: a recorder's share of the transport."""
+
+    def __init__(self):
+        super().__init__('ring_listener')
+        self.deadline_ns = None
+        for topic, kind in ((ifc.JOINT_STATES, JointState), (ifc.OBSERVER, Float64MultiArray),
+                            (ifc.JOINT_COMMANDS, JointState)):
+            self.create_subscription(kind, topic, lambda data: None, qos(topic), raw=True)
 
 
 class _Plant(Node):
@@ -172,6 +184,8 @@ def run_role(role: str, rate: float, samples: int, priority: int) -> int:
                       'latency_max_ms': float(lat.max()),
                       'missed_percent': 100.0 * node.missed / max(node.k, 1)}
             print(json.dumps(result), flush=True)
+        elif role == 'listener':   # as the recorder: the ordinary scheduler
+            _spin(_Listener(), lambda: False)   # until measure() ends it
         else:
             node = _Relay(role)
             _fifo(priority)
@@ -181,12 +195,18 @@ def run_role(role: str, rate: float, samples: int, priority: int) -> int:
     return 0
 
 
-def measure(rate: float, samples: int, priority: int = 40, env=None) -> dict:
-    """Start the ring's three processes (relays first) and return the plant's figures."""
+def measure(rate: float, samples: int, priority: int = 40, env=None,
+            listener: bool = False) -> dict:
+    """
+    Start the ring's three processes (relays first) and return the plant's figures.
+
+    listener: a fourth process reads every message too, as the graph's recorder does.
+    """
     command = [sys.executable, '-m', 'fwfr_takeoff.tools.ring', '--rate', str(rate),
                '--samples', str(samples), '--priority', str(priority), '--role']
+    roles = ['observer', 'controller'] + (['listener'] if listener else [])
     relays = [subprocess.Popen(command + [role], env=env, stdout=subprocess.DEVNULL,
-                               stderr=subprocess.DEVNULL) for role in _ROLES[:2]]
+                               stderr=subprocess.DEVNULL) for role in roles]
     try:
         plant = subprocess.run(command + ['plant'], env=env, capture_output=True, text=True,
                                timeout=120 + (samples / rate if rate else 0))
@@ -207,12 +227,14 @@ def main(argv=None) -> int:
     parser.add_argument('--samples', type=int, default=3000, help='samples to send')
     parser.add_argument('--priority', type=int, default=40,
                         help='SCHED_FIFO priority (0 = the ordinary scheduler)')
+    parser.add_argument('--listener', action='store_true',
+                        help='a fourth process reads every message, as a recorder does')
     parser.add_argument('--role', choices=_ROLES,
-                        help='one process of the ring (default: start all three)')
+                        help='one process of the ring (default: start all of them)')
     args = parser.parse_args(argv)
     if args.role:
         return run_role(args.role, args.rate, args.samples, args.priority)
-    print(json.dumps(measure(args.rate, args.samples, args.priority)))
+    print(json.dumps(measure(args.rate, args.samples, args.priority, listener=args.listener)))
     return 0
 
 

@@ -129,11 +129,18 @@ def bridge(folder: Path, seconds: float) -> dict:
 
 
 def floor(seconds: float) -> dict:
-    """Measure the ring's lockstep rate and its latency at 500 Hz (tools/ring.py)."""
+    """
+    Measure the ring's lockstep rate and its latency at 500 Hz (tools/ring.py).
+
+    Lockstep also with a fourth process that reads every message, as the recorder does:
+    what being read costs the loop, apart from what the recorder does with it.
+    """
     from .. import ring   # rclpy: not for the other commands of the command line
     lock = ring.measure(0, 3000)
+    read = ring.measure(0, 3000, listener=True)
     timed = ring.measure(500, int(500 * seconds))
     return {'floor_lockstep_ms_per_sample': 1e3 * lock['wall_s'] / lock['samples'],
+            'floor_read_lockstep_ms_per_sample': 1e3 * read['wall_s'] / read['samples'],
             'floor_latency_p50_ms': timed['latency_p50_ms'],
             'floor_latency_p99_ms': timed['latency_p99_ms'],
             'floor_missed_percent': timed['missed_percent']}
@@ -148,6 +155,8 @@ ROWS = [  # (key, label, format, goal)
     ('lockstep_over_offline', 'lockstep wall / offline wall', '{:.1f}x', '<= 5x'),
     ('lockstep_ms_per_sample', 'lockstep, ms per sample', '{:.3f}', ''),
     ('floor_lockstep_ms_per_sample', 'floor ring (3 hops, no control), ms per sample',
+     '{:.3f}', ''),
+    ('floor_read_lockstep_ms_per_sample', 'floor ring with a reader of every message, ms',
      '{:.3f}', ''),
     ('lockstep_over_floor', 'lockstep ms per sample / floor ring', '{:.1f}x', ''),
     ('startup_s', 'run: start to first sample (s)', '{:.2f}', '<= 2 s'),
