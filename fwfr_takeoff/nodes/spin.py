@@ -17,7 +17,9 @@ real-time plant serve its tick before a command that was already waiting.
 - calls the callback of a triggered guard condition (the serial link's thread wakes the
   node by one) directly;
 - leaves timers, services (the parameter services `ros2 param` uses) and event handlers
-  to the ordinary executor, which it calls only when one is ready.
+  to the ordinary executor, which it calls only when one is ready; services and event
+  handlers are looked for every SLOW_LANE_S only, in a wait set of their own (in the
+  sample's wait they cost more than the sample's messages).
 
 Nodes stay ordinary rclpy nodes: a node that sets no deadline and uses timers and
 callbacks works unchanged; the loop only changes when and how cheaply they are served.
@@ -29,6 +31,8 @@ import time
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.waitable import NumberOfEntities
 
+SLOW_LANE_S = 0.05   # s: how often service requests and QoS events are looked for
+
 
 class LeanSpin:
     """Spin `node` with `executor` (a SingleThreadedExecutor holding it) as described above."""
@@ -38,9 +42,11 @@ class LeanSpin:
         self.executor = executor
         self._entities = None
         self._wait_set = None
+        self._slow_set = None
         self._subscriptions = ()
         self._others = False
         self._guards = []
+        self._slow_polled = 0.0
 
     def _rebuild_if_changed(self) -> None:
         node = self.node
@@ -50,13 +56,14 @@ class LeanSpin:
             return
         self._entities = entities
         subs, timers, guards, services, clients, waitables = entities
-        count = NumberOfEntities(len(subs), len(guards), len(timers), len(clients),
-                                 len(services))
+        self._wait_set = _rclpy.WaitSet(len(subs), len(guards), len(timers), len(clients), 0,
+                                        0, node.context.handle)
+        slow = NumberOfEntities(0, 0, 0, 0, len(services))
         for waitable in waitables:
-            count += waitable.get_num_entities()
-        self._wait_set = _rclpy.WaitSet(
-            count.num_subscriptions, count.num_guard_conditions, count.num_timers,
-            count.num_clients, count.num_services, count.num_events, node.context.handle)
+            slow += waitable.get_num_entities()
+        self._slow_set = _rclpy.WaitSet(
+            slow.num_subscriptions, slow.num_guard_conditions, slow.num_timers,
+            slow.num_clients, slow.num_services, slow.num_events, node.context.handle)
         self._subscriptions = tuple((s.handle, s.msg_type, s.raw, s.callback) for s in subs)
 
     def _wait(self, timeout_ns: int) -> list:
@@ -70,21 +77,40 @@ class LeanSpin:
             ws.add_timer(tmr.handle)
         for gc in guards:
             ws.add_guard_condition(gc.handle)
-        for srv in services:
-            ws.add_service(srv.handle)
         for cli in clients:
             ws.add_client(cli.handle)
-        for waitable in waitables:
-            waitable.add_to_wait_set(ws)
         ws.wait(timeout_ns)
         ready = set(ws.get_ready_entities('subscription'))
         guards_ready = set(ws.get_ready_entities('guard_condition'))
         self._guards = [gc for gc in guards if gc.handle.pointer in guards_ready]
         self._others = bool(ws.get_ready_entities('timer') or
-                            ws.get_ready_entities('service') or
-                            ws.get_ready_entities('client') or
-                            any(w.is_ready(ws) for w in waitables))
+                            ws.get_ready_entities('client'))
         return [entry for entry in self._subscriptions if entry[0].pointer in ready]
+
+    def _slow_lane_ready(self) -> bool:
+        """
+        Tell whether a service request or an event waits (polled every SLOW_LANE_S at most).
+
+        The parameter services (seven per node) and the QoS event handlers (two per
+        endpoint) made each wait cost 60-90 µs on this machine, several times a sample
+        (rmw's wait attaches to every entity): they wait here instead, so `ros2 param`
+        is answered within SLOW_LANE_S and an incompatible-QoS warning comes as late.
+        """
+        now = time.monotonic()
+        if now - self._slow_polled < SLOW_LANE_S:
+            return False
+        self._slow_polled = now
+        _, _, _, services, _, waitables = self._entities
+        if not services and not waitables:   # rcl refuses to wait on an empty set
+            return False
+        ws = self._slow_set
+        ws.clear_entities()
+        for srv in services:
+            ws.add_service(srv.handle)
+        for waitable in waitables:
+            waitable.add_to_wait_set(ws)
+        ws.wait(0)
+        return bool(ws.get_ready_entities('service') or any(w.is_ready(ws) for w in waitables))
 
     @staticmethod
     def _take_all(ready) -> None:
@@ -105,7 +131,7 @@ class LeanSpin:
         self._take_all(self._wait(timeout_ns))
         for gc in self._guards:   # a guard condition is reset by the wait that saw it
             gc.callback()
-        if self._others:
+        if self._others or self._slow_lane_ready():
             self.executor.spin_once(timeout_sec=0)
         deadline = getattr(self.node, 'deadline_ns', None)
         if deadline is not None and time.monotonic_ns() >= deadline:
