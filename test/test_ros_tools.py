@@ -58,10 +58,13 @@ def ros2(env, *args, timeout=60):
 def test_launch_runs_the_graph_to_a_complete_log_and_clock_is_current(ros_env, tmp_path):
     env, _ = ros_env
     log_path = tmp_path / 'exp.mcap'
+    # real time: the run lasts its 4 s, so that echo, started once the log holds /clock,
+    # meets the graph still running (lockstep ran 4 s of samples in about 2 s: the run
+    # could end before echo's discovery did)
     launch = subprocess.Popen(
         ['ros2', 'launch', 'fwfr_takeoff', 'graph.launch.py', 'scenario:=paper_experiment',
-         f'output:={log_path}'], env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-        text=True, start_new_session=True)
+         'realtime:=true', f'output:={log_path}'], env=env, stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT, text=True, start_new_session=True)
     try:
         deadline = time.monotonic() + 60
         while time.monotonic() < deadline and not (
