@@ -1,5 +1,6 @@
 """Observer error dynamics, ADRC/LQR/PFL defining properties, leg-only analysis."""
 import math
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -95,7 +96,8 @@ def test_adrc_law_imposes_the_designed_tracking_error_dynamics(prototype, rng):
     for _ in range(5):
         truth = rng.normal(size=5) * [1e-3, 1e-2, 1e-1, 1.0, 10.0]   # y and 3 rates, ξ
         reference = rng.normal(size=5) * [1e-3, 1e-2, 1e-1, 1.0, 10.0]
-        torque = adrc.knee_torque_delta(truth[None], reference)[0]
+        torque = adrc.knee_torque(0.0, None, None, None, truth[None],
+                                  SimpleNamespace(flat=reference), None)[0] - adrc.knee_torque0
         y4 = torque / lin.k0 + truth[4]
         error = truth[:4] - reference[:4]
         assert y4 - reference[4] == pytest.approx(-gains @ error, rel=1e-9, abs=1e-12)

@@ -39,12 +39,14 @@ SIGNATURES = {
     'bezier_derivatives': (CONTROL, f'void({_A3},{_A1},f8,f8,f8,{_A2})'),
     'tracking_sample': (CONTROL, f'void({_A2},{_A2},{_A1},{_A2},{_A1},b1,{_A2},f8,{_A1},'
                                  f'{_CHAIN},{_A2},{_A2})'),
-    'gpi_update': (CONTROL, f'void({_A2},{_A1},{_A1},{_A2},{_A1},{_A1})'),
+    'adrc_law': (CONTROL, f'void({_A2},{_A1},{_A1},f8,f8,{_A1})'),
+    'affine_map': (CONTROL, f'void({_A2},{_A1},{_A1},{_A1})'),
+    'gpi_update': (CONTROL, f'void({_A2},{_A2},{_A1},{_A1},{_A1},f8,b1,{_A2},{_A1},{_A1})'),
     'measured_angles': (SIM, f'void({_A2},{_A2},f8,{_A1},{_A2})'),
     'filtered_rates': (SIM, f'void({_A2},{_A2},{_A2},f8,f8)'),
-    'hip_clearance': (SIM, f'void({_A1},{_A1},f8,f8,{_A1})'),
-    'lqg_sample': (CONTROL, f'void({_A2},{_A2},{_A1},{_A2},{_A2},{_A2},{_A2},{_A1},{_A2},'
-                            f'{_A1},{_A1},b1,{_A1})'),
+    'actuate': (SIM, f'void({_A2},{_A3},i8,{_A1},b1,{_A1},i8[::1],f8,f8,{_A1},{_A2})'),
+    'lqg_sample': (CONTROL, f'void({_A2},{_A2},{_A1},{_A1},f8,{_A2},i8,{_A2},{_A2},{_A2},'
+                            f'{_A1},{_A2},{_A1},{_A1},b1,{_A1},f8,f8,f8,f8,{_A1})'),
 }
 AOT_MODULE = 'fwfr_takeoff.core._aot'
 

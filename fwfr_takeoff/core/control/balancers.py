@@ -17,14 +17,15 @@ G2(q0) of the model to their increment Γ2δ.
 from __future__ import annotations
 
 import math
+from typing import Optional
 
 import numpy as np
 
 from ..batch import rowdot
 from ..dynamics.linearization import LegLinearization
 from ..dynamics.model import ChainModel
-from ..kernels import kernels
-from .leg_reference import LegReference, LegTarget
+from ..kernels import kernel_array, kernels
+from .leg_reference import KNEE_TORQUE_ROW, LEG_STATE_ROWS, ORDERS, LegReference, LegTarget
 from .linear import discrete_lqr, steady_kalman_gain, zoh_discretize
 from .observer import GainError, controller_gains
 
@@ -101,13 +102,11 @@ class AdrcBalancer(Balancer):
         g3, g2, g1, g0 = self.gains
         self._feedback = np.array([g0, g1, g2, g3])
 
-    def knee_torque_delta(self, estimate, flat_reference) -> np.ndarray:
-        """Γ2δ (N·m) from the estimates (runs, 5) and y*, ẏ*, ..., y*⁽⁴⁾ (5,)."""
-        error = estimate[:, :4] - flat_reference[:4]
-        return self.k0 * (flat_reference[4] - rowdot(error, self._feedback) - estimate[:, 4])
-
     def knee_torque(self, t, q, dq, effort_knee, estimate, target, trajectory):
-        return self.knee_torque0 + self.knee_torque_delta(estimate, target.flat)
+        knee = np.empty(estimate.shape[0])
+        kernels().adrc_law(kernel_array(estimate), kernel_array(target.flat), self._feedback,
+                           self.k0, self.knee_torque0, knee)
+        return knee
 
 
 def leg_error(linearization: LegLinearization, q, dq, target: LegTarget) -> np.ndarray:
@@ -227,6 +226,14 @@ class LqgBalancer(Balancer):
         ad, bd_all = zoh_discretize(linearization.a, inputs, sample_period)
         self.ad, self.bd, self.ed = (np.ascontiguousarray(ad), np.ascontiguousarray(bd_all[:, 0]),
                                      bd_all[:, 1:])
+        # one affine map from the reference's stacked derivatives (LegReference's layout)
+        # at the time a command acts: the leg's state there (θδ*, θ̇δ*, 4), Γ2δ* there,
+        # and Ed (r, r̈) over the period from there (4: the next sample's newest input)
+        r = model.n - 2
+        exogenous_map = np.zeros((4, ORDERS * r))
+        exogenous_map[:, :r], exogenous_map[:, 2 * r:3 * r] = self.ed[:, :r], self.ed[:, r:]
+        self._later_map = np.vstack((reference.map[LEG_STATE_ROWS],
+                                     reference.map[KNEE_TORQUE_ROW], exogenous_map))
         self.sample_period = float(sample_period)
         self.delay = delay
         self.reference = reference
@@ -245,11 +252,16 @@ class LqgBalancer(Balancer):
         w = disturbance @ disturbance.T * process_std ** 2 + 1e-18 * np.eye(4)
         self.kalman_gain = np.ascontiguousarray(
             steady_kalman_gain(ad, c, w, np.eye(2) * measurement_std ** 2))
-        self._exogenous_at: dict = {}   # t -> Ed (r, r̈) over the sample from t, of:
-        self._exogenous_of = None       # the trajectory they were computed from
+        self._q012 = np.ascontiguousarray(linearization.q0[:2])
+        # the hip reference's inputs of the last sample (_inputs_over), None before the first
+        self._inputs: Optional[np.ndarray] = None
+        self._inputs_of = None    # the trajectory they were computed from
+        self._window = np.empty((delay + 1, 4))   # their buffer between consecutive samples
+        self._newest = np.zeros(4)   # the input over the period after the last one they hold
         self.estimate = np.zeros((0, 4))
         self.integrator = np.zeros(0)
-        self.sent = np.zeros((0, delay))   # Γ2δ already sent, oldest first
+        self.sent = np.zeros((0, delay))   # Γ2δ already sent: a ring, the oldest at sent_head
+        self.sent_head = 0
         self._started = False
         self._last_t = None                # time of the last sample (s); None: one step
 
@@ -258,60 +270,67 @@ class LqgBalancer(Balancer):
         self.estimate = np.zeros((runs, 4))
         self.integrator = np.zeros(runs)
         self.sent = np.zeros((runs, self.delay))
+        self.sent_head = 0
         self._started = False
         self._last_t = None
+        self._inputs = None
 
-    def _exogenous(self, trajectory, t: float) -> np.ndarray:
-        """Ed (r, r̈) of the hip reference held over the sample starting at t (memo of a few t)."""
-        if trajectory is not self._exogenous_of:   # a new reference (the node replaces it)
-            self._exogenous_at, self._exogenous_of = {}, trajectory
-        values = self._exogenous_at.get(t)
-        if values is None:
-            if len(self._exogenous_at) > 2 * self.delay + 4:   # the samples around t
-                self._exogenous_at.clear()
-            d = trajectory.derivatives(t)
-            values = self.ed @ np.concatenate((d[0] - self.linearization.q0[2:], d[2]))
-            self._exogenous_at[t] = values
+    def _at(self, trajectory, t: float) -> np.ndarray:
+        """(θδ*, θ̇δ*, Γ2δ*, Ed (r, r̈) over the period from t) at t (s), as _later_map."""
+        values = np.empty(9)
+        kernels().affine_map(self._later_map, kernel_array(np.reshape(
+            trajectory.derivatives(t), -1)), self.reference.origin, values)
         return values
 
+    def _inputs_over(self, trajectory, t: float, steps: int, next_sample: bool) -> np.ndarray:
+        """
+        Return the hip reference's inputs over the periods from t - steps h to t + (delay-1) h.
+
+        (steps + delay, 4), oldest first: the periods predicted over since the last sample,
+        then those the command waits for. From one sample to the next (next_sample: t is
+        one period after the last call's) only the newest is new, and the last sample
+        computed it (with its reference for when its command acts), so the window shifts.
+        """
+        h, delay = self.sample_period, self.delay
+        if next_sample and self._inputs is not None and trajectory is self._inputs_of:
+            window = self._window
+            window[:delay] = self._inputs[len(self._inputs) - delay:]
+            window[delay] = self._newest
+        else:
+            window = np.array([self._at(trajectory, t + j * h)[5:]
+                               for j in range(-steps, delay)])
+        self._inputs, self._inputs_of = window, trajectory
+        return window
+
     def knee_torque(self, t, q, dq, effort_knee, estimate, target, trajectory):
-        lin, h = self.linearization, self.sample_period
-        measured = np.ascontiguousarray(q[:, :2] - lin.q0[:2])
-        steps = 1
-        correct = self._started
-        if not self._started:   # start at the measured angles, at rest
-            self.estimate = np.zeros((q.shape[0], 4))
-            self.estimate[:, :2] = measured
-            self._started = True
-        elif self._last_t is not None:
-            # samples lost on a link (a bridge's dropped frames) are predicted over, with
-            # the torque reported as acting; without losses this is one step
-            steps = max(1, round((t - self._last_t) / h))
-        self._last_t = t
-        back = np.array([self._exogenous(trajectory, t - b * h) for b in range(steps, 0, -1)]
-                        if correct else np.zeros((0, 4)))
-        ahead = np.array([self._exogenous(trajectory, t + j * h) for j in range(self.delay)]
-                         ).reshape(self.delay, 4)
-        later = target if self.delay == 0 else self.reference.target(
-            trajectory.derivatives(t + self.delay * h))
-        feedback = np.empty(q.shape[0])
+        h = self.sample_period
+        correct = self._started   # else start at the measured angles, at rest
+        # samples lost on a link (a bridge's dropped frames) are predicted over, with the
+        # torque reported as acting; without losses this is one step
+        gap = round((t - self._last_t) / h) if correct and self._last_t is not None else 0
+        steps = max(1, gap)
+        self._started, self._last_t = True, t
+        inputs = self._inputs_over(trajectory, t, steps, gap == 1)
+        later = self._at(trajectory, t + self.delay * h)   # when this command acts
+        self._newest = later[5:]
+        knee = np.empty(q.shape[0])
         kernels().lqg_sample(
-            self.estimate, measured, np.ascontiguousarray(effort_knee - self.knee_torque0,
-                                                          dtype=float),
-            self.sent, back, ahead, self.ad, self.bd, self.kalman_gain, self.gain,
-            np.concatenate((later.q12, later.dq12)), correct, feedback)
-        knee = (self.knee_torque0 + later.knee_torque + feedback
-                - self.integral_gain * self.integrator)
-        self.integrator = self.integrator + steps * h * (self.estimate[:, 0] - target.q12[0])
+            self.estimate, kernel_array(q), self._q012, kernel_array(effort_knee),
+            self.knee_torque0, self.sent, self.sent_head, inputs[:steps if correct else 0],
+            inputs[steps:], self.ad, self.bd, self.kalman_gain, self.gain, later[:4], correct,
+            self.integrator, self.integral_gain, steps * h, target.q12[0],
+            self.knee_torque0 + later[4], knee)
         return knee
 
     def commit(self, knee) -> None:
-        if self.delay:
-            self.sent = np.column_stack((self.sent[:, 1:], knee - self.knee_torque0))
+        if self.delay:   # the newest takes the oldest's place in the ring
+            self.sent[:, self.sent_head] = knee - self.knee_torque0
+            self.sent_head = (self.sent_head + 1) % self.delay
 
     @property
     def state(self):
-        return np.column_stack((self.estimate, self.integrator, self.sent))
+        oldest_first = np.roll(self.sent, -self.sent_head, axis=1)
+        return np.column_stack((self.estimate, self.integrator, oldest_first))
 
     @state.setter
     def state(self, value):
@@ -319,8 +338,10 @@ class LqgBalancer(Balancer):
         self.estimate = value[:, :4].copy()
         self.integrator = value[:, 4].copy()
         self.sent = value[:, 5:].copy()
+        self.sent_head = 0
         self._started = True
         self._last_t = None
+        self._inputs = None
 
 
 def make_balancer(mode: str, model: ChainModel, linearization: LegLinearization,

@@ -5,7 +5,9 @@ The control side's per-sample computations, compiled (numba), one run at a time.
   knee's limit, the outer loop of links 3..n with its integrators, the collocated inverse
   dynamics of pfl.py, the limits of every torque);
 * `bezier_derivatives`: the reference's derivatives at a sample (bezier.py);
-* `gpi_update`: the GPI observer's sample (observer.py);
+* `gpi_update`: the GPI observer's sample with the flat output (observer.py);
+* `adrc_law`: the ADRC's knee torque (balancers.py);
+* `affine_map`: the leg's reference from the hip's (leg_reference.py);
 * `lqg_sample`: balancers.py's `LqgBalancer` (Kalman prediction and correction, the
   prediction over the loop's delay with the commands already sent, the feedback with
   integral action).
@@ -49,28 +51,65 @@ def bezier_derivatives(tables, binomials, start, duration, t, out):
 
 
 @njit(cache=True, error_model='numpy')
-def gpi_update(state, y, applied, phi, input_row, gain):
+def gpi_update(state, samples, origin, row, inputs, input_offset, start, phi, input_row,
+               gain):
     """
     One sample of observer.py's GpiObserver for every run, state (runs, 5) in place.
 
-    x⁻ = Φ x + Γ u / K0 (input_row = Γ / K0, applied = u: the knee's Γ2δ, N·m, runs,),
-    then x = x⁻ + L (y - x⁻[0]) with the measured flat outputs y (runs,).
+    The flat output y = (samples - origin) · row per run (samples (runs, k)), the input
+    u = inputs - input_offset (the knee's Γ2δ, N·m, runs,). start: x = (y, 0, 0, 0, 0).
+    Else x⁻ = Φ x + Γ u / K0 (input_row = Γ / K0), then x = x⁻ + L (y - x⁻[0]).
     """
     runs, order = state.shape
     predicted = np.empty(order)
     for r in range(runs):
+        y = 0.0
+        for j in range(samples.shape[1]):
+            y += (samples[r, j] - origin[j]) * row[j]
+        if start:
+            state[r, 0] = y
+            for i in range(1, order):
+                state[r, i] = 0.0
+            continue
+        applied = inputs[r] - input_offset
         for i in range(order):
-            total = applied[r] * input_row[i]
+            total = applied * input_row[i]
             for j in range(order):
                 total += phi[i, j] * state[r, j]
             predicted[i] = total
-        innovation = y[r] - predicted[0]
+        innovation = y - predicted[0]
         for i in range(order):
             state[r, i] = predicted[i] + innovation * gain[i]
 
 
 @njit(cache=True, error_model='numpy')
-def _clip(torque, limit):
+def adrc_law(estimate, flat_reference, feedback, k0, knee_torque0, out):
+    """
+    Write the ADRC's knee torque Γ2 (N·m) per run into out (balancers.py `AdrcBalancer`).
+
+    Γ2 = Γ2(q0) + K0 (y*⁽⁴⁾ - Σ_i feedback_i (ŷ⁽ⁱ⁾ - y*⁽ⁱ⁾) - ẑ): estimate (runs, 5) the
+    observer's (ŷ, ŷ', ŷ'', ŷ''', ẑ), flat_reference (5,) y*..y*⁽⁴⁾, feedback (4,)
+    (γ0, γ1, γ2, γ3).
+    """
+    for r in range(estimate.shape[0]):
+        total = 0.0
+        for i in range(4):
+            total += (estimate[r, i] - flat_reference[i]) * feedback[i]
+        out[r] = knee_torque0 + k0 * (flat_reference[4] - total - estimate[r, 4])
+
+
+@njit(cache=True, error_model='numpy')
+def affine_map(matrix, x, origin, out):
+    """Write matrix (m, k) @ (x - origin) (k,) into out: the leg's reference from the hip's."""
+    for i in range(matrix.shape[0]):
+        total = 0.0
+        for j in range(matrix.shape[1]):
+            total += matrix[i, j] * (x[j] - origin[j])
+        out[i] = total
+
+
+@njit(cache=True, error_model='numpy')
+def clip_torque(torque, limit):
     """saturate() of limits.py for one value: NaN stays NaN (the actuators refuse it)."""
     if torque > limit:
         return limit
@@ -107,12 +146,12 @@ def tracking_sample(q, dq, knee, reference, gains, integral, integrator, sample_
             if integral:
                 v[i] = v[i] - ki * integrator[r, i]
                 integrator[r, i] = integrator[r, i] + sample_period * error
-        row_collocated(q[r], dq[r], _clip(knee[r], limits[0]), v, cos_coeff[c], sin_coeff[c],
+        row_collocated(q[r], dq[r], clip_torque(knee[r], limits[0]), v, cos_coeff[c], sin_coeff[c],
                        moment_along[c], moment_across[c], commanded[r, 1:], m, h, matrices,
                        vectors)
         commanded[r, 0] = knee[r]
         for j in range(n - 1):
-            limited[r, j] = _clip(commanded[r, j], limits[j])
+            limited[r, j] = clip_torque(commanded[r, j], limits[j])
 
 
 @njit(cache=True, error_model='numpy')
@@ -126,55 +165,67 @@ def _propagate(x, ad, bd, torque, exogenous, out):
 
 
 @njit(cache=True, error_model='numpy')
-def lqg_sample(estimate, measured, applied, sent, exogenous_back, exogenous_ahead, ad, bd,
-               kalman, gain, reference_later, correct, knee_out):
+def lqg_sample(estimate, q, q012, effort_knee, knee_torque0, sent, sent_head, exogenous_back,
+               exogenous_ahead, ad, bd, kalman, gain, reference_later, correct, integrator,
+               integral_gain, integral_step, theta1_reference, knee_offset, knee_out):
     """
-    One sample of the LQG for every run; estimate (runs, 4) is updated in place.
+    One sample of the LQG for every run; estimate (runs, 4) and integrator (runs,) in place.
 
-    measured (runs, 2): θ1δ, θ2δ (rad); applied (runs,): the knee's Γ2δ that acted over the
-    last period(s) (N·m); sent (runs, delay): the Γ2δ already sent, oldest first;
-    exogenous_back (steps, 4): the hip reference's input over each period predicted over
-    since the last sample, oldest first; exogenous_ahead (delay, 4): over the next delay
-    periods; ad, bd, kalman (4, 2), gain (4,): the filter's and the regulator's matrices;
-    reference_later (4,): the leg's reference (θδ*, θ̇δ*) when the command acts; correct:
-    False at the first sample (the estimate is the measurement at rest, set by the caller).
-    knee_out (runs,): -gain · (ahead - reference_later), the feedback term (N·m).
+    q (runs, n): the measured angles (rad), of which θ1δ, θ2δ = q[:, :2] - q012 are used;
+    effort_knee (runs,): the knee torque that acted over the last period(s) (N·m), of
+    which the filter takes Γ2δ = effort_knee - knee_torque0; sent (runs, delay): the Γ2δ
+    already sent, a ring whose oldest is at index sent_head; exogenous_back (steps, 4): the
+    hip reference's input over each period predicted over since the last sample, oldest
+    first; exogenous_ahead (delay, 4): over the next delay periods; ad, bd, kalman (4, 2),
+    gain (4,): the filter's and the regulator's matrices; reference_later (4,): the leg's
+    reference (θδ*, θ̇δ*) when the command acts; correct: False at the first sample, where
+    the estimate starts at the measured angles at rest. knee_out (runs,): knee_offset
+    (Γ2(q0) + Γ2δ* when the command acts) - gain · (ahead - reference_later) -
+    integral_gain ι; then ι += integral_step (θ̂1δ - theta1_reference).
     """
     runs = estimate.shape[0]
     delay = sent.shape[1]
     x = np.empty(4)
     y = np.empty(4)
     for r in range(runs):
-        for i in range(4):
-            x[i] = estimate[r, i]
+        measured0, measured1 = q[r, 0] - q012[0], q[r, 1] - q012[1]
         if correct:
+            applied = effort_knee[r] - knee_torque0
+            for i in range(4):
+                x[i] = estimate[r, i]
             for back in range(exogenous_back.shape[0]):
-                _propagate(x, ad, bd, applied[r], exogenous_back[back], y)
+                _propagate(x, ad, bd, applied, exogenous_back[back], y)
                 x[:] = y
-            innovation0 = measured[r, 0] - x[0]
-            innovation1 = measured[r, 1] - x[1]
+            innovation0 = measured0 - x[0]
+            innovation1 = measured1 - x[1]
             for i in range(4):
                 x[i] = x[i] + (innovation0 * kalman[i, 0] + innovation1 * kalman[i, 1])
-            for i in range(4):
-                estimate[r, i] = x[i]
+        else:
+            x[0], x[1], x[2], x[3] = measured0, measured1, 0.0, 0.0
+        for i in range(4):
+            estimate[r, i] = x[i]
         for j in range(delay):
-            _propagate(x, ad, bd, sent[r, j], exogenous_ahead[j], y)
+            _propagate(x, ad, bd, sent[r, (sent_head + j) % delay], exogenous_ahead[j], y)
             x[:] = y
         feedback = 0.0
         for i in range(4):
             feedback += (x[i] - reference_later[i]) * gain[i]
-        knee_out[r] = -feedback
+        knee_out[r] = knee_offset - feedback - integral_gain * integrator[r]
+        integrator[r] = integrator[r] + integral_step * (estimate[r, 0] - theta1_reference)
 
 
 def warm() -> None:
     """Compile (first call on a machine) or load the kernels, on a chain of three links."""
+    adrc_law(np.zeros((1, 5)), np.zeros(5), np.ones(4), 1.0, 0.0, np.empty(1))
+    affine_map(np.eye(2), np.ones(2), np.zeros(2), np.empty(2))
     bezier_derivatives(np.zeros((5, 1, 8)), np.ones(8), 0.0, 1.0, 0.5, np.empty((5, 1)))
-    gpi_update(np.zeros((1, 5)), np.zeros(1), np.zeros(1), np.eye(5), np.zeros(5), np.zeros(5))
+    gpi_update(np.zeros((1, 5)), np.zeros((1, 2)), np.zeros(2), np.ones(2), np.zeros(1), 0.0,
+               False, np.eye(5), np.zeros(5), np.zeros(5))
     state, square, moments = np.ones((1, 3)), np.eye(3)[None] + 1.0, np.ones((1, 3))
     tracking_sample(state, state, np.zeros(1), np.zeros((3, 1)), np.zeros(3), True,
                     np.zeros((1, 1)), 1e-3, np.ones(2), square, square * 0.0, moments,
                     moments, np.empty((1, 2)), np.empty((1, 2)))
     estimate = np.zeros((1, 4))
-    lqg_sample(estimate, np.zeros((1, 2)), np.zeros(1), np.zeros((1, 1)), np.zeros((1, 4)),
-               np.zeros((1, 4)), np.eye(4), np.zeros(4), np.zeros((4, 2)), np.zeros(4),
-               np.zeros(4), True, np.zeros(1))
+    lqg_sample(estimate, np.zeros((1, 3)), np.zeros(2), np.zeros(1), 0.0, np.zeros((1, 1)), 0,
+               np.zeros((1, 4)), np.zeros((1, 4)), np.eye(4), np.zeros(4), np.zeros((4, 2)),
+               np.zeros(4), np.zeros(4), True, np.zeros(1), 0.0, 1e-3, 0.0, 0.0, np.zeros(1))

@@ -23,17 +23,21 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..dynamics.model import ChainModel
+from ..kernels import kernel_array, kernels
 
 ORDERS = 5   # r, ṙ, r̈, r⁽³⁾, r⁽⁴⁾
+# the rows of LegReference.map: θ1δ*, θ2δ*, θ̇1δ*, θ̇2δ*, θ̈1δ*, θ̈2δ*, Γ2δ*, y*_paper⁽⁰⁾..⁽⁴⁾
+LEG_STATE_ROWS, KNEE_TORQUE_ROW = slice(0, 4), 6
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)   # not frozen: a frozen dataclass takes 2 µs to build, once a sample
 class LegTarget:
     """
     The leg's reference at one instant, as increments from the equilibrium q0 (SI units).
 
     q12: (θ1δ*, θ2δ*) rad; dq12, ddq12: their rates (rad/s, rad/s²); knee_torque: Γ2δ*
-    (N·m); flat: the paper's flat-output reference y*_paper and its derivatives 1..4.
+    (N·m); flat: the paper's flat-output reference y*_paper and its derivatives 1..4;
+    leg_state: (θ1δ*, θ2δ*, θ̇1δ*, θ̇2δ*), the leg's state vector (the same values).
     """
 
     q12: np.ndarray
@@ -41,6 +45,7 @@ class LegTarget:
     ddq12: np.ndarray
     knee_torque: float
     flat: np.ndarray
+    leg_state: np.ndarray
 
 
 class LegReference:
@@ -69,8 +74,10 @@ class LegReference:
                      + k[1, 2:] @ row(0))
         for order in range(ORDERS):
             blocks[7 + order] = (kappa - m[0, 2:]) @ row(order)
-        self._map = blocks
-        self._origin = np.concatenate((q0[2:], np.zeros((ORDERS - 1) * r)))   # r = q3n - q3n0
+        # `target`'s affine map: rows TARGET_ROWS from the stacked derivatives minus origin
+        # (q3n0, then zeros: r = q3n - q3n0)
+        self.map = blocks
+        self.origin = np.concatenate((q0[2:], np.zeros((ORDERS - 1) * r)))
         self._balance_slope = -k[0, 2:] / k[0, 1]
 
     def balanced_posture(self, q3n) -> np.ndarray:
@@ -86,5 +93,8 @@ class LegReference:
 
     def target(self, derivatives) -> LegTarget:
         """Return the LegTarget for the actuated links' reference derivatives (5, n-2), rad/s^k."""
-        out = self._map @ (np.asarray(derivatives, dtype=float).reshape(-1) - self._origin)
-        return LegTarget(out[0:2], out[2:4], out[4:6], float(out[6]), out[7:])
+        out = np.empty(self.map.shape[0])
+        kernels().affine_map(self.map, kernel_array(np.reshape(derivatives, -1)), self.origin,
+                             out)
+        return LegTarget(out[0:2], out[2:4], out[4:6], float(out[KNEE_TORQUE_ROW]), out[7:],
+                         out[LEG_STATE_ROWS])

@@ -113,11 +113,8 @@ class GpiObserver:
 
     def reset(self, y) -> np.ndarray:
         """Start at the measured flat outputs y (runs,) with zero derivatives and disturbance."""
-        y = np.asarray(y, dtype=float)
-        self.state = np.zeros((y.shape[0], ORDER))
-        self.state[:, 0] = y
-        self.initialized = True
-        return self.state.copy()
+        y = kernel_array(y)
+        return self._update(y[:, None], _NO_ORIGIN, _UNIT_ROW, y, 0.0, True)
 
     def update(self, y, applied_input) -> np.ndarray:
         """
@@ -126,8 +123,27 @@ class GpiObserver:
         The first call initializes the observers at y (the inputs are then ignored).
         Returns the estimates (y, y', y'', y''', z) per run, shape (runs, 5).
         """
-        if not self.initialized:
-            return self.reset(y)
-        kernels().gpi_update(self.state, kernel_array(y), kernel_array(applied_input),
+        return self.update_linear(kernel_array(y)[:, None], _NO_ORIGIN, _UNIT_ROW,
+                                  applied_input, 0.0)
+
+    def update_linear(self, samples, origin, row, inputs, input_offset: float) -> np.ndarray:
+        """
+        `update` with y = (samples - origin) · row and Γ2δ = inputs - input_offset per run.
+
+        samples: (runs, k) (the measured angles, rad); origin, row: (k,) (the equilibrium
+        and the flat output's coefficients, kg·m²); inputs: (runs,) N·m. One compiled call
+        for the flat output and the observer's sample (control/compiled.py).
+        """
+        return self._update(kernel_array(samples), origin, row, kernel_array(inputs),
+                            float(input_offset), not self.initialized)
+
+    def _update(self, samples, origin, row, inputs, input_offset, start) -> np.ndarray:
+        if start:
+            self.state = np.empty((samples.shape[0], ORDER))
+            self.initialized = True
+        kernels().gpi_update(self.state, samples, origin, row, inputs, input_offset, start,
                              self.phi, self._input_row, self.gain)
         return self.state.copy()
+
+
+_NO_ORIGIN, _UNIT_ROW = np.zeros(1), np.ones(1)   # y itself as the flat output

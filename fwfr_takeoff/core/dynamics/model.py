@@ -230,17 +230,20 @@ class ChainModel:
         """
         (batch shape, arrays as contiguous (rows, width), chain coefficients per row).
 
+        The batch shape is None where the arrays are (rows, width) already.
+
         The kernels take writable C-contiguous float arrays only: numba compiles another
         version for each other layout (seconds, at the first call of a run).
         """
         arrays = [kernel_array(a) for a in arrays]
         chain_shape = self.masses.shape[:-1]
         # the simulator's case, once per sample: (runs, width) arrays of one chain or of
-        # one chain per run; the general case below costs ten times the kernel's call
+        # one chain per run, kept as they are (batch shape None); the general case below
+        # costs ten times the kernel's call
         runs = arrays[0].shape[0] if arrays[0].ndim == 2 else -1
         if runs >= 0 and chain_shape in ((), (runs,)) and all(
                 a.ndim == 2 and a.shape[0] == runs for a in arrays):
-            return (runs,), arrays, self.kernel_coefficients
+            return None, arrays, self.kernel_coefficients
         shape = np.broadcast_shapes(chain_shape, *(a.shape[:-1] for a in arrays))
         flat = [np.array(np.broadcast_to(a, shape + a.shape[-1:])).reshape(-1, a.shape[-1])
                 for a in arrays]
@@ -261,7 +264,7 @@ class ChainModel:
         shape, (q, dq, torque), kernel = self._rows(q, dq, actuated_torque)
         ddq = np.empty_like(q)
         _check_spd(kernels().accelerations(q, dq, torque, *kernel, ddq))
-        return ddq.reshape(shape + (self.n,))
+        return ddq if shape is None else ddq.reshape(shape + (self.n,))
 
     # --- energy ----------------------------------------------------------------------
     def kinetic_energy(self, q, dq):
@@ -291,4 +294,6 @@ def rk4_step(model: ChainModel, q, dq, actuated_torque, dt: float, substeps: int
     q_next, dq_next = np.empty_like(q), np.empty_like(dq)
     _check_spd(kernels().rk4(q, dq, torque, dt / substeps, int(substeps), *kernel, q_next,
                              dq_next))
+    if shape is None:
+        return q_next, dq_next
     return q_next.reshape(shape + (model.n,)), dq_next.reshape(shape + (model.n,))

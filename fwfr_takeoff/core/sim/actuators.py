@@ -16,8 +16,9 @@ Per sample k and run:
    no-load speed) before it touches the other flank; while it crosses, no torque reaches
    the link. The potentiometer is on the output shaft, so it sees the link itself.
    (The link's own motion during the crossing is neglected: a documented simplification.)
-4. the torque limits (`saturate`); a command that is not finite is refused and that run
-   gets zero torque for the period (counted in `refused`).
+4. the torque limits (control/limits.py's rule, compiled with the rest: sim/compiled.py
+   `actuate`); a command that is not finite is refused and that run gets zero torque for
+   the period (counted in `refused`).
 """
 from __future__ import annotations
 
@@ -25,7 +26,6 @@ import math
 
 import numpy as np
 
-from ..control.limits import saturate
 from ..kernels import kernel_array, kernels
 
 
@@ -44,13 +44,14 @@ class ActuatorModel:
 
     def reset(self, runs: int) -> None:
         m = self.limits.size
-        self.queue = [np.zeros((runs, m)) for _ in range(self.delay)]
+        self.queue = np.zeros((self.delay, runs, m))   # a ring: the oldest at queue_head
+        self.queue_head = 0
         self.knee_held = np.zeros(runs)
         self.last_tick = -1
         # motor side minus link, within ±clearance/2 (rad); NaN until the first torque, which
         # finds the gear resting on its flank (the load held it there before the start)
         self.gap = np.full(runs, np.nan)
-        self.refused = np.zeros(runs, dtype=int)
+        self.refused = np.zeros(runs, dtype=np.int64)
 
     def tick(self, k: int) -> bool:
         """Tell whether the knee's torque loop takes a new reference at sample k."""
@@ -64,36 +65,29 @@ class ActuatorModel:
 
     def apply(self, k: int, command) -> np.ndarray:
         """Return the torques (runs, n-1) acting over [t_k, t_k+1] for the command of sample k."""
-        command = np.asarray(command, dtype=float)
-        if not np.isfinite(command).all():
-            finite = np.all(np.isfinite(command), axis=1)
-            self.refused += ~finite
-            command = np.where(finite[:, None], command, 0.0)
+        command = kernel_array(command)
+        torque = np.empty_like(command)
+        kernels().actuate(command, self.queue, self.queue_head, self.limits, self.tick(k),
+                          self.knee_held, self.refused,
+                          0.5 * self.hip_backlash, self.gap_step, self.gap, torque)
         if self.delay:
-            self.queue.append(command)
-            command = self.queue.pop(0)
-        torque = saturate(command, self.limits)
-        if self.tick(k):
-            self.knee_held = torque[:, 0].copy()
-        torque[:, 0] = self.knee_held
-        if self.hip_backlash and torque.shape[1] > 1:
-            torque[:, 1] = self._through_clearance(torque[:, 1])
+            self.queue_head = (self.queue_head + 1) % self.delay
         return torque
 
-    def _through_clearance(self, hip):
-        transmitted = np.empty_like(hip)
-        kernels().hip_clearance(kernel_array(hip), self.gap, 0.5 * self.hip_backlash,
-                                self.gap_step, transmitted)
-        return transmitted
-
     # --- state as one vector per run (for the linear analysis of the whole loop) ------
+    def _waiting(self) -> list:
+        """Return the commands waiting in the delay, oldest first."""
+        return [self.queue[(self.queue_head + i) % self.delay] for i in range(self.delay)]
+
     @property
     def state(self) -> np.ndarray:
-        return np.column_stack([self.knee_held, *self.queue])
+        return np.column_stack([self.knee_held, *self._waiting()])
 
     @state.setter
     def state(self, value) -> None:
         value = np.asarray(value, dtype=float)
         m = self.limits.size
         self.knee_held = value[:, 0].copy()
-        self.queue = [value[:, 1 + i * m:1 + (i + 1) * m].copy() for i in range(self.delay)]
+        self.queue = np.ascontiguousarray(np.reshape(
+            value[:, 1:1 + self.delay * m], (value.shape[0], self.delay, m)).transpose(1, 0, 2))
+        self.queue_head = 0

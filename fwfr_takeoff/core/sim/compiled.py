@@ -3,8 +3,10 @@ The plant side's per-sample computations, compiled (numba), one run at a time.
 
 * `measured_angles`, `filtered_rates`: the sensors of sensors.py (noise, quantization;
   the low-passed difference of the measured angles);
-* `hip_clearance`: the hip gearbox's clearance of actuators.py (the torque that reaches
-  the link while the motor side crosses the gap or rests on a flank).
+* `actuate`: actuators.py's sample: a command that is not finite refused, the delay, the
+  limits, the knee's torque loop holding its reference, and the hip gearbox's clearance
+  (the torque that reaches the link while the motor side crosses the gap or rests on a
+  flank).
 
 As numpy calls on arrays of a few entries per run they were most of the sensors' and the
 actuators' time per sample. Each run of a batch is computed on its own, so run r of a
@@ -17,6 +19,8 @@ import math
 
 import numpy as np
 from numba import njit
+
+from ..control.compiled import clip_torque
 
 
 @njit(cache=True, error_model='numpy')
@@ -53,37 +57,69 @@ def filtered_rates(angles, previous, rates, smoothing, span):
 
 
 @njit(cache=True, error_model='numpy')
-def hip_clearance(hip, gap, half, step, out):
+def _through_clearance(torque, gap, r, half, step):
     """
-    Write the hip torque (N·m, runs,) that reaches the link into out; gap updated in place.
+    Return the hip torque (N·m) of run r that reaches the link; gap (runs,) in place.
 
     gap: motor side minus link (rad) within ±half, NaN until the first torque (which
     finds the gear on the flank it pushes); it moves towards the flank the torque pushes
     by at most step (rad) per sample, and no torque passes until it touches.
     """
-    for r in range(hip.shape[0]):
-        torque = hip[r]
-        if torque > 0.0:
-            flank = half
-        elif torque < 0.0:
-            flank = -half
-        else:
-            flank = math.nan   # no torque: the gear stays where it is
-        if math.isnan(gap[r]):
-            gap[r] = flank
-        if math.isnan(flank):
-            flank = gap[r]
-        touching = math.isnan(gap[r]) or abs(flank - gap[r]) <= 1e-12
-        if touching:
-            out[r] = torque
-        else:
-            gap[r] = gap[r] + min(max(flank - gap[r], -step), step)
-            out[r] = 0.0
+    if torque > 0.0:
+        flank = half
+    elif torque < 0.0:
+        flank = -half
+    else:
+        flank = math.nan   # no torque: the gear stays where it is
+    if math.isnan(gap[r]):
+        gap[r] = flank
+    if math.isnan(flank):
+        flank = gap[r]
+    if math.isnan(gap[r]) or abs(flank - gap[r]) <= 1e-12:   # touching
+        return torque
+    gap[r] = gap[r] + min(max(flank - gap[r], -step), step)
+    return 0.0
+
+
+@njit(cache=True, error_model='numpy')
+def actuate(command, queue, head, limits, take_knee, knee_held, refused, half_clearance,
+            clearance_step, gap, out):
+    """
+    Write the torques (N·m, runs × m) acting over this period for the command into out.
+
+    command (runs, m): this sample's Γ2..Γn; a run's command with an entry that is not
+    finite is refused (refused[r] += 1) and zero takes its place. queue (delay, runs, m):
+    the commands still waiting, a ring whose oldest, at index head, acts now and is
+    replaced by this one (delay 0: this one acts now). Then the limits (m,), and the knee's
+    torque loop: take_knee, it takes the limited knee torque into knee_held (runs,), which
+    acts either way. half_clearance > 0 (rad): the hip's torque goes through the clearance
+    (`_through_clearance`, moving by clearance_step rad a sample; gap (runs,) in place).
+    """
+    runs, m = command.shape
+    delay = queue.shape[0]
+    for r in range(runs):
+        finite = True
+        for j in range(m):
+            if not math.isfinite(command[r, j]):
+                finite = False
+        if not finite:
+            refused[r] += 1
+        for j in range(m):
+            value = command[r, j] if finite else 0.0
+            if delay:
+                value, queue[head, r, j] = queue[head, r, j], value
+            out[r, j] = clip_torque(value, limits[j])
+        if take_knee:
+            knee_held[r] = out[r, 0]
+        out[r, 0] = knee_held[r]
+        if half_clearance > 0.0 and m > 1:
+            out[r, 1] = _through_clearance(out[r, 1], gap, r, half_clearance, clearance_step)
 
 
 def warm() -> None:
     """Compile (first call on a machine) or load the kernels."""
-    hip_clearance(np.ones(1), np.zeros(1), 0.01, 0.001, np.empty(1))
+    actuate(np.ones((1, 2)), np.zeros((1, 1, 2)), 0, np.ones(2), True, np.zeros(1),
+            np.zeros(1, dtype=np.int64), 0.01, 0.001, np.zeros(1), np.empty((1, 2)))
     state = np.zeros((1, 3))
     measured_angles(state, state, 0.1, np.ones(3), np.empty((1, 3)))
     filtered_rates(state, state, np.zeros((1, 3)), 0.5, 0.002)

@@ -21,7 +21,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..batch import rowdot
 from ..contract import seconds
 from ..dynamics.model import ChainModel, rk4_step
 from ..kernels import kernels
@@ -74,14 +73,16 @@ class ObserverStage:
         (a11, a12), self._q012 = scenario.linearization.mass[0], scenario.q0[:2]
         self._flat_row = np.array([a11, a12])
 
-    def flat_output(self, q_measured) -> np.ndarray:
-        """Return the flat output y = a11 θ1δ + a12 θ2δ (kg·m²·rad) per run."""
-        return rowdot(q_measured[:, :2] - self._q012, self._flat_row)
-
     def process(self, q_measured, applied_knee_torque) -> np.ndarray:
-        """(ŷ, ŷ', ŷ'', ŷ''', ẑ) per run; the input is the applied Γ2 minus G2(q0)."""
-        return self.observer.update(self.flat_output(q_measured),
-                                    applied_knee_torque - self.linearization.knee_torque0)
+        """
+        (ŷ, ŷ', ŷ'', ŷ''', ẑ) per run from the measured angles (runs, n) and the applied Γ2.
+
+        The flat output is y = a11 θ1δ + a12 θ2δ (kg·m²·rad); the observer's input is the
+        applied Γ2 minus G2(q0).
+        """
+        return self.observer.update_linear(q_measured[:, :2], self._q012, self._flat_row,
+                                           applied_knee_torque,
+                                           self.linearization.knee_torque0)
 
     @property
     def state(self) -> np.ndarray:

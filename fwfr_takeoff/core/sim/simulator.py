@@ -4,8 +4,9 @@ Offline closed-loop simulation with exactly the timing of the ROS loop, for one 
 A batch integrates many runs at once (numpy arrays over the run axis): other plants,
 start offsets or noise seeds per run, one controller design. `simulate` is a batch of one,
 so a run of a Monte-Carlo batch and the same run simulated alone share every line of code.
-A run stops being recorded at the sample where it falls (the fall rule of `metrics`);
-the batch stops when every run has fallen or the scenario's duration is reached.
+A run stops being recorded at the sample where it falls (the fall rule of `metrics`,
+checked every FALL_CHECK_EVERY samples); the batch stops when every run has fallen or the
+scenario's duration is reached.
 """
 from __future__ import annotations
 
@@ -19,6 +20,10 @@ from .loop import ClosedLoop
 from .metrics import fallen, run_metrics
 from .scenario import Scenario
 
+# samples between two checks of the fall rule (one check of a block costs what one of a
+# sample did); a run's record still ends at the sample where it fell, and a fallen run goes
+# on for at most this many samples before it is held where it was found
+FALL_CHECK_EVERY = 10
 FIELDS = ('q', 'dq', 'effort', 'q_measured', 'dq_measured', 'effort_measured', 'commanded',
           'limited', 'observer', 'reference', 'reference_velocity')
 
@@ -90,26 +95,30 @@ def simulate_batch(scenario: Scenario, runs: int = 1, mode: Optional[str] = None
     frozen = None   # the state at which each fallen run stopped (it is held there)
     threshold, q0 = scenario.fall_threshold, scenario.q0
     columns = [store[name] for name in FIELDS]
+    checked = 0   # the samples before this one were checked against the fall rule
     for k in range(steps + 1):
         s = loop.sample(k)
         for column, value in zip(columns, (s.q, s.dq, s.effort, s.q_measured, s.dq_measured,
                                            s.effort_measured, s.commanded, s.limited,
                                            s.estimate, s.derivatives[0], s.derivatives[1])):
             column[k] = value
-        down = alive & fallen(s.q, q0, threshold)
-        if np.any(down):
-            length[down] = k + 1
-            alive &= ~down
-            if not np.any(alive):
-                break
-            frozen = (s.q.copy(), s.dq.copy()) if frozen is None else frozen
-            frozen[0][down], frozen[1][down] = s.q[down], s.dq[down]
+        if k + 1 - checked >= FALL_CHECK_EVERY or k == steps:
+            block = alive & fallen(store['q'][checked:k + 1], q0, threshold)   # (samples, runs)
+            down = block.any(axis=0)
+            if down.any():
+                length[down] = checked + block.argmax(axis=0)[down] + 1
+                alive &= ~down
+                if not alive.any():
+                    break
+                frozen = (s.q.copy(), s.dq.copy()) if frozen is None else frozen
+                frozen[0][down], frozen[1][down] = s.q[down], s.dq[down]
+            checked = k + 1
         if progress is not None and k % 250 == 0:
             progress(k, steps)
         if k == steps:
             break
         loop.advance(k, s.commanded)
-        if frozen is not None:   # a fallen run would only diverge: keep it where it fell
+        if frozen is not None:   # a fallen run would only diverge: keep it where it was found
             loop.plant.q[~alive], loop.plant.dq[~alive] = frozen[0][~alive], frozen[1][~alive]
     stamps = np.arange(steps + 1, dtype=np.int64) * period_ns
     mode = loop.controller.controller.mode
