@@ -265,6 +265,12 @@ class PlantNode(FwfrNode):
 
     def on_recorder_progress(self, msg: UInt64):
         super().on_recorder_progress(msg)
+        if not self.backpressure and self.node_parameters['wait_for_recorder']:
+            # a recorder came back (restarted after it was given up): wait for it again,
+            # or a control path under SCHED_FIFO leaves it behind until samples are lost
+            self.backpressure = True
+            self.get_logger().info('the recorder reports progress again: the loop waits '
+                                   'for it when it lags')
         if self.held_since is not None and not self.recorder_lags():
             self.held_since = None
             self.publish_sample()

@@ -119,9 +119,12 @@ def cmd_run(args) -> int:
         # the control path answers by the stamps it carries: no /clock to wake it
         'gpi_observer': {'use_sim_time': False, 'wait_for_recorder': True},
         'controller': {'use_sim_time': False, 'wait_for_recorder': True}}
-    # real time only: lockstep has no deadline, and a lockstep loop under SCHED_FIFO took
-    # the recorder's CPU (two graphs at once: both cores) until its log lost samples
-    for name in control_path(scenario) if args.realtime or args.hardware else ():
+    # lockstep too: the chain is serial, so under SCHED_FIFO a woken node gets a core at
+    # once instead of waiting behind the recorder (0.61-0.66 vs 0.96-1.04 ms a sample on 2
+    # cores); the recorder keeps the ordinary scheduler (FIFO below the chain was slower)
+    # and the plant holds the loop back while the recorder lags (plant.py RECORDER_LAG),
+    # so two graphs under FIFO on 2 cores still log every sample
+    for name in control_path(scenario):
         graph_parameters[name]['realtime_priority'] = args.rt_priority
     if args.trace:
         for name in ('plant', 'gpi_observer', 'controller'):
@@ -281,8 +284,7 @@ def register(sub) -> None:
                    help='output folder (default runs/SCENARIO): log, plots, node logs')
     p.add_argument('--timeout', type=float, default=600.0, help='give up after this many s')
     p.add_argument('--rt-priority', type=_priority, default=40, metavar='P',
-                   help='real time: SCHED_FIFO priority of the control path: plant, controller '
-                   'and, '
+                   help='SCHED_FIFO priority of the control path: plant, controller and, '
                    'where the leg controller uses it, gpi_observer (1-99; '
                    '0 = the ordinary scheduler; where the OS refuses it each node warns '
                    'and runs on the ordinary scheduler; default 40)')
