@@ -140,7 +140,7 @@ class ControllerStage:
         self.controller.state = value
 
 
-@dataclass
+@dataclass(slots=True)
 class Sample:
     """What one sample produced, per run (SI units; see `ClosedLoop.sample`)."""
 
