@@ -27,6 +27,7 @@ import math
 import signal
 import sys
 import time
+from types import SimpleNamespace
 from typing import Optional
 
 from ..ros_env import localhost_by_default
@@ -70,6 +71,28 @@ _TYPES = {float: ParameterType.PARAMETER_DOUBLE, int: ParameterType.PARAMETER_IN
           list: ParameterType.PARAMETER_DOUBLE_ARRAY}
 # names rclpy or a launch system may set on any node
 _ALWAYS_ALLOWED = ('use_sim_time', 'start_type_description_service')
+
+
+def _log_calls_without_source_reads() -> None:
+    """
+    Let rclpy find a log call's caller without reading the caller's source.
+
+    rclpy's logger (rclpy/impl/rcutils_logger.py) takes the caller's file and line from
+    inspect.getframeinfo(frame), whose default context of one source line makes inspect
+    resolve the real path of every imported module at the first call: 80 ms of CPU at each
+    node's first log line, while five nodes start together on two cores. It reads the file
+    name only, which context=0 gives alike. Left as it is where rclpy's logger differs.
+    """
+    from rclpy.impl import rcutils_logger
+    real = getattr(rcutils_logger, 'inspect', None)
+    if real is None or not hasattr(real, 'getframeinfo'):
+        return
+    rcutils_logger.inspect = SimpleNamespace(
+        currentframe=real.currentframe,
+        getframeinfo=lambda frame, context=0: real.getframeinfo(frame, context))
+
+
+_log_calls_without_source_reads()
 
 
 class NodeStartError(RuntimeError):
