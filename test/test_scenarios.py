@@ -98,3 +98,14 @@ def test_bad_config_files(tmp_path):
         load_scenario(str(missing))
     with pytest.raises(ScenarioError, match='does not exist'):
         load_scenario(str(tmp_path / 'nothere.yaml'))
+
+
+def test_the_fall_rule_of_one_state_is_the_batch_rule():
+    """has_fallen (a node's per-sample check) agrees with fallen, NaN and inf included."""
+    from fwfr_takeoff.core.sim.metrics import fallen, has_fallen
+    q0, threshold = np.array([0.3, -0.2, 0.1]), 0.5
+    for theta1 in (0.3, 0.8, 0.8000001, -0.2, -0.2000001, np.nan, np.inf, -np.inf, 5.0):
+        q = np.array([theta1, 0.0, 0.0])
+        assert has_fallen(q, q0, threshold) == bool(fallen(q[None], q0, threshold)[0]), theta1
+    assert has_fallen(np.array([np.nan, 0, 0]), q0, threshold)
+    assert not has_fallen(q0, q0, threshold)

@@ -35,7 +35,7 @@ from ..core.bridge.hold import CommandHold
 from ..core.bridge.latency import LatencyHistogram
 from ..core.logs.cdr_fixed import pack_clock
 from ..core.sim.loop import PlantStage
-from ..core.sim.metrics import fallen
+from ..core.sim.metrics import has_fallen
 from .common import RECORDER_SILENT_S, STEADY, FwfrNode, NodeStartError, qos, run, to_time
 from .serial_bridge import SerialBridge
 
@@ -223,7 +223,7 @@ class PlantNode(FwfrNode):
         self.prepared = (stamp, self.state_layout.pack(stamp, q_m[0], dq_m[0], effort_m[0]),
                          self.state_layout.pack(stamp, stage.q[0], stage.dq[0],
                                                 stage.effort[0]))
-        if fallen(stage.q, self.scenario.q0, self.scenario.fall_threshold)[0]:
+        if has_fallen(stage.q[0], self.scenario.q0, self.scenario.fall_threshold):
             self.fell = True
 
     def send_sample(self):

@@ -26,7 +26,7 @@ from ..core.bridge.calibration import Calibration, CalibrationError
 from ..core.bridge.protocol import ENABLED, MAX_ANSWER_CYCLES
 from ..core.control.limits import saturate
 from ..core.logs.cdr_fixed import pack_clock
-from ..core.sim.metrics import fallen
+from ..core.sim.metrics import has_fallen
 from ..core.sim.sensors import SensorModel
 from ..hardware.link import LinkError, NucleoLink
 from .common import STEADY, NodeStartError
@@ -193,7 +193,7 @@ class SerialBridge:
         elif node.timed_out:
             node.timed_out = False
             node.publish_diagnostics('commands again')
-        if fallen(angles[None], node.scenario.q0, node.scenario.fall_threshold)[0]:
+        if has_fallen(angles, node.scenario.q0, node.scenario.fall_threshold):
             node.fell = True
         if node.node_parameters['progress'] and self.k % 100 == 0:
             print(f'progress {self.k} {node.steps}', flush=True)

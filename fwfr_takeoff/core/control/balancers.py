@@ -260,7 +260,9 @@ class LqgBalancer(Balancer):
         self._newest = np.zeros(4)   # the input over the period after the last one they hold
         self.estimate = np.zeros((0, 4))
         self.integrator = np.zeros(0)
-        self.sent = np.zeros((0, delay))   # Γ2δ already sent: a ring, the oldest at sent_head
+        # the knee torques Γ2 already sent: a ring, the oldest at sent_head (`state` holds
+        # them as Γ2δ)
+        self.sent = np.zeros((0, delay))
         self.sent_head = 0
         self._started = False
         self._last_t = None                # time of the last sample (s); None: one step
@@ -269,7 +271,7 @@ class LqgBalancer(Balancer):
         super().reset(runs)
         self.estimate = np.zeros((runs, 4))
         self.integrator = np.zeros(runs)
-        self.sent = np.zeros((runs, self.delay))
+        self.sent = np.full((runs, self.delay), self.knee_torque0)
         self.sent_head = 0
         self._started = False
         self._last_t = None
@@ -324,12 +326,12 @@ class LqgBalancer(Balancer):
 
     def commit(self, knee) -> None:
         if self.delay:   # the newest takes the oldest's place in the ring
-            self.sent[:, self.sent_head] = knee - self.knee_torque0
+            self.sent[:, self.sent_head] = knee
             self.sent_head = (self.sent_head + 1) % self.delay
 
     @property
     def state(self):
-        oldest_first = np.roll(self.sent, -self.sent_head, axis=1)
+        oldest_first = np.roll(self.sent, -self.sent_head, axis=1) - self.knee_torque0
         return np.column_stack((self.estimate, self.integrator, oldest_first))
 
     @state.setter
@@ -337,7 +339,7 @@ class LqgBalancer(Balancer):
         value = np.asarray(value, dtype=float)
         self.estimate = value[:, :4].copy()
         self.integrator = value[:, 4].copy()
-        self.sent = value[:, 5:].copy()
+        self.sent = value[:, 5:] + self.knee_torque0
         self.sent_head = 0
         self._started = True
         self._last_t = None

@@ -173,7 +173,7 @@ def lqg_sample(estimate, q, q012, effort_knee, knee_torque0, sent, sent_head, ex
 
     q (runs, n): the measured angles (rad), of which θ1δ, θ2δ = q[:, :2] - q012 are used;
     effort_knee (runs,): the knee torque that acted over the last period(s) (N·m), of
-    which the filter takes Γ2δ = effort_knee - knee_torque0; sent (runs, delay): the Γ2δ
+    which the filter takes Γ2δ = effort_knee - knee_torque0; sent (runs, delay): the Γ2
     already sent, a ring whose oldest is at index sent_head; exogenous_back (steps, 4): the
     hip reference's input over each period predicted over since the last sample, oldest
     first; exogenous_ahead (delay, 4): over the next delay periods; ad, bd, kalman (4, 2),
@@ -205,7 +205,8 @@ def lqg_sample(estimate, q, q012, effort_knee, knee_torque0, sent, sent_head, ex
         for i in range(4):
             estimate[r, i] = x[i]
         for j in range(delay):
-            _propagate(x, ad, bd, sent[r, (sent_head + j) % delay], exogenous_ahead[j], y)
+            _propagate(x, ad, bd, sent[r, (sent_head + j) % delay] - knee_torque0,
+                       exogenous_ahead[j], y)
             x[:] = y
         feedback = 0.0
         for i in range(4):

@@ -9,6 +9,11 @@ def fallen(q, q0, threshold: float) -> np.ndarray:
     return ~(np.abs(np.asarray(q)[..., 0] - q0[0]) <= threshold)
 
 
+def has_fallen(q, q0, threshold: float) -> bool:
+    """`fallen` for one state q (n,) rad, in Python floats: a node's check of every sample."""
+    return not abs(float(q[0]) - float(q0[0])) <= threshold
+
+
 def tip_error(scenario, q, reference) -> np.ndarray:
     """
     Return the distance (m) of the true tip from where it would be at the desired posture.
