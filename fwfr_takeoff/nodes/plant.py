@@ -220,9 +220,10 @@ class PlantNode(FwfrNode):
         stamp = self.k * self.period_ns
         stage = self.stage
         q_m, dq_m, effort_m = self.sensors.measure(stage.q, stage.dq, stage.effort)
+        # the true state is packed once /joint_states is out (send_sample): the loop waits
+        # for /joint_states only; the stage replaces its arrays, so these stay this sample's
         self.prepared = (stamp, self.state_layout.pack(stamp, q_m[0], dq_m[0], effort_m[0]),
-                         self.state_layout.pack(stamp, stage.q[0], stage.dq[0],
-                                                stage.effort[0]))
+                         (stage.q[0], stage.dq[0], stage.effort[0]))
         if has_fallen(stage.q[0], self.scenario.q0, self.scenario.fall_threshold):
             self.fell = True
 
@@ -240,7 +241,7 @@ class PlantNode(FwfrNode):
         self.state_pub.publish(msg)
         self.waiting_since = time.monotonic()
         self.clock_pub.publish(pack_clock(stamp))
-        self.true_state_pub.publish(true_state)
+        self.true_state_pub.publish(self.state_layout.pack(stamp, *true_state))
         k = stamp // self.period_ns
         if self.node_parameters['progress'] and k % 100 == 0:
             print(f'progress {k} {self.steps}', flush=True)
