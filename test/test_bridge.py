@@ -203,6 +203,20 @@ def test_a_frozen_link_zeroes_the_torques_within_the_watchdog_and_is_reported(be
 
 
 @pytest.mark.node
+def test_after_the_end_of_a_run_a_link_that_goes_down_starts_no_new_session(bench):
+    """The node lives on after its run (until the log holds it): no HELLO in that time."""
+    b = bench(faults=Faults(freeze_at=0.8, freeze_ms=300))
+    b.link.start()
+    b.answer(0.5, torques=(100, 0))
+    b.link.end_session(b.states[-1][0].sample)
+    time.sleep(1.5)   # the freeze takes the link down; it would be back within 0.5 s
+    assert not b.emulator.board.enabled   # the end of the run turned the actuators off
+    assert any('link down: no STATE' in e for e in b.events), b.events
+    assert b.link.counters()['reconnects'] == 0 and not b.link.up
+    assert sum('link up' in e for e in b.events) == 1   # the run's own session only
+
+
+@pytest.mark.node
 def test_a_port_closed_and_reopened_is_reconnected_within_a_second(bench):
     b = bench(faults=Faults(reopen_at=0.5))
     b.link.start()

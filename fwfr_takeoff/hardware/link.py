@@ -6,7 +6,8 @@ bytes into frames and hands each STATE to `on_state(state, steady_time_s)` from 
 thread; the caller wakes its own executor. `send_command` writes from the caller's thread
 under a lock. The thread owns the link's life: it opens the port, runs the handshake, and
 when the port fails or no STATE came for `stale_s` it closes the port and reopens it every
-0.2 s, then shakes hands again. Counters and the last fault are in `counters()`.
+0.2 s, then shakes hands again; once the run has ended (`end_session`) it does not: a
+HELLO would start a new session. Counters and the last fault are in `counters()`.
 """
 from __future__ import annotations
 
@@ -51,6 +52,7 @@ class NucleoLink:
         self.last_sample = None   # `sample` of the newest STATE of this session
         self.status = None
         self.stopping = threading.Event()
+        self.session_ended = False   # the run is over: a link that goes down stays down
         self.counts = {'frames_ok': 0, 'crc_errors': 0, 'cobs_errors': 0,
                        'unknown_frames': 0, 'length_errors': 0, 'lost_frames': 0,
                        'reconnects': 0, 'commands_sent': 0}
@@ -68,6 +70,16 @@ class NucleoLink:
             self._open()
         self._handshake()
         self.thread.start()
+
+    def end_session(self, sample: int) -> None:
+        """
+        End the run: enable 0 answering `sample`, and no new session from now on.
+
+        The node goes on for a while after its run (until the log holds it); a link that
+        goes down in that time is not reconnected, since a HELLO would start a session.
+        """
+        self.session_ended = True
+        self.send_command(sample, False, 0, 0)
 
     def close(self) -> None:
         """Disable the actuators (enable 0, answering the newest STATE) and stop the link."""
@@ -128,6 +140,8 @@ class NucleoLink:
     def _run(self) -> None:
         while not self.stopping.is_set():
             if not self.up:
+                if self.session_ended:
+                    return   # the run is over: no HELLO, no new session
                 self._reconnect()
                 continue
             try:

@@ -202,7 +202,7 @@ class SerialBridge:
         if node.fell or self.k >= node.steps:
             # actuators off; the run ends with the answer to this last sample (so that the
             # log holds it, as a simulated run's does) or after command_timeout
-            self.link.send_command(state.sample, False, 0, 0)
+            self.link.end_session(state.sample)
             self.final_stamp = stamp
             self.end_timer = node.create_timer(node.node_parameters['command_timeout'],
                                                self._end, clock=STEADY)
