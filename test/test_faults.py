@@ -111,7 +111,8 @@ def test_realtime_command_timeout_zeroes_torques_and_says_so(tmp_path):
 
 
 def test_killed_trajectory_node_leaves_the_run_going(tmp_path):
-    code, stdout, stderr, _ = run_and_kill(tmp_path, 'trajectory', False)
+    # lockstep runs at several times real time: the kill must come well before the end
+    code, stdout, stderr, _ = run_and_kill(tmp_path, 'trajectory', False, duration=20.0)
     assert 'keeps the trajectory it holds' in stderr
     assert 'the plant: completed upright (exit 0)' in stdout and 'stayed upright' in stdout
     assert code == 1
