@@ -109,3 +109,19 @@ def test_the_fall_rule_of_one_state_is_the_batch_rule():
         assert has_fallen(q, q0, threshold) == bool(fallen(q[None], q0, threshold)[0]), theta1
     assert has_fallen(np.array([np.nan, 0, 0]), q0, threshold)
     assert not has_fallen(q0, q0, threshold)
+
+
+def test_the_two_tip_errors_are_measured_from_their_own_postures():
+    """Each tip error is zero at its own posture: balanced, or at the operating point."""
+    from fwfr_takeoff.core.sim.metrics import tip_error
+    scenario = load_scenario('paper_experiment')
+    reference = np.array([[scenario.q0[2] + 0.2]])   # the hip moved by 0.2 rad
+    at_operating_point = np.concatenate((scenario.q0[:2], reference[0]))[None]
+    balanced = np.concatenate((scenario.leg_reference.balanced_posture(reference[0]),
+                               reference[0]))[None]
+    assert tip_error(scenario, balanced, reference)[0] == pytest.approx(0.0, abs=1e-12)
+    assert tip_error(scenario, at_operating_point, reference,
+                     balanced=False)[0] == pytest.approx(0.0, abs=1e-12)
+    assert tip_error(scenario, at_operating_point, reference)[0] > 1e-4   # θ2 must move
+    metrics = simulate(load_scenario('paper_sim', {'timing.duration': 1.0})).metrics()
+    assert metrics['tip_error_operating_point_rms_mm'] > metrics['tip_error_rms_mm'] > 0

@@ -14,17 +14,20 @@ def has_fallen(q, q0, threshold: float) -> bool:
     return not abs(float(q[0]) - float(q0[0])) <= threshold
 
 
-def tip_error(scenario, q, reference) -> np.ndarray:
+def tip_error(scenario, q, reference, balanced: bool = True) -> np.ndarray:
     """
     Return the distance (m) of the true tip from where it would be at the desired posture.
 
     Per sample: the tracking error controllers are compared by. The desired posture is the
-    reference q*3..n of the actuated links with the leg balanced under it at rest:
-    θ1 = θ10 and θ2 the knee angle that balances that hip posture (`balanced_posture`).
+    reference q*3..n of the actuated links with the leg at rest under it: balanced, θ1 =
+    θ10 and θ2 the knee angle that balances that hip posture (`balanced_posture`: what the
+    leg controllers track); else the leg at the operating point (θ10, θ20).
     """
     plant = scenario.plant_model
-    balanced = scenario.leg_reference.balanced_posture(reference)
-    desired = np.column_stack((balanced, reference))
+    reference = np.asarray(reference, dtype=float)
+    leg = (scenario.leg_reference.balanced_posture(reference) if balanced
+           else np.broadcast_to(scenario.q0[:2], reference.shape[:-1] + (2,)))
+    desired = np.concatenate((leg, reference), axis=-1)
     return np.linalg.norm(plant.tip_position(q) - plant.tip_position(desired), axis=-1)
 
 
@@ -34,9 +37,11 @@ def run_metrics(scenario, series: dict, mode: str) -> dict:
 
     series['q'] is the true state where it is known (simulation; the sim plant's true-state
     topic in a log), otherwise the measured one; series['state_source'] says which.
-    tip_error_rms_mm (`tip_error`) is the tracking error this project compares controllers
-    by, because the paper's objective is the tip's trajectory and the feedback-linearized
-    joints alone track almost identically under every leg controller.
+    tip_error_rms_mm (`tip_error` from the balanced posture) is the tracking error this
+    project compares controllers by, because the paper's objective is the tip's trajectory
+    and the feedback-linearized joints alone track almost identically under every leg
+    controller; tip_error_operating_point_rms_mm is the same from (θ10, θ20, q*), where
+    the leg is not at rest once the hip has moved.
     peak_torque_Nm is the largest torque that acted (the effort), saturation_time_s the
     time the controller demanded more than the limits. A run that ends early without
     falling (a log cut short) is `complete: false` and is judged on what it holds.
@@ -69,6 +74,8 @@ def run_metrics(scenario, series: dict, mode: str) -> dict:
         'leg_error_rms_deg': float(leg_error),
         'tracking_rms_deg': tracking.tolist(),
         'tip_error_rms_mm': float(1e3 * np.sqrt(np.mean(tip ** 2))),
+        'tip_error_operating_point_rms_mm': float(1e3 * np.sqrt(np.mean(tip_error(
+            scenario, q, series['reference'], balanced=False) ** 2))),
         'peak_torque_Nm': np.max(np.abs(applied), axis=0).tolist(),
         'saturation_time_s': (np.sum(np.abs(commanded) > limits, axis=0)
                               * scenario.sample_period).tolist(),

@@ -69,9 +69,13 @@ def cmd_compare(args) -> int:
         print(f"  plot: {plot_comparison(paths, out_dir / f'{scenario.name}_fig4.png')}")
     print('comparison')
     print(format_comparison(results, COMPARE_METRIC, 'mm'))
+    print(format_comparison(results, 'tip_error_operating_point_rms_mm', 'mm'))
     print(format_comparison(results, 'leg_error_rms_deg', 'deg'))
     print(f'  ({COMPARE_METRIC}: distance of the tip from where it would be at the desired '
-          'posture (θ10, θ20, q*); the paper\'s objective is the tip trajectory)')
+          'posture, the hip at q* and the leg at rest under it (θ1 = θ10, θ2 balancing the '
+          'hip); tip_error_operating_point_rms_mm: the same from (θ10, θ20, q*), where the '
+          'leg is not at rest once the hip has moved; the paper\'s objective is the tip '
+          'trajectory)')
     return 0
 
 
