@@ -22,7 +22,7 @@ from fwfr_takeoff.core import contract as ifc
 from fwfr_takeoff.core.bridge import protocol as pr
 from fwfr_takeoff.core.bridge.calibration import Calibration
 from fwfr_takeoff.core.logs import cdr
-from fwfr_takeoff.core.logs.mcap_log import read_log
+from fwfr_takeoff.core.logs.mcap_log import LogError, read_log
 from fwfr_takeoff.core.logs.runlog import series_from_log
 from fwfr_takeoff.core.sim.scenario import load_scenario
 from fwfr_takeoff.core.sim.simulator import simulate
@@ -252,10 +252,43 @@ def run_on_emulator(tmp_path, scenario, emulator_args=(), duration=10.0):
     return run, (json.loads(summary[-1]) if summary else {}), tmp_path / 'run' / f'{scenario}.mcap'
 
 
+STALL_MS = 10 * PERIOD * 1e3   # an answer this late: the machine stalled, not the loop
+
+
+def _stalled(log_path) -> bool:
+    """Tell whether the plant's last /diagnostics saw an answer STALL_MS late or later."""
+    try:
+        final = read_log(log_path).messages[ifc.DIAGNOSTICS][-1][1]
+    except (LogError, KeyError, IndexError):
+        return False
+    return float(dict(cdr.decode_diagnostic_array(final)[2][0][4])['latency_max_ms']) \
+        >= STALL_MS
+
+
+def run_on_emulator_unless_stalled(tmp_path, scenario, emulator_args=(), duration=10.0):
+    """
+    `run_on_emulator`, once more if the run failed while the whole machine stalled.
+
+    On this shared machine the graph and the emulator can stop together for tens of ms
+    (the plant's latency_max_ms); an inverted robot may fall then. That is the machine's
+    timing, which `fwfr-takeoff bench` measures against the floor ring, not the loop's
+    behaviour, so such a run is repeated once (and says so); a second failure fails.
+    """
+    first = tmp_path / 'first'
+    first.mkdir()
+    result = run_on_emulator(first, scenario, emulator_args, duration)
+    if result[0].returncode != 0 and _stalled(result[2]):
+        print(f'the machine stalled (an answer >= {STALL_MS:g} ms late): run again')
+        again = tmp_path / 'again'
+        again.mkdir()
+        result = run_on_emulator(again, scenario, emulator_args, duration)
+    return result
+
+
 @pytest.mark.graph
 @pytest.mark.parametrize('scenario', ['paper_sim', 'paper_experiment'])
 def test_the_graph_holds_the_balance_for_10_s_through_the_bridge(tmp_path, scenario):
-    run, emulator, log_path = run_on_emulator(tmp_path, scenario)
+    run, emulator, log_path = run_on_emulator_unless_stalled(tmp_path, scenario)
     assert run.returncode == 0, run.stdout + run.stderr
     assert 'the plant: completed upright (exit 0)' in run.stdout
     log = read_log(log_path)
@@ -284,8 +317,8 @@ def test_the_graph_holds_the_balance_for_10_s_through_the_bridge(tmp_path, scena
 
 @pytest.mark.graph
 def test_the_hanging_balance_holds_with_one_percent_corrupt_bytes(tmp_path):
-    run, emulator, log_path = run_on_emulator(tmp_path, 'paper_experiment',
-                                              ['--corrupt-rate', '0.01'], duration=10.0)
+    run, emulator, log_path = run_on_emulator_unless_stalled(
+        tmp_path, 'paper_experiment', ['--corrupt-rate', '0.01'], duration=10.0)
     assert run.returncode == 0, run.stdout + run.stderr
     log = read_log(log_path)
     assert len(log.messages[ifc.JOINT_STATES]) > 0.7 * SAMPLES_10S   # lost STATEs are gaps

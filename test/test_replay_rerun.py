@@ -39,8 +39,9 @@ def timing_log(tmp_path_factory):
     return path
 
 
-@pytest.mark.parametrize('rate, offset', [(1.0, 1.0), (10.0, 0.0)])
-def test_replay_timing(timing_log, tmp_path, rate, offset):
+def _replay_arrivals(timing_log, tmp_path, rate, offset, expected):
+    """Replay /joint_states of timing_log; the (arrival time, stamp) of each message."""
+    tmp_path.mkdir()
     graph = graph_in_own_domain(tmp_path, {}, {'replay': {
         'log': str(timing_log), 'rate': rate, 'start_offset': offset,
         'topics': [ifc.JOINT_STATES], 'wait_for_subscribers': 1}})
@@ -55,7 +56,6 @@ def test_replay_timing(timing_log, tmp_path, rate, offset):
                              recorded_qos(ifc.qos_yaml(ifc.JOINT_STATES)))
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(node)
-    expected = round((2.0 - offset) / PERIOD) + 1
     try:
         graph.start('replay')
         deadline = time.monotonic() + 60
@@ -65,14 +65,31 @@ def test_replay_timing(timing_log, tmp_path, rate, offset):
         node.destroy_node()
         rclpy.shutdown(context=context)
         close_graph(graph)
-    assert len(arrivals) == expected
-    stamps = [s for _, s in arrivals]
-    assert stamps == sorted(stamps) and len(set(stamps)) == expected   # in order, no repeats
-    # pacing after the first fifth: the first samples can arrive in a burst once
-    # discovery completes the match, which says nothing about the replay's timing
-    times = np.array([t for t, _ in arrivals])
+    return arrivals
+
+
+@pytest.mark.parametrize('rate, offset', [(1.0, 1.0), (10.0, 0.0)])
+def test_replay_timing(timing_log, tmp_path, rate, offset):
+    expected = round((2.0 - offset) / PERIOD) + 1
     first = expected // 5
     span = (expected - 1 - first) * PERIOD / rate
+    for attempt in ('first', 'again'):
+        arrivals = _replay_arrivals(timing_log, tmp_path / attempt, rate, offset, expected)
+        assert len(arrivals) == expected
+        stamps = [s for _, s in arrivals]
+        assert stamps == sorted(stamps) and len(set(stamps)) == expected   # in order, once
+        # pacing after the first fifth: the first samples can arrive in a burst once
+        # discovery completes the match, which says nothing about the replay's timing
+        times = np.array([t for t, _ in arrivals])
+        gaps = np.diff(times[first:])
+        # a stall of the whole machine (a gap of 50 periods) delays the listener too and
+        # its samples then come in a burst: that run says nothing of the pacing, once
+        if attempt == 'first' and gaps.max() > 50 * PERIOD / rate and \
+                times[-1] - times[first] != pytest.approx(span, rel=0.15):
+            print(f'the machine stalled ({gaps.max() * 1e3:.1f} ms between two samples): '
+                  'replay again')
+            continue
+        break
     assert times[-1] - times[first] == pytest.approx(span, rel=0.15)
     assert np.median(np.diff(times)) == pytest.approx(PERIOD / rate, rel=0.3)
 
