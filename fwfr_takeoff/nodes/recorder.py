@@ -69,6 +69,14 @@ class RecorderNode(FwfrNode):
                             self.node_parameters['segment_after'])
         if not path.parent.is_dir():
             raise NodeStartError(f'recorder: output folder {path.parent} does not exist')
+        # the log is open before the readers exist: a publisher that starts once it sees them
+        # would otherwise fill their history while this node is not yet taking (the
+        # schemas from rosbags' type store take 0.15-0.2 s)
+        try:
+            self.log = open_run_log(path, self.scenario, self.scenario.params['controller.mode'],
+                                    self.node_parameters['source'], flush_chunks=True)
+        except OSError as exc:
+            raise NodeStartError(f'recorder: cannot write {path}: {exc.strerror}') from None
         self.count = 0
         self.per_topic = dict.fromkeys(ifc.TYPES, 0)
         self.expected_samples = None
@@ -87,13 +95,6 @@ class RecorderNode(FwfrNode):
             for topic, msgtype in ifc.TYPES.items()]
         self.ready_timer = self.create_timer(0.05, self.announce_when_ready,
                                              clock=Clock(clock_type=ClockType.STEADY_TIME))
-        # the log (its schemas come from rosbags' type store: 0.15-0.2 s) is opened once the
-        # readers exist, so that DDS discovers them meanwhile: the plant waits for this node
-        try:
-            self.log = open_run_log(path, self.scenario, self.scenario.params['controller.mode'],
-                                    self.node_parameters['source'], flush_chunks=True)
-        except OSError as exc:
-            raise NodeStartError(f'recorder: cannot write {path}: {exc.strerror}') from None
         self.get_logger().info(f'recording {len(ifc.TYPES)} topics to {path}')
 
     def announce_when_ready(self):
