@@ -99,8 +99,9 @@ def fitted_decay_rate(scenario, window) -> float:
 
 @pytest.mark.parametrize('scenario_name, overrides, profile, window', [
     ('paper_sim', {'controller.mode': 'lqg'}, None, (2.0, 6.0)),
-    ('paper_sim', {'controller.mode': 'adrc'}, None, (3.0, 5.0)),
-    ('paper_sim', {'timing.duration': 8.0}, 'prototype', (3.0, 8.0)),
+    ('paper_sim', {'controller.mode': 'adrc', 'flat_output.kind': 'paper'}, None, (3.0, 5.0)),
+    ('paper_sim', {'timing.duration': 8.0}, 'prototype', (1.0, 3.0)),
+    ('paper_sim', {'controller.mode': 'lqg'}, 'prototype', (3.0, 8.0)),
 ])
 def test_slowest_pole_matches_nonlinear_simulation(scenario_name, overrides, profile, window):
     """A perturbation of 0.01° decays at the analysed rate (within 5 %)."""

@@ -170,7 +170,7 @@ def test_lqg_sample_equals_its_defining_equations_for_every_run_and_each_alone(r
     trajectory = scenario.trajectory
 
     def make(runs):
-        balancer = scenario.make_controller().balancer
+        balancer = scenario.make_controller('lqg').balancer
         balancer.reset(runs)
         return balancer
     batch, runs, h = make(3), 3, scenario.sample_period
@@ -211,3 +211,22 @@ def test_lqg_sample_equals_its_defining_equations_for_every_run_and_each_alone(r
         assert np.allclose(knee, expected, rtol=1e-12, atol=1e-12), (k, knee, expected)
         batch.commit(knee)
         sent = np.column_stack((sent[:, 1:], knee - lin.knee_torque0))
+
+
+def test_lqr_takes_the_papers_gain_as_given():
+    """controller.lqr_gain: Γ2 = G2(q0) + Γ2δ* - K e with that K, no integral action."""
+    from fwfr_takeoff.core.sim.scenario import ScenarioError, load_scenario
+    paper_k = [-0.5463, -0.0298, -0.007, 0.0755]
+    scenario = load_scenario('paper_experiment', {'controller.lqr_gain': paper_k})
+    balancer = scenario.make_controller('lqr').balancer
+    balancer.reset(1)
+    assert np.array_equal(balancer.gain, paper_k) and not balancer.integral
+    target = scenario.leg_reference.target(scenario.trajectory.derivatives(0.3))
+    q = (scenario.q0 + np.radians([1.0, -2.0, 0.5]))[None, :]
+    dq = np.array([[0.1, -0.2, 0.3]])
+    knee = balancer.knee_torque(0.3, q, dq, None, None, target, scenario.trajectory)[0]
+    error = np.concatenate((q[0, :2] - scenario.q0[:2] - target.q12, dq[0, :2] - target.dq12))
+    expected = balancer.knee_torque0 + target.knee_torque - np.dot(paper_k, error)
+    assert knee == pytest.approx(expected, rel=1e-12)
+    with pytest.raises(ScenarioError, match='controller.lqr_gain.*needs 0 or 4 or 5'):
+        load_scenario('paper_experiment', {'controller.lqr_gain': [1.0, 2.0]})

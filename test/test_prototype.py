@@ -63,7 +63,7 @@ def prototype_run():
 
 def test_prototype_default_balances_paper_sim(prototype_run):
     m = prototype_run.metrics()
-    assert prototype_run.mode == 'lqg' and m['upright']
+    assert prototype_run.mode == 'adrc' and m['upright']
     assert m['max_passive_excursion_deg'] <= 12.0
     assert m['tracking_rms_deg'][0] <= 0.5
     assert m['saturation_time_s'] == [0.0, 0.0]
@@ -86,10 +86,18 @@ def test_the_papers_adrc_and_the_lqr_balance_the_ideal_paper_sim():
 
 
 def test_the_papers_adrc_falls_on_the_prototype():
-    """The documented finding (README): the ADRC does not survive the prototype's delay."""
-    m = simulate(load_scenario('paper_sim', {'controller.mode': 'adrc'},
-                               profile='prototype')).metrics()
-    assert m['fell']
+    """
+    The documented finding (README): the paper's form of the ADRC does not survive it.
+
+    Its GPI observer differentiates y four times: with the prototype's noise, quantization,
+    delay and clearance the knee saturates and the robot falls, where the same law on the
+    momentum flat output (the shipped ADRC) stays within 1.5°.
+    """
+    paper = simulate(load_scenario('paper_sim', {'flat_output.kind': 'paper'},
+                                   profile='prototype')).metrics()
+    assert paper['fell'] and paper['saturation_time_s'][0] > 0
+    shipped = simulate(load_scenario('paper_sim', profile='prototype')).metrics()
+    assert shipped['upright'] and shipped['max_passive_excursion_deg'] < 1.5
 
 
 SCENARIOS = ['paper_sim', 'paper_experiment', 'bird5']
@@ -107,25 +115,32 @@ def test_gate_prototype_defaults_hold_within_5_percent(scenario):
     Gate the shipped prototype defaults (`--profile prototype`) on the loop that runs.
 
     Stable at the operating point and along the whole reference, and at no fewer than 90 %
-    of the ±5 % plant variations (corners and draws of every mass and length). Not all: the
-    README (Control on the prototype) says which are not, and why.
+    of the ±5 % plant variations (corners and draws of every mass and length): 85 % for the
+    ADRC (102 of 114 for paper_sim), 90 % for the LQG. Not all: the README (Control on the
+    prototype) says which are not, and why.
     """
-    code, result = analyze(scenario, '--profile', 'prototype', '--mismatch', '5%')
-    assert result['mode'] == 'lqg' and result['stable'] and result['path_stable']
-    assert result['stable_variations'] >= 0.9 * result['variations'], result
-    assert code == (0 if result['worst_stable'] else 1)
+    for mode, share in (('adrc', 0.85), ('lqg', 0.9)):
+        code, result = analyze(scenario, '--profile', 'prototype', '--mismatch', '5%',
+                               '--set', f'controller.mode={mode}')
+        assert result['mode'] == mode and result['stable'] and result['path_stable']
+        assert result['stable_variations'] >= share * result['variations'], result
+        assert code == (0 if result['worst_stable'] else 1)
 
 
 @pytest.mark.parametrize('scenario', SCENARIOS)
 def test_gate_ideal_defaults_are_stable_along_their_reference(scenario):
     """
-    Gate the ideal defaults (the paper's ADRC): stable nominally and along the path.
+    Gate the ideal defaults (the ADRC on the momentum flat output) on the loop that runs.
 
-    Their fragility to model error is a documented finding, measured so that it stays true.
+    Stable nominally, along the path and at 80 % of the ±5 % variations or more; the
+    paper's form stays the fragile one it was measured to be (a documented finding: far
+    fewer variations stable).
     """
     code, result = analyze(scenario, '--mismatch', '5%')
     assert result['mode'] == 'adrc' and result['stable'] and result['path_stable']
-    assert result['stable_variations'] < result['variations'] and code == 1
+    assert result['stable_variations'] >= 0.8 * result['variations'], result
+    _, paper = analyze(scenario, '--mismatch', '5%', '--set', 'flat_output.kind=paper')
+    assert paper['stable'] and paper['stable_variations'] < 0.5 * result['stable_variations']
 
 
 def test_log_is_physically_consistent_with_the_true_plant(tmp_path):
@@ -200,5 +215,5 @@ def test_bad_input_is_one_line_and_exit_2(args, message):
 
 
 def test_unknown_profile_in_core():
-    with pytest.raises(ScenarioError, match='available: prototype'):
+    with pytest.raises(ScenarioError, match='available: .*prototype'):
         load_scenario('paper_sim', profile='wind_tunnel')

@@ -2,8 +2,10 @@
 # to the PC, its actuators, and the leg controller that balances under those conditions.
 # Lay it over any scenario: `fwfr-takeoff simulate paper_sim --profile prototype` (and run,
 # compare, analyze, montecarlo; nodes take the parameter `profile:=prototype`).
-# Where the paper is silent the value is a choice, with its reason (README, "The prototype
-# profile").
+# Each value's evidence (the paper's words, the parts' datasheets, the readings the paper
+# allows and which of them its experiment is consistent with): README, "The prototype
+# profile, from the evidence". Other readings lay over this one: prototype,knee200 and
+# prototype,loop200.
 /**:
   ros__parameters:
     sensors:
@@ -19,11 +21,21 @@
       # answer cannot be counted on within one cycle; the Nucleo applies each command exactly
       # this many cycles after its sample (firmware/PROTOCOL.md, answer_cycles)
       delay_samples: 2
-      knee_rate: 200.0            # ESCON 36/3 torque loop at 200 Hz (paper)
+      # the ESCON 36/3's PI current loop runs at 53.6 kHz and takes its set value as PWM
+      # of 10 Hz-5 kHz: the knee torque follows each 500 Hz command within the sample
+      # (the paper's LQR is stable on the prototype only so; knee200 is the other reading)
+      knee_rate: 0.0
       hip_backlash_deg: 2.0       # "clearance (around 2 degrees)" of the hip servo (paper)
       hip_backlash_speed_dps: 300.0   # micro-servo no-load speed class
+    flat_output:
+      kind: momentum              # the ADRC's flat output whose ÿ the angles give (README)
+    observer:
+      noise_std_deg: 0.03         # the encoders' noise above
+      disturbance_std: 3.0
+      bias_std: 0.001
     controller:
-      mode: lqg                   # README, "Control on the prototype": why, with numbers
+      mode: adrc                  # README, "Control on the prototype": why, with numbers
+      omega: 6.0                  # ωc: 6 keeps the loop stable at +5 % of l1 (8 did not)
       delay_samples: 2            # the actuation delay above, compensated by prediction
       # the hip's tracking: stiff for the clearance and the model error, not so stiff that
       # the two samples of delay make it ring (40 did with one more sample: README)

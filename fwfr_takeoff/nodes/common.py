@@ -54,7 +54,7 @@ from ..core import contract as ifc  # noqa: E402
 from ..core.logs import cdr  # noqa: E402
 from ..core.logs.mcap_log import LogError  # noqa: E402
 from ..core.sim import parameters as P  # noqa: E402
-from ..core.sim.scenario import (ScenarioError, build_scenario, profile_path,  # noqa: E402
+from ..core.sim.scenario import (ScenarioError, build_scenario, profile_values,  # noqa: E402
                                  scenario_path)
 from .spin import LeanSpin  # noqa: E402
 
@@ -253,7 +253,7 @@ class FwfrNode(Node):
         try:
             values = P.read_parameter_file(scenario_path(source))
             if profile:
-                values.update(P.read_parameter_file(profile_path(profile)))
+                values.update(profile_values(profile))
         except ScenarioError as exc:
             raise NodeStartError(f'{self.get_name()}: {exc}') from None
         return values

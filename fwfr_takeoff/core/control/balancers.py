@@ -21,12 +21,13 @@ from typing import Optional
 
 import numpy as np
 
-from ..batch import rowdot
+from ..batch import rowdot, rows
 from ..dynamics.linearization import LegLinearization
 from ..dynamics.model import ChainModel
 from ..kernels import kernel_array, kernels
 from .leg_reference import KNEE_TORQUE_ROW, LEG_STATE_ROWS, ORDERS, LegReference, LegTarget
 from .linear import discrete_lqr, steady_kalman_gain, zoh_discretize
+from .momentum import MomentumFlatOutput
 from .observer import GainError, controller_gains
 
 MODES = ('adrc', 'lqr', 'lqg', 'none')
@@ -84,29 +85,116 @@ class NoBalancer(Balancer):
         return np.full(q.shape[0], self.knee_torque0)
 
 
+class SentCommands:
+    """
+    The knee torques Γ2 (N·m) sent and not yet acting: a ring per run, the oldest at `head`.
+
+    values (runs, delay); a balancer that predicts over the loop's delay propagates its
+    estimate with them (the oldest acts over the coming period).
+    """
+
+    def __init__(self, delay: int):
+        self.delay = delay
+        self.values = np.zeros((0, delay))
+        self.head = 0
+
+    def reset(self, runs: int, knee_torque) -> None:
+        """Start as if `knee_torque` had been sent at every sample of the delay."""
+        self.values = np.full((runs, self.delay), knee_torque)
+        self.head = 0
+
+    def push(self, knee) -> None:
+        """Record this sample's knee torques (runs,): the newest takes the oldest's place."""
+        if self.delay:
+            self.values[:, self.head] = knee
+            self.head = (self.head + 1) % self.delay
+
+    @property
+    def oldest_first(self) -> np.ndarray:
+        return np.roll(self.values, -self.head, axis=1)
+
+    @oldest_first.setter
+    def oldest_first(self, value) -> None:
+        value = np.array(value, dtype=float)
+        self.values = value.reshape(value.shape[0], self.delay)
+        self.head = 0
+
+
 class AdrcBalancer(Balancer):
     """
     GPI-observer-based ADRC on the flat output (paper, Section 3.1).
 
     Γ2δ/K0 = y*⁽⁴⁾ - γ3 (ŷ⁽³⁾ - y*⁽³⁾) - γ2 (ŷ'' - ÿ*) - γ1 (ŷ' - ẏ*) - γ0 (ŷ - y*) - ẑ,
-    with y* the paper's flat output along the moving equilibrium (`LegReference`).
+    with y* the flat output along the moving equilibrium (`LegReference`).
+
+    flat: None for the paper's flat output y = a11 θ1δ + a12 θ2δ (the paper's law, no
+    prediction), or a `MomentumFlatOutput` (`flat_output.kind: momentum`, the sampled ADRC of
+    the prototype): then y* = κ r*, and with delay > 0 (samples, `controller.delay_samples`)
+    the law acts on the estimate predicted to the sample where this command acts, with the
+    knee torques already sent and the hip where it was measured (the flat output's model,
+    its unknown disturbance held), and on y* there.
     """
 
     mode = 'adrc'
     needs_observer = True
 
-    def __init__(self, linearization: LegLinearization, zeta: float, omega: float):
+    def __init__(self, linearization: LegLinearization, zeta: float, omega: float,
+                 sample_period: float = 0.0, delay: int = 0,
+                 flat: Optional[MomentumFlatOutput] = None):
         super().__init__(linearization)
+        _check_delay(delay)
         self.k0 = linearization.k0
         self.gains = controller_gains(zeta, omega)
         g3, g2, g1, g0 = self.gains
         self._feedback = np.array([g0, g1, g2, g3])
+        self.flat = flat
+        self.delay = delay if flat is not None else 0
+        self.sample_period = float(sample_period)
+        self.sent = SentCommands(self.delay)
+        if flat is not None and self.delay:
+            ad, bd = flat.model_matrices(sample_period)
+            self._ad, self._bd = ad[:5, :5], bd[:5]   # b (the measurement's bias) is not needed
+
+    def reset(self, runs: int) -> None:
+        super().reset(runs)
+        self.sent.reset(runs, self.knee_torque0)
 
     def knee_torque(self, t, q, dq, effort_knee, estimate, target, trajectory):
+        if self.flat is None:
+            flat_reference = target.flat
+        else:
+            flat_reference = self.flat.reference(
+                trajectory.derivatives(t + self.delay * self.sample_period))
+            if self.delay:
+                estimate = self._predicted(estimate, q)
         knee = np.empty(estimate.shape[0])
-        kernels().adrc_law(kernel_array(estimate), kernel_array(target.flat), self._feedback,
-                           self.k0, self.knee_torque0, knee)
+        kernels().adrc_law(kernel_array(estimate), kernel_array(flat_reference),
+                           self._feedback, self.k0, self.knee_torque0, knee)
         return knee
+
+    def _predicted(self, estimate, q) -> np.ndarray:
+        """Return the estimate (runs, 5) carried over the delay with the torques already sent."""
+        flat = self.flat
+        assert flat is not None   # only the momentum flat output predicts
+        hip = q[:, 2:] - flat.q0[2:]
+        x = np.array(estimate, dtype=float)
+        x[:, 4] = flat.unknown_part(estimate, hip)
+        hip_inputs = rows(hip, self._bd[:, 1:].T)
+        for knee in (self.sent.oldest_first - self.knee_torque0).T:
+            x = rows(x, self._ad.T) + np.outer(knee, self._bd[:, 0]) + hip_inputs
+        x[:, 4] = flat.disturbance(x, hip)
+        return x
+
+    def commit(self, knee) -> None:
+        self.sent.push(knee)
+
+    @property
+    def state(self):
+        return self.sent.oldest_first - self.knee_torque0
+
+    @state.setter
+    def state(self, value):
+        self.sent.oldest_first = np.asarray(value, dtype=float) + self.knee_torque0
 
 
 def leg_error(linearization: LegLinearization, q, dq, target: LegTarget) -> np.ndarray:
@@ -115,6 +203,11 @@ def leg_error(linearization: LegLinearization, q, dq, target: LegTarget) -> np.n
     error[:, :2] = q[:, :2] - linearization.q0[:2] - target.q12
     error[:, 2:] = dq[:, :2] - target.dq12
     return error
+
+
+def _check_delay(delay) -> None:
+    if not (isinstance(delay, int) and delay >= 0):
+        raise GainError(f'controller.delay_samples must be an integer >= 0, got {delay}')
 
 
 def _with_integral(ad, bd, sample_period):
@@ -135,12 +228,16 @@ class LqrBalancer(Balancer):
     that it is optimal and stabilizing at the rate it runs; `continuous_gain` is the
     paper's design. With integral_weight > 0 the state is extended by ι = h Σ (θ1δ - θ1δ*)
     with that weight, which removes the steady lean a wrong model or a moved hip leaves.
+    gain (`controller.lqr_gain`), if given, replaces the design: 4 values K on (θ1δ, θ2δ,
+    θ̇1, θ̇2) in SI units, Γ2δ = -K x, no integral action (the paper's experiment gives K =
+    [-0.5463, -0.0298, -0.007, 0.0755] in this order and sign: README), or 5 with the
+    integral's gain last.
     """
 
     mode = 'lqr'
 
     def __init__(self, linearization: LegLinearization, q_weight: float, r_weight: float,
-                 sample_period: float, integral_weight: float = 0.0):
+                 sample_period: float, integral_weight: float = 0.0, gain=()):
         super().__init__(linearization)
         _positive(**{'controller.lqr_q': q_weight, 'controller.lqr_r': r_weight})
         if not (math.isfinite(integral_weight) and integral_weight >= 0):
@@ -150,12 +247,17 @@ class LqrBalancer(Balancer):
         ad, bd = zoh_discretize(a, b, sample_period)
         r = np.array([[r_weight]])
         self.sample_period = float(sample_period)
-        self.integral = integral_weight > 0
-        if self.integral:
-            ai, bi = _with_integral(ad, bd, sample_period)
-            gain = discrete_lqr(ai, bi, np.diag([q_weight] * 4 + [integral_weight]), r)[0]
+        if len(gain):
+            gain = np.asarray(gain, dtype=float)
+            if gain.shape not in ((4,), (5,)) or not np.all(np.isfinite(gain)):
+                raise GainError('controller.lqr_gain needs 4 finite values for (θ1δ, θ2δ, θ̇1, '
+                                f'θ̇2), or 5 with the integral of θ1δ last; got {list(gain)}')
+            self.integral = gain.size == 5
         else:
-            gain = discrete_lqr(ad, bd, q_weight * np.eye(4), r)[0]
+            self.integral = integral_weight > 0
+            weights = [q_weight] * 4 + ([integral_weight] if self.integral else [])
+            ai, bi = _with_integral(ad, bd, sample_period) if self.integral else (ad, bd)
+            gain = discrete_lqr(ai, bi, np.diag(weights), r)[0]
         self.gain, self.integral_gain = gain[:4], (gain[4] if self.integral else 0.0)
         pc = solve_continuous_are(a, b, q_weight * np.eye(4), r)
         self.continuous_gain = np.linalg.solve(r, b.T @ pc)[0]
@@ -214,8 +316,7 @@ class LqgBalancer(Balancer):
                             f'θ̇1, θ̇2, ∫θ1δ), the last > 0; got {weights}')
         _positive(**{'controller.lqg_r': r_weight, 'controller.kf_process_std': process_std,
                      'controller.kf_measurement_std_deg': measurement_std})
-        if not (isinstance(delay, int) and delay >= 0):
-            raise GainError(f'controller.delay_samples must be an integer >= 0, got {delay}')
+        _check_delay(delay)
         q0 = linearization.q0
         m, k = model.mass_matrix(q0), model.gravity_jacobian(q0)
         m12_inv = np.linalg.inv(m[:2, :2])
@@ -260,10 +361,7 @@ class LqgBalancer(Balancer):
         self._newest = np.zeros(4)   # the input over the period after the last one they hold
         self.estimate = np.zeros((0, 4))
         self.integrator = np.zeros(0)
-        # the knee torques Γ2 already sent: a ring, the oldest at sent_head (`state` holds
-        # them as Γ2δ)
-        self.sent = np.zeros((0, delay))
-        self.sent_head = 0
+        self.sent = SentCommands(delay)   # `state` holds them as Γ2δ
         self._started = False
         self._last_t = None                # time of the last sample (s); None: one step
 
@@ -271,8 +369,7 @@ class LqgBalancer(Balancer):
         super().reset(runs)
         self.estimate = np.zeros((runs, 4))
         self.integrator = np.zeros(runs)
-        self.sent = np.full((runs, self.delay), self.knee_torque0)
-        self.sent_head = 0
+        self.sent.reset(runs, self.knee_torque0)
         self._started = False
         self._last_t = None
         self._inputs = None
@@ -318,29 +415,26 @@ class LqgBalancer(Balancer):
         knee = np.empty(q.shape[0])
         kernels().lqg_sample(
             self.estimate, kernel_array(q), self._q012, kernel_array(effort_knee),
-            self.knee_torque0, self.sent, self.sent_head, inputs[:steps if correct else 0],
+            self.knee_torque0, self.sent.values, self.sent.head, inputs[:steps if correct else 0],
             inputs[steps:], self.ad, self.bd, self.kalman_gain, self.gain, later[:4], correct,
             self.integrator, self.integral_gain, steps * h, target.q12[0],
             self.knee_torque0 + later[4], knee)
         return knee
 
     def commit(self, knee) -> None:
-        if self.delay:   # the newest takes the oldest's place in the ring
-            self.sent[:, self.sent_head] = knee
-            self.sent_head = (self.sent_head + 1) % self.delay
+        self.sent.push(knee)
 
     @property
     def state(self):
-        oldest_first = np.roll(self.sent, -self.sent_head, axis=1) - self.knee_torque0
-        return np.column_stack((self.estimate, self.integrator, oldest_first))
+        return np.column_stack((self.estimate, self.integrator,
+                                self.sent.oldest_first - self.knee_torque0))
 
     @state.setter
     def state(self, value):
         value = np.asarray(value, dtype=float)
         self.estimate = value[:, :4].copy()
         self.integrator = value[:, 4].copy()
-        self.sent = value[:, 5:] + self.knee_torque0
-        self.sent_head = 0
+        self.sent.oldest_first = value[:, 5:] + self.knee_torque0
         self._started = True
         self._last_t = None
         self._inputs = None
@@ -351,10 +445,13 @@ def make_balancer(mode: str, model: ChainModel, linearization: LegLinearization,
     """Build the balancer `mode` with its parameters from the resolved parameter set."""
     p = params
     if mode == 'adrc':
-        return AdrcBalancer(linearization, p['controller.zeta'], p['controller.omega'])
+        flat = MomentumFlatOutput(model, linearization.q0) \
+            if p['flat_output.kind'] == 'momentum' else None
+        return AdrcBalancer(linearization, p['controller.zeta'], p['controller.omega'],
+                            sample_period, p['controller.delay_samples'], flat)
     if mode == 'lqr':
         return LqrBalancer(linearization, p['controller.lqr_q'], p['controller.lqr_r'],
-                           sample_period, p['controller.lqr_qi'])
+                           sample_period, p['controller.lqr_qi'], p['controller.lqr_gain'])
     if mode == 'lqg':
         return LqgBalancer(model, linearization, reference, sample_period,
                            p['controller.lqg_weights'], p['controller.lqg_r'],

@@ -22,6 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..contract import seconds
+from ..control.momentum import MomentumObserver
 from ..dynamics.model import ChainModel, rk4_step
 from ..kernels import kernels
 from .scenario import Scenario
@@ -65,21 +66,26 @@ class PlantStage:
 
 
 class ObserverStage:
-    """Flat output of the measurement and the GPI observer update (batch)."""
+    """The observer of the flat output (the paper's GPI, or the momentum one), batch."""
 
     def __init__(self, scenario: Scenario):
         self.linearization = scenario.linearization
         self.observer = scenario.make_observer()
+        self.momentum = isinstance(self.observer, MomentumObserver)
         (a11, a12), self._q012 = scenario.linearization.mass[0], scenario.q0[:2]
         self._flat_row = np.array([a11, a12])
 
     def process(self, q_measured, applied_knee_torque) -> np.ndarray:
         """
-        (ŷ, ŷ', ŷ'', ŷ''', ẑ) per run from the measured angles (runs, n) and the applied Γ2.
+        (ŷ, ŷ', ŷ'', ŷ⁽³⁾, ẑ) per run from the measured angles (runs, n) and the applied Γ2.
 
-        The flat output is y = a11 θ1δ + a12 θ2δ (kg·m²·rad); the observer's input is the
-        applied Γ2 minus G2(q0).
+        The paper's flat output is y = a11 θ1δ + a12 θ2δ (kg·m²·rad), the momentum one is
+        the whole chain's (control/momentum.py); the observer's input is the applied Γ2
+        minus G2(q0).
         """
+        if self.momentum:
+            return self.observer.estimate(
+                q_measured, np.asarray(applied_knee_torque) - self.linearization.knee_torque0)
         return self.observer.update_linear(q_measured[:, :2], self._q012, self._flat_row,
                                            applied_knee_torque,
                                            self.linearization.knee_torque0)

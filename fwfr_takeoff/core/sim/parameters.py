@@ -55,6 +55,14 @@ def _non_negative_list(size):
     return check
 
 
+def _gain_list(*sizes):
+    def check(value):
+        if len(value) in sizes and all(math.isfinite(v) for v in value):
+            return None
+        return 'needs ' + ' or '.join(str(n) for n in sizes) + ' finite values'
+    return check
+
+
 def _one_of(*choices):
     def check(value):
         return None if value in choices else f"must be one of {', '.join(choices)}"
@@ -118,6 +126,20 @@ SPECS = [
     ParameterSpec('observer.omega', float, 80.0, 'GPI observer natural frequency ωo (rad/s)',
                   _positive),
     ParameterSpec('observer.t_pole', float, 80.0, 'GPI observer real pole To (rad/s)', _positive),
+    ParameterSpec('observer.noise_std_deg', float, 0.03,
+                  'momentum observer: the noise of every measured angle it assumes (deg)',
+                  _positive),
+    ParameterSpec('observer.disturbance_std', float, 1.0,
+                  'momentum observer: random walk of the unknown part of y⁽⁴⁾ '
+                  '(kg·m²·rad/s⁴ per √s)', _positive),
+    ParameterSpec('observer.bias_std', float, 0.001,
+                  'momentum observer: random walk of the bias of the measured ÿ = -G1(q) '
+                  '(N·m per √s)', _positive),
+    ParameterSpec('flat_output.kind', str, 'momentum',
+                  'the flat output the observer estimates and the ADRC regulates: paper '
+                  '(a11 θ1δ + a12 θ2δ, GPI observer of ζo, ωo, To) or momentum (the whole '
+                  "chain's, its ÿ measured as the gravity torque on the passive joint)",
+                  _one_of('paper', 'momentum')),
     ParameterSpec('controller.mode', str, 'adrc', 'leg balancer: adrc, lqr, lqg or none',
                   _one_of('adrc', 'lqr', 'lqg', 'none')),
     ParameterSpec('controller.zeta', float, 1.0, 'ADRC damping ζc', _positive),
@@ -132,20 +154,27 @@ SPECS = [
     ParameterSpec('controller.lqr_qi', float, 0.5,
                   'LQR weight of the integral of θ1δ (rad²·s²); 0 = no integral action',
                   _non_negative),
+    ParameterSpec('controller.lqr_gain', list, [],
+                  'LQR gain K on (θ1δ, θ2δ, θ̇1, θ̇2) in SI units, Γ2δ = -K x, no integral action '
+                  '(the paper\'s: [-0.5463, -0.0298, -0.007, 0.0755]), or 5 values with the '
+                  'integral of θ1δ last; empty = the discrete design of lqr_q, lqr_r, lqr_qi',
+                  _gain_list(0, 4, 5)),
     ParameterSpec('controller.lqg_weights', list, [1.0, 1.0, 0.01, 0.01, 10.0],
                   'LQG state weights Q of (θ1δ, θ2δ, θ̇1, θ̇2, ∫θ1δ), SI units',
                   _non_negative_list(5)),
     ParameterSpec('controller.lqg_r', float, 100.0, 'LQG input weight R (1/(N·m)²)', _positive),
     ParameterSpec('controller.lqg_gain', list, [],
                   'LQG feedback gain on (θ1δ, θ2δ, θ̇1, θ̇2, ∫θ1δ) in SI units, as `fwfr-takeoff '
-                  'design` computes it; empty = the LQR gain of lqg_weights and lqg_r'),
+                  'design` computes it; empty = the LQR gain of lqg_weights and lqg_r',
+                  _gain_list(0, 5)),
     ParameterSpec('controller.kf_process_std', float, 3.0,
                   'LQG Kalman filter: acceleration disturbance on θ̈1, θ̈2 (rad/s²)', _positive),
     ParameterSpec('controller.kf_measurement_std_deg', float, 0.03,
                   'LQG Kalman filter: noise of the measured angles θ1, θ2 (deg)', _positive),
     ParameterSpec('controller.delay_samples', int, 0,
-                  'LQG: samples from a measurement to the application of its command, '
-                  'compensated by prediction', _int_range(0, 50)),
+                  'LQG, and ADRC on the momentum flat output: samples from a measurement to '
+                  'the application of its command, compensated by prediction',
+                  _int_range(0, 50)),
     ParameterSpec('trajectory.kind', str, 'moves',
                   'moves: rest-to-rest Bezier moves through waypoints; '
                   'sinusoid: a sine, then hold',
@@ -198,8 +227,9 @@ SPEC_BY_NAME = {spec.name: spec for spec in SPECS}
 SHARED_GROUPS = ('scenario', 'model', 'operating_point', 'timing', 'limits')
 STAGE_GROUPS = {
     'plant': SHARED_GROUPS + ('plant', 'initial', 'sensors', 'actuators', 'metrics'),
-    'observer': SHARED_GROUPS + ('observer',),
-    'controller': SHARED_GROUPS + ('controller',),
+    # flat_output: what the observer's estimate means, which the controller must know
+    'observer': SHARED_GROUPS + ('observer', 'flat_output'),
+    'controller': SHARED_GROUPS + ('controller', 'flat_output'),
     'trajectory': SHARED_GROUPS + ('trajectory',),
     'recorder': tuple(sorted({spec.name.split('.')[0] for spec in SPECS})),
 }

@@ -28,6 +28,7 @@ from ..control.balancers import make_balancer
 from ..control.bezier import PiecewiseBezier, TrajectoryError, sinusoid, waypoint_moves
 from ..control.cascade import CascadeController
 from ..control.leg_reference import LegReference
+from ..control.momentum import MomentumFlatOutput, MomentumObserver
 from ..control.observer import GainError, GpiObserver
 from ..control.pfl import PartialFeedbackLinearization
 from ..dynamics.linearization import (EquilibriumError, LegLinearization, linearize_leg,
@@ -138,7 +139,13 @@ class Scenario:
         p = self.params
         return p['observer.zeta'], p['observer.omega'], p['observer.t_pole']
 
-    def make_observer(self) -> GpiObserver:
+    def make_observer(self):
+        """Build the observer of the flat output `flat_output.kind` (GPI, or momentum)."""
+        p = self.params
+        if p['flat_output.kind'] == 'momentum':
+            return MomentumObserver(MomentumFlatOutput(self.model, self.q0), self.sample_period,
+                                    math.radians(p['observer.noise_std_deg']),
+                                    p['observer.disturbance_std'], p['observer.bias_std'])
         return GpiObserver(self.sample_period, 1.0 / self.linearization.k0, *self.observer_params)
 
     def make_controller(self, mode: Optional[str] = None, trajectory=None) -> CascadeController:
@@ -258,12 +265,32 @@ def build_scenario(values: dict, overrides: Optional[dict] = None,
     return scenario
 
 
+def profile_values(profile: str) -> dict:
+    """
+    Flat parameter values of a profile: names or YAML files, comma-separated, laid in order.
+
+    `prototype,knee200` is the prototype with the knee's torque reference refreshed at
+    200 Hz: an overlay file says only what differs from the profile before it.
+    """
+    values: dict = {}
+    for name in profile.split(','):
+        if not name.strip():
+            raise ScenarioError(f"profile '{profile}': an empty name between commas")
+        values.update(P.read_parameter_file(profile_path(name.strip())))
+    return values
+
+
+def profile_label(profile: str) -> str:
+    """Return the profile as a log records it: each part's name, no folder or suffix."""
+    return ','.join(Path(name.strip()).stem for name in profile.split(','))
+
+
 def scenario_values(name_or_path: str, profile: Optional[str] = None) -> dict:
     """Flat parameter values of a scenario file with a profile laid over it."""
     values = P.read_parameter_file(scenario_path(name_or_path))
     if profile:
-        values.update(P.read_parameter_file(profile_path(profile)))
-        values['scenario.profile'] = Path(profile).stem
+        values.update(profile_values(profile))
+        values['scenario.profile'] = profile_label(profile)
     return values
 
 

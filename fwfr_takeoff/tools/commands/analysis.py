@@ -6,7 +6,8 @@ import json
 import numpy as np
 
 from ...core.control.analysis import closed_loop_poles
-from ...core.control.balancers import MODES, LqrBalancer
+from ...core.control.balancers import MODES
+from ...core.control.momentum import MomentumObserver
 from ...core.control.observer import controller_gains, observer_gains
 from ...core.sim import loop_analysis as la
 from ...core.sim.parameters import ConfigError
@@ -48,16 +49,26 @@ def _print_gains(scenario, h) -> None:
     p = scenario.params
     zeta_o, omega_o, t_o = scenario.observer_params
     print('gains')
-    print(f'  observer (ζo={zeta_o}, ωo={omega_o}, To={t_o}): l4..l0 = '
-          f'{observer_gains(zeta_o, omega_o, t_o).tolist()}')
-    print(f"  ADRC (ζc={p['controller.zeta']}, ωc={p['controller.omega']}): γ3..γ0 = "
+    observer = scenario.make_observer()
+    if isinstance(observer, MomentumObserver):
+        flat = observer.flat
+        print(f'  momentum observer (y = {np.round(flat.row, 7).tolist()} · qδ, ÿ = -G1(q) '
+              f'measured; y⁽⁴⁾ = {flat.c_y:+.6g} y {flat.c_s:+.6g} ÿ + '
+              f'{np.round(flat.c_r, 6).tolist()} · r + Γ2δ/K0 + w): steady Kalman gain on '
+              f'(y, ÿ) of (y, y\', y\'\', y⁽³⁾, w, b) = {np.round(observer.gain, 4).tolist()}')
+    else:
+        print(f'  observer (ζo={zeta_o}, ωo={omega_o}, To={t_o}): l4..l0 = '
+              f'{observer_gains(zeta_o, omega_o, t_o).tolist()}')
+    print(f"  ADRC (ζc={p['controller.zeta']}, ωc={p['controller.omega']}, flat output "
+          f"{p['flat_output.kind']}): γ3..γ0 = "
           f"{controller_gains(p['controller.zeta'], p['controller.omega']).tolist()}")
-    lqr = LqrBalancer(scenario.linearization, p['controller.lqr_q'], p['controller.lqr_r'], h,
-                      p['controller.lqr_qi'])
-    print(f"  LQR (Q={p['controller.lqr_q']}·I, Qι={p['controller.lqr_qi']}, "
-          f"R={p['controller.lqr_r']}), state (θ1δ, θ2δ, θ̇1, θ̇2[, ι]): discrete at h={h} s "
+    lqr = scenario.make_controller('lqr').balancer
+    design = 'controller.lqr_gain' if p['controller.lqr_gain'] else \
+        f"Q={p['controller.lqr_q']}·I, Qι={p['controller.lqr_qi']}, R={p['controller.lqr_r']}"
+    print(f"  LQR ({design}), state (θ1δ, θ2δ, θ̇1, θ̇2[, ι]): at h={h} s "
           f"K = {np.round(np.append(lqr.gain, lqr.integral_gain), 4).tolist()}, continuous "
-          f"(paper's design, no ι) K = {np.round(lqr.continuous_gain, 4).tolist()}")
+          f"(paper's design of lqr_q, lqr_r, no ι) K = "
+          f"{np.round(lqr.continuous_gain, 4).tolist()}")
     lqg = scenario.make_controller('lqg').balancer
     source = 'controller.lqg_gain' if p['controller.lqg_gain'] else \
         f"LQR of Q = diag{tuple(p['controller.lqg_weights'])}, R = {p['controller.lqg_r']}"
@@ -101,6 +112,10 @@ def cmd_analyze(args) -> int:
         print('the paper\'s view: the leg alone, links 3..n held still, no delays')
         for leg_mode in LEG_ONLY_MODES:
             balancer = scenario.make_controller(leg_mode).balancer
+            if leg_mode == 'adrc' and balancer.flat is not None:
+                print('  adrc on the momentum flat output: its observer takes the hip as an '
+                      'input, so the leg-alone view does not apply (see the loop that runs)')
+                continue
             for period in (0.0, h):
                 print(format_poles(closed_loop_poles(scenario.linearization, balancer, period,
                                                      scenario.observer_params)))

@@ -26,9 +26,10 @@ def add_scenario_arguments(parser, profile=True):
     parser.add_argument('scenario', metavar='SCENARIO',
                         help='scenario name (see `fwfr-takeoff scenarios`) or a YAML file')
     if profile:
-        parser.add_argument('--profile', metavar='NAME',
-                            help='lay a robot profile over the scenario, e.g. prototype '
-                                 '(see `fwfr-takeoff profiles`) or a YAML file')
+        parser.add_argument('--profile', metavar='NAME[,NAME...]',
+                            help='lay a robot profile over the scenario, e.g. prototype, or '
+                                 'several in order, e.g. prototype,knee200 (see '
+                                 '`fwfr-takeoff profiles`); names or YAML files')
     parser.add_argument('--set', action='append', metavar='KEY=VALUE',
                         help='override a parameter, e.g. --set observer.omega=100 (repeatable)')
 

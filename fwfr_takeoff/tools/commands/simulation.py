@@ -149,7 +149,7 @@ def cmd_profiles(args) -> int:
     from ...core.sim.scenario import profile_path
     for name in available_profiles():
         values = read_parameter_file(profile_path(name))
-        print(f'{name:<14} ' + ', '.join(f'{k}={json.dumps(v)}' for k, v in values.items()))
+        print(f'{name:<18} ' + ', '.join(f'{k}={json.dumps(v)}' for k, v in values.items()))
     return 0
 
 
