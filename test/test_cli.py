@@ -66,7 +66,8 @@ def test_simulate_exit_1_when_robot_falls():
 
 
 def test_analyze_reports_paper_gains_unstable():
-    out = run('analyze', 'paper_sim', '--set', 'observer.omega=40', '--set', 'observer.t_pole=40',
+    out = run('analyze', 'paper_sim', '--set', 'flat_output.kind=paper',
+              '--set', 'observer.omega=40', '--set', 'observer.t_pole=40',
               '--set', 'controller.omega=25')
     assert out.returncode == 1 and "configured mode 'adrc': UNSTABLE" in out.stdout
     assert 'residual -0.005035' in out.stdout
