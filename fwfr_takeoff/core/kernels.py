@@ -3,10 +3,10 @@ The compiled kernels of a sample: built ahead of time where they were, else numb
 
 The kernels are written once, as numba functions: dynamics/compiled.py (the integrator,
 the forward and the collocated inverse dynamics), control/compiled.py (the reference, the
-observer, the cascade after the balancer, the LQG) and sim/compiled.py (the sensors, the
-hip's clearance). `scripts/bootstrap.sh` compiles them ahead of time (`python -m
-fwfr_takeoff.tools.build_kernels`) into the extension module `_aot` beside this file,
-which imports in about a millisecond and without numba. Loading them
+observers, the cascade after the balancer, the LQG, the ADRC's prediction) and
+sim/compiled.py (the sensors, the hip's clearance). `scripts/bootstrap.sh` compiles them
+ahead of time (`python -m fwfr_takeoff.tools.build_kernels`) into the extension module
+`_aot` beside this file, which imports in about a millisecond and without numba. Loading them
 through numba instead costs about a second of CPU in every process that runs them
 (numba's import, which imports scipy, and the set-up of its compiler before the first
 call, even from its cache): on a 2-core machine, with the plant and the controller
@@ -47,6 +47,11 @@ SIGNATURES = {
     'actuate': (SIM, f'void({_A2},{_A3},i8,{_A1},b1,{_A1},i8[::1],f8,f8,{_A1},{_A2})'),
     'lqg_sample': (CONTROL, f'void({_A2},{_A2},{_A1},{_A1},f8,{_A2},i8,{_A2},{_A2},{_A2},'
                             f'{_A1},{_A2},{_A1},{_A1},b1,{_A1},f8,f8,f8,f8,{_A1})'),
+    'momentum_measure': (CONTROL, f'void({_A2},{_A1},{_A1},{_A1},{_A1},{_A1},{_A1})'),
+    'momentum_update': (CONTROL, f'void({_A2},{_A2},{_A1},{_A1},{_A2},{_A1},b1,{_A2},{_A2},'
+                                 f'{_A2},f8,f8,{_A1},{_A2})'),
+    'momentum_prediction': (CONTROL, f'void({_A2},{_A2},{_A2},i8,f8,{_A2},{_A2},f8,f8,{_A1},'
+                                     f'{_A2})'),
 }
 AOT_MODULE = 'fwfr_takeoff.core._aot'
 

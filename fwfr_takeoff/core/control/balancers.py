@@ -21,7 +21,7 @@ from typing import Optional
 
 import numpy as np
 
-from ..batch import rowdot, rows
+from ..batch import rowdot
 from ..dynamics.linearization import LegLinearization
 from ..dynamics.model import ChainModel
 from ..kernels import kernel_array, kernels
@@ -45,14 +45,15 @@ class Balancer:
 
     knee_torque(t, q, dq, effort_knee, estimate, target, trajectory) -> Γ2 (N·m, shape
     (runs,)): t the sample time (s), q and dq the measured state (runs, n), effort_knee the
-    knee torque applied over the previous period (runs,), estimate the GPI observer's
-    (runs, 5) or None, target the leg's LegTarget at t, trajectory the reference of links
-    3..n (for balancers that look ahead). commit(knee) then records the knee torque that
-    was actually sent (after the limit).
+    knee torque applied over the previous period (runs,), estimate the observer's (runs, 5)
+    or None, target the leg's LegTarget at t (None for a balancer whose `uses_target` is
+    False), trajectory the reference of links 3..n (for balancers that look ahead).
+    commit(knee) then records the knee torque that was actually sent (after the limit).
     """
 
     mode = ''
     needs_observer = False
+    uses_target = True   # knee_torque reads its target (else it gets None)
 
     def __init__(self, linearization: LegLinearization):
         self.linearization = linearization
@@ -80,6 +81,7 @@ class NoBalancer(Balancer):
     """No feedback on the leg: the knee holds the equilibrium torque G2(q0) only."""
 
     mode = 'none'
+    uses_target = False
 
     def knee_torque(self, t, q, dq, effort_knee, estimate, target, trajectory):
         return np.full(q.shape[0], self.knee_torque0)
@@ -148,12 +150,14 @@ class AdrcBalancer(Balancer):
         g3, g2, g1, g0 = self.gains
         self._feedback = np.array([g0, g1, g2, g3])
         self.flat = flat
+        self.uses_target = flat is None   # the momentum output has its own reference
         self.delay = delay if flat is not None else 0
         self.sample_period = float(sample_period)
         self.sent = SentCommands(self.delay)
         if flat is not None and self.delay:
             ad, bd = flat.model_matrices(sample_period)
-            self._ad, self._bd = ad[:5, :5], bd[:5]   # b (the measurement's bias) is not needed
+            # b (the measured acceleration's bias) does not act on the dynamics
+            self._ad, self._bd = np.ascontiguousarray(ad[:5, :5]), np.ascontiguousarray(bd[:5])
 
     def reset(self, runs: int) -> None:
         super().reset(runs)
@@ -176,14 +180,12 @@ class AdrcBalancer(Balancer):
         """Return the estimate (runs, 5) carried over the delay with the torques already sent."""
         flat = self.flat
         assert flat is not None   # only the momentum flat output predicts
-        hip = q[:, 2:] - flat.q0[2:]
-        x = np.array(estimate, dtype=float)
-        x[:, 4] = flat.unknown_part(estimate, hip)
-        hip_inputs = rows(hip, self._bd[:, 1:].T)
-        for knee in (self.sent.oldest_first - self.knee_torque0).T:
-            x = rows(x, self._ad.T) + np.outer(knee, self._bd[:, 0]) + hip_inputs
-        x[:, 4] = flat.disturbance(x, hip)
-        return x
+        out = np.empty((q.shape[0], 5))
+        kernels().momentum_prediction(kernel_array(estimate),
+                                      kernel_array(q[:, 2:] - flat.q0[2:]), self.sent.values,
+                                      self.sent.head, self.knee_torque0, self._ad, self._bd,
+                                      flat.c_y, flat.c_s, flat.c_r, out)
+        return out
 
     def commit(self, knee) -> None:
         self.sent.push(knee)

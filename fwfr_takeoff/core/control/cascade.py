@@ -61,7 +61,8 @@ class CascadeController:
         links 3..n at t, orders 0..4 (rad/s^k).
         """
         derivatives = self.trajectory.derivatives(t)
-        target = self.reference.target(derivatives)
+        # the leg's target at t (7 µs a sample), for the balancers that use it
+        target = self.reference.target(derivatives) if self.balancer.uses_target else None
         knee = self.balancer.knee_torque(t, q, dq, effort_knee, estimate, target,
                                          self.trajectory)
         commanded, limited = self.pfl.track(q, dq, knee, derivatives[:3], self.torque_limits)

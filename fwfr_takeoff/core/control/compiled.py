@@ -10,7 +10,10 @@ The control side's per-sample computations, compiled (numba), one run at a time.
 * `affine_map`: the leg's reference from the hip's (leg_reference.py);
 * `lqg_sample`: balancers.py's `LqgBalancer` (Kalman prediction and correction, the
   prediction over the loop's delay with the commands already sent, the feedback with
-  integral action).
+  integral action);
+* `momentum_measure`, `momentum_update`: the momentum flat output's measurements and its
+  observer's sample (momentum.py); `momentum_prediction`: the ADRC's estimate carried
+  over the delay (balancers.py).
 
 As numpy calls on arrays of two to five entries they were most of the controller's time
 per sample. Each run of a batch is computed on its own, so run r of a batch equals the
@@ -18,6 +21,8 @@ same run alone bit for bit. Loaded through core/kernels.py (compiled ahead of ti
 by numba's JIT: `warm()`).
 """
 from __future__ import annotations
+
+import math
 
 import numpy as np
 from numba import njit
@@ -215,6 +220,101 @@ def lqg_sample(estimate, q, q012, effort_knee, knee_torque0, sent, sent_head, ex
         integrator[r] = integrator[r] + integral_step * (estimate[r, 0] - theta1_reference)
 
 
+@njit(cache=True, error_model='numpy')
+def momentum_measure(q, q0, row, moment_along, moment_across, y, acceleration):
+    """
+    Write the momentum flat output's measurements per run (momentum.py `measure`).
+
+    y = row · (q - q0) (kg·m²·rad) and ÿ = -G1(q) = -Σ_i (A_i cos φ_i - B_i sin φ_i)
+    (N·m), φ_i = θ1 + ... + θi, A, B the chain's gravity moments (N·m).
+    """
+    runs, n = q.shape
+    for r in range(runs):
+        flat, phi, gravity = 0.0, 0.0, 0.0
+        for j in range(n):
+            flat += row[j] * (q[r, j] - q0[j])
+            phi += q[r, j]
+            gravity += moment_along[j] * math.cos(phi) - moment_across[j] * math.sin(phi)
+        y[r], acceleration[r] = flat, -gravity
+
+
+@njit(cache=True, error_model='numpy')
+def momentum_update(state, hip, y, acceleration, new_hip, knee_increment, start, ad, bd,
+                    gain, c_y, c_s, c_r, out):
+    """
+    One sample of momentum.py's `MomentumObserver` for every run; the report into out.
+
+    state (runs, 6) = (y, y', y'', y⁽³⁾, w, b) and hip (runs, n-2), the hip's angles held
+    over the period just ended, in place. start: x = (y, 0, ÿ, 0, 0, 0). Else
+    x⁻ = Ad x + Bd (Γ2δ, r) and x = x⁻ + L ((y, ÿ) - (x⁻0, x⁻2 + x⁻5)). Then hip = new_hip
+    and out (runs, 5) = (x0..x3, z), z = c_y x0 + c_s x2 + c_r · r + x4.
+    """
+    runs, states = state.shape
+    hips = hip.shape[1]
+    predicted = np.empty(states)
+    for r in range(runs):
+        if start:
+            for i in range(states):
+                state[r, i] = 0.0
+            state[r, 0], state[r, 2] = y[r], acceleration[r]
+        else:
+            for i in range(states):
+                total = bd[i, 0] * knee_increment[r]
+                for j in range(hips):
+                    total += bd[i, 1 + j] * hip[r, j]
+                for j in range(states):
+                    total += ad[i, j] * state[r, j]
+                predicted[i] = total
+            error_y = y[r] - predicted[0]
+            error_acceleration = acceleration[r] - predicted[2] - predicted[5]
+            for i in range(states):
+                state[r, i] = predicted[i] + gain[i, 0] * error_y + gain[i, 1] * error_acceleration
+        z = c_y * state[r, 0] + c_s * state[r, 2] + state[r, 4]
+        for j in range(hips):
+            hip[r, j] = new_hip[r, j]
+            z += c_r[j] * new_hip[r, j]
+        for i in range(4):
+            out[r, i] = state[r, i]
+        out[r, 4] = z
+
+
+@njit(cache=True, error_model='numpy')
+def momentum_prediction(estimate, hip, sent, sent_head, knee_torque0, ad, bd, c_y, c_s, c_r,
+                        out):
+    """
+    Write the estimates (runs, 5) carried over the delay into out (balancers.py `AdrcBalancer`).
+
+    z of the estimate becomes w = z - c_y y - c_s ÿ - c_r · r; then x⁺ = Ad x + Bd (Γ2δ, r)
+    once per knee torque Γ2 already sent (a ring (runs, delay), the oldest at sent_head,
+    Γ2δ = Γ2 - knee_torque0), the hip's angles r (runs, n-2) held; then back to z.
+    """
+    runs, delay = sent.shape
+    hips = hip.shape[1]
+    x = np.empty(5)
+    following = np.empty(5)
+    for r in range(runs):
+        held = 0.0
+        for j in range(hips):
+            held += c_r[j] * hip[r, j]
+        for i in range(5):
+            x[i] = estimate[r, i]
+        x[4] -= c_y * x[0] + c_s * x[2] + held
+        for step in range(delay):
+            knee = sent[r, (sent_head + step) % delay] - knee_torque0
+            for i in range(5):
+                total = bd[i, 0] * knee
+                for j in range(hips):
+                    total += bd[i, 1 + j] * hip[r, j]
+                for j in range(5):
+                    total += ad[i, j] * x[j]
+                following[i] = total
+            for i in range(5):
+                x[i] = following[i]
+        for i in range(4):
+            out[r, i] = x[i]
+        out[r, 4] = x[4] + c_y * x[0] + c_s * x[2] + held
+
+
 def warm() -> None:
     """Compile (first call on a machine) or load the kernels, on a chain of three links."""
     adrc_law(np.zeros((1, 5)), np.zeros(5), np.ones(4), 1.0, 0.0, np.empty(1))
@@ -230,3 +330,10 @@ def warm() -> None:
     lqg_sample(estimate, np.zeros((1, 3)), np.zeros(2), np.zeros(1), 0.0, np.zeros((1, 1)), 0,
                np.zeros((1, 4)), np.zeros((1, 4)), np.eye(4), np.zeros(4), np.zeros((4, 2)),
                np.zeros(4), np.zeros(4), True, np.zeros(1), 0.0, 1e-3, 0.0, 0.0, np.zeros(1))
+    one, hip = np.zeros(1), np.zeros((1, 1))
+    momentum_measure(np.zeros((1, 3)), np.zeros(3), np.ones(3), np.ones(3), np.zeros(3), one,
+                     np.zeros(1))
+    momentum_update(np.zeros((1, 6)), hip, one, one, hip, one, False, np.eye(6),
+                    np.zeros((6, 2)), np.zeros((6, 2)), 0.0, 0.0, np.zeros(1), np.empty((1, 5)))
+    momentum_prediction(np.zeros((1, 5)), hip, np.zeros((1, 2)), 0, 0.0, np.eye(5),
+                        np.zeros((5, 2)), 0.0, 0.0, np.zeros(1), np.empty((1, 5)))

@@ -35,8 +35,9 @@ import math
 
 import numpy as np
 
-from ..batch import rowdot, rows
+from ..batch import rowdot
 from ..dynamics.model import ChainModel
+from ..kernels import kernel_array, kernels
 from .linear import steady_kalman_gain, zoh_discretize
 from .observer import GainError
 
@@ -59,31 +60,41 @@ class MomentumFlatOutput:
         q0 = np.asarray(q0, dtype=float)
         m, k = model.mass_matrix(q0), model.gravity_jacobian(q0)
         self.model, self.q0 = model, q0
+        self._moment_along, self._moment_across = (kernel_array(m) for m in
+                                                   model.gravity_moments)
         self.row, self.gravity_row = m[0].copy(), k[0].copy()
         inverse_mass = np.linalg.inv(m[:2, :2])
         # q12δ from (y, ÿ, r): [M[0,:2]; -K[0,:2]] q12δ = (y - M[0,2:] r, ÿ + K[0,2:] r)
         from_flat = np.linalg.inv(np.vstack((m[0, :2], -k[0, :2])))
         # y⁽⁴⁾ = -K[0,:2] q̈12 - K[0,2:] r̈, q̈12 = M12⁻¹((0, Γ2δ) - K12 q12 - K1r r - Mc r̈)
         lead = k[0, :2] @ inverse_mass
-        self.c_y, self.c_s = lead @ k[:2, :2] @ from_flat
-        self.c_r = (lead @ k[:2, :2] @ from_flat @ np.vstack((-m[0, 2:], k[0, 2:]))
-                    + lead @ k[:2, 2:])
+        self.c_y, self.c_s = (float(c) for c in lead @ k[:2, :2] @ from_flat)
+        self.c_r = np.ascontiguousarray(
+            lead @ k[:2, :2] @ from_flat @ np.vstack((-m[0, 2:], k[0, 2:])) + lead @ k[:2, 2:])
         self.input_gain = float(-lead[1])
         if not (math.isfinite(self.input_gain) and abs(self.input_gain) > 1e-12):
             raise GainError('the momentum flat output has no relative degree 4 here: choose '
                             'another operating point')
         self.kappa = m[0, 2:] - m[0, 1] * k[0, 2:] / k[0, 1]
+        # y*⁽ⁱ⁾ = κ · r*⁽ⁱ⁾ as one affine map of the stacked derivatives (LegReference's way)
+        hips = self.kappa.size
+        self._reference_map = np.kron(np.eye(REPORTED), self.kappa[None, :])
+        self._reference_origin = np.concatenate((q0[2:], np.zeros((REPORTED - 1) * hips)))
 
     def measure(self, q):
         """(y, ÿ) (kg·m²·rad, N·m) per run from measured angles q (runs, n): ÿ = -G1(q)."""
-        q = np.asarray(q, dtype=float)
-        return rowdot(q - self.q0, self.row), -self.model.gravity_vector(q)[..., 0]
+        q = kernel_array(q)
+        y, acceleration = np.empty(q.shape[0]), np.empty(q.shape[0])
+        kernels().momentum_measure(q, self.q0, self.row, self._moment_along,
+                                   self._moment_across, y, acceleration)
+        return y, acceleration
 
     def reference(self, derivatives) -> np.ndarray:
         """y*, ẏ*, ..., y*⁽⁴⁾ (5,) from the hip's reference derivatives (5, n-2), rad/s^k."""
-        offsets = np.array(derivatives, dtype=float)
-        offsets[0] = offsets[0] - self.q0[2:]
-        return offsets @ self.kappa
+        out = np.empty(REPORTED)
+        kernels().affine_map(self._reference_map, kernel_array(np.reshape(derivatives, -1)),
+                             self._reference_origin, out)
+        return out
 
     def model_matrices(self, sample_period: float):
         """
@@ -128,15 +139,14 @@ class MomentumObserver:
                 raise GainError(f'{name} must be finite and > 0, got {value}')
         self.flat = flat
         self.ad, self.bd = flat.model_matrices(sample_period)
-        c = np.zeros((2, STATES))
+        c = np.zeros((2, STATES))   # y = x0, ÿ + b = x2 + x5 (the kernel's correction)
         c[0, 0] = c[1, 2] = c[1, 5] = 1.0
         w = 1e-24 * np.eye(STATES)
         w[4, 4] += disturbance_std ** 2 * sample_period
         w[5, 5] += bias_std ** 2 * sample_period
         v = np.diag([(noise_std * np.linalg.norm(flat.row)) ** 2,
                      (noise_std * np.linalg.norm(flat.gravity_row)) ** 2])
-        self.c = c
-        self.gain = steady_kalman_gain(self.ad, c, w, v)
+        self.gain = np.ascontiguousarray(steady_kalman_gain(self.ad, c, w, v))
         self.x = np.zeros((0, STATES))
         self.hip = np.zeros((0, flat.c_r.size))   # r over the period just ended (held input)
         self.initialized = False
@@ -147,7 +157,7 @@ class MomentumObserver:
 
         Returns (ŷ, ŷ', ŷ'', ŷ⁽³⁾, ẑ) per run, shape (runs, 5).
         """
-        q = np.asarray(q_measured, dtype=float)
+        q = kernel_array(q_measured)
         y, acceleration = self.flat.measure(q)
         return self.update(y, acceleration, q[:, 2:] - self.flat.q0[2:], knee_increment)
 
@@ -155,20 +165,20 @@ class MomentumObserver:
         """
         `estimate` from the flat output's measurements: y and ÿ (runs,), r (runs, n-2).
 
-        The first call starts at the measured y and ÿ, at rest, with w = b = 0.
+        The first call starts at the measured y and ÿ, at rest, with w = b = 0. One
+        compiled call for every run (control/compiled.py `momentum_update`).
         """
-        if not self.initialized:
-            self.x = np.zeros((len(y), STATES))
-            self.x[:, 0], self.x[:, 2] = y, acceleration
+        y = kernel_array(y)
+        start = not self.initialized
+        if start:
+            self.x = np.empty((len(y), STATES))
+            self.hip = np.empty((len(y), self.flat.c_r.size))
             self.initialized = True
-        else:
-            inputs = np.column_stack((np.asarray(knee_increment, dtype=float), self.hip))
-            predicted = rows(self.x, self.ad.T) + rows(inputs, self.bd.T)
-            innovation = np.column_stack((y, acceleration)) - rows(predicted, self.c.T)
-            self.x = predicted + rows(innovation, self.gain.T)
-        self.hip = np.array(hip, dtype=float)
-        reported = self.x[:, :REPORTED].copy()
-        reported[:, 4] = self.flat.disturbance(self.x, self.hip)
+        reported = np.empty((len(y), REPORTED))
+        kernels().momentum_update(self.x, self.hip, y, kernel_array(acceleration),
+                                  kernel_array(hip), kernel_array(knee_increment), start,
+                                  self.ad, self.bd, self.gain, self.flat.c_y, self.flat.c_s,
+                                  self.flat.c_r, reported)
         return reported
 
     @property

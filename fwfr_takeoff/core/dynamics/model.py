@@ -209,6 +209,11 @@ class ChainModel:
         table = self._cos_coeff * np.sin(diff) - self._sin_coeff * np.cos(diff)
         return self._selector.T @ (table * dphi[..., None, :]) @ self._selector
 
+    @property
+    def gravity_moments(self):
+        """Return (A, B) (N·m, n): gravity's torque on absolute angle φi is A cos φi - B sin φi."""
+        return self._moment_along, self._moment_across
+
     def gravity_vector(self, q):
         """Gravity torques G(q) = ∂V/∂q (N·m): the torques that hold the chain still at q."""
         _, _, gravity_abs = self._absolute_terms(np.asarray(q, dtype=float), np.zeros(self.n))
