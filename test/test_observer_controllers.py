@@ -230,3 +230,27 @@ def test_lqr_takes_the_papers_gain_as_given():
     assert knee == pytest.approx(expected, rel=1e-12)
     with pytest.raises(ScenarioError, match='controller.lqr_gain.*needs 0 or 4 or 5'):
         load_scenario('paper_experiment', {'controller.lqr_gain': [1.0, 2.0]})
+
+
+def test_linear_helpers_agree_with_scipy():
+    """The numpy matrix exponential and Riccati solver (no scipy at start-up) are scipy's."""
+    import scipy.linalg
+    from fwfr_takeoff.core.control.linear import expm, solve_discrete_riccati
+    from fwfr_takeoff.core.sim.scenario import load_scenario
+    rng = np.random.default_rng(5)
+    for scale in (1e-3, 1.0, 30.0):
+        a = rng.normal(size=(6, 6)) * scale
+        assert np.allclose(expm(a), scipy.linalg.expm(a), rtol=1e-12, atol=1e-14)
+    for scenario_name, profile in (('paper_sim', 'prototype'), ('paper_experiment', None)):
+        scenario = load_scenario(scenario_name, profile=profile)
+        lqg = scenario.make_controller('lqg').balancer
+        observer = scenario.make_observer()
+        measured = np.zeros((6, 2))   # the momentum observer's: y = x0, ÿ + b = x2 + x5
+        measured[0, 0] = measured[2, 1] = measured[5, 1] = 1.0
+        designs = [(lqg.ad, lqg.bd[:, None], np.eye(4), np.eye(1)),
+                   (observer.ad.T, measured, np.diag([1e-9, 1e-9, 1e-9, 1e-9, 2e-2, 2e-9]),
+                    np.diag([1e-12, 1e-8]))]
+        for a, b, q, r in designs:
+            mine = solve_discrete_riccati(a, b, q, r)
+            theirs = scipy.linalg.solve_discrete_are(a, b, q, r)
+            assert np.allclose(mine, theirs, rtol=1e-8, atol=1e-12 * np.abs(theirs).max())
