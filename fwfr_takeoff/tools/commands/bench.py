@@ -219,7 +219,8 @@ def cmd_bench(args) -> int:
         if key in result:
             print(f'  {label:<48} {fmt.format(result[key]):>10}  {goal}')
     if 'realtime_verdict' in result:
-        print(f"  (real-time run: {result['realtime_verdict']}; inverted, prototype, lqg"
+        mode = load_scenario('paper_sim', profile='prototype').params['controller.mode']
+        print(f"  (real-time run: {result['realtime_verdict']}; inverted, prototype, {mode}"
               + (f"; at 1 kHz: {result['khz_realtime_verdict']})" if 'khz_realtime_verdict'
                  in result else ')'))
     return 0
