@@ -6,7 +6,8 @@ import pytest
 
 from fwfr_takeoff.core.control.bezier import (BezierSegment, PiecewiseBezier, TrajectoryError,
                                               blend_to_goal, quintic_hermite, rest_to_rest,
-                                              sinusoid, waypoint_moves)
+                                              lowest_peak_phases, sine_sum, sinusoid,
+                                              waypoint_moves)
 
 pytestmark = pytest.mark.unit
 
@@ -72,6 +73,27 @@ def test_sinusoid_is_a_smooth_windowed_sine():
         for order in range(3):
             assert traj.segment_at(t - 1e-12).evaluate(t, order) == pytest.approx(
                 traj.segment_at(t).evaluate(t, order), abs=1e-8)
+
+
+def test_sine_sum_is_the_windowed_sum_of_its_sines():
+    """Between the ramps the pieces are the sum (within 1e-4 rad); at rest at both ends."""
+    frequencies, amplitude = [0.5, 1.3, 2.2], 0.07
+    phases = lowest_peak_phases(frequencies, 6.0)
+    assert set(phases) <= {0.0, math.pi}
+    traj = sine_sum([0.2], [[amplitude]] * 3, frequencies, 6.0, phases)
+    for t in np.linspace(1.05, 4.95, 23):
+        exact = 0.2 + sum(amplitude * math.sin(2 * math.pi * f * t + p)
+                          for f, p in zip(frequencies, phases))
+        assert traj.evaluate(t)[0] == pytest.approx(exact, abs=1e-4)
+    for t in (0.0, 6.0):
+        assert traj.evaluate(t)[0] == pytest.approx(0.2, abs=1e-12)
+        assert np.allclose([traj.evaluate(t, k)[0] for k in (1, 2)], 0, atol=1e-9)
+    with pytest.raises(TrajectoryError, match='as many rows'):
+        sine_sum([0.0], [[0.1]], [1.0, 2.0], 3.0, [0.0, 0.0])
+    with pytest.raises(TrajectoryError, match='one period'):
+        sine_sum([0.0], [[0.1]], [0.2], 3.0, [0.0])
+    with pytest.raises(TrajectoryError, match='1 to 12'):
+        lowest_peak_phases(np.arange(1.0, 14.0), 3.0)
 
 
 def test_blend_to_goal_is_smooth():

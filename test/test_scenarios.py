@@ -125,3 +125,21 @@ def test_the_two_tip_errors_are_measured_from_their_own_postures():
     assert tip_error(scenario, at_operating_point, reference)[0] > 1e-4   # θ2 must move
     metrics = simulate(load_scenario('paper_sim', {'timing.duration': 1.0})).metrics()
     assert metrics['tip_error_operating_point_rms_mm'] > metrics['tip_error_rms_mm'] > 0
+
+
+def test_excitation_drives_the_hip_through_its_sines_and_stays_safe():
+    """Each of its frequencies is in the hip's reference; hanging, bounded, unsaturated."""
+    scenario = load_scenario('excitation', profile='prototype')
+    result = simulate(scenario)
+    m = result.metrics()
+    assert m['upright'] and m['max_passive_excursion_deg'] < 10.0
+    assert m['saturation_time_s'] == [0.0, 0.0]
+    reference = result.record.reference[:, 0] - scenario.q0[2]
+    assert np.degrees(np.abs(reference).max()) < 25.0   # within the hip's range
+    h = scenario.sample_period
+    window = reference[:round(20.0 / h)]
+    spectrum = np.abs(np.fft.rfft(window))
+    bins = np.fft.rfftfreq(window.size, h)
+    for frequency in scenario.params['trajectory.frequencies']:
+        near = np.abs(bins - frequency) < 0.06
+        assert spectrum[near].max() > 0.2 * spectrum.max(), frequency

@@ -12,6 +12,7 @@ The flat encoding (`PiecewiseBezier.to_flat` / `from_flat`) is the payload of th
 from __future__ import annotations
 
 import bisect
+import itertools
 import math
 from dataclasses import dataclass, field
 
@@ -264,10 +265,88 @@ def sinusoid(center, amplitude, frequency: float, duration: float,
         sn, cs = math.sin(w * t), math.cos(w * t)
         return (center + amplitude * e * sn, amplitude * (de * sn + e * w * cs),
                 amplitude * (dde * sn + 2 * de * w * cs - e * w * w * sn))
-    pieces = max(1, int(math.ceil(duration * frequency * pieces_per_period)))
-    knots = np.linspace(0.0, duration, pieces + 1)
+    return _hermite_pieces(state, duration, duration * frequency * pieces_per_period)
+
+
+def _hermite_pieces(state, duration: float, pieces: float) -> PiecewiseBezier:
+    """Quintic Hermite pieces through state(t) = (q, q̇, q̈) on [0, duration], ceil(pieces)."""
+    knots = np.linspace(0.0, duration, max(1, int(math.ceil(pieces))) + 1)
     return PiecewiseBezier([quintic_hermite(t0, t1 - t0, *state(t0), *state(t1))
                             for t0, t1 in zip(knots[:-1], knots[1:])])
+
+
+MAX_SINES = 12   # lowest_peak_phases tries every sign pattern: 2^11 of them at most
+
+
+def lowest_peak_phases(frequencies, duration: float) -> np.ndarray:
+    """
+    Return phases 0 or π (rad) per frequency that give Σ ± sin(2π f t) its lowest peak.
+
+    Over [0, duration], on a grid of 40 points a period of the highest frequency; every
+    sign pattern is tried (the first sign is +). Phases of 0 and π keep each sine at zero
+    where the envelope starts, so the reference leaves its rest with no jump in its
+    acceleration (another phase would make one). The frequencies need not be harmonics,
+    where Schroeder's phases lose their advantage.
+    """
+    frequencies = np.asarray(frequencies, dtype=float).reshape(-1)
+    if not 1 <= frequencies.size <= MAX_SINES:
+        raise TrajectoryError(f'a sum of sines takes 1 to {MAX_SINES} frequencies, '
+                              f'got {frequencies.size}')
+    t = np.linspace(0.0, duration, int(duration * frequencies.max() * 40) + 2)
+    sines = np.sin(2.0 * math.pi * frequencies[:, None] * t[None, :])
+    patterns = np.array(list(itertools.product((1.0, -1.0), repeat=frequencies.size - 1)))
+    patterns = np.hstack((np.ones((len(patterns), 1)), patterns.reshape(len(patterns), -1)))
+    peaks = np.abs(patterns @ sines).max(axis=1)
+    return np.where(patterns[int(np.argmin(peaks))] > 0, 0.0, math.pi)
+
+
+def sine_sum(center, amplitudes, frequencies, duration: float, phases,
+             pieces_per_period: int = 8) -> PiecewiseBezier:
+    """
+    Return center + e(t) Σ_k a_k sin(2π f_k t + φ_k) on [0, duration], then a hold.
+
+    amplitudes (m, joints) rad, frequencies (m,) Hz, phases (m,) rad. The envelope e(t)
+    rises over half a period of the lowest frequency as the quintic 10τ³ - 15τ⁴ + 6τ⁵ and
+    falls back the same way at the end: its slope and curvature are zero at both ends of
+    each ramp, so the reference leaves and reaches its rest with no jump in acceleration
+    whatever the phases and the duration (`sinusoid`'s raised cosine needs a sine at zero
+    there). The pieces are pieces_per_period per period of the highest frequency; duration
+    must be at least one period of the lowest.
+    """
+    center = np.atleast_1d(np.asarray(center, dtype=float))
+    amplitudes = np.atleast_2d(np.asarray(amplitudes, dtype=float))
+    frequencies = np.asarray(frequencies, dtype=float).reshape(-1)
+    phases = np.asarray(phases, dtype=float).reshape(-1)
+    if (not frequencies.size or np.any(frequencies <= 0)
+            or duration < 1.0 / frequencies.min()):
+        raise TrajectoryError(f'a sine needs frequencies > 0 and a duration of one period of '
+                              f'the lowest or more, got {frequencies.tolist()} Hz, {duration} s')
+    if amplitudes.shape[0] != frequencies.size or phases.size != frequencies.size:
+        raise TrajectoryError(f'{frequencies.size} frequencies need as many rows of amplitudes '
+                              f'and phases, got {amplitudes.shape[0]} and {phases.size}')
+    w = 2.0 * math.pi * frequencies
+    ramp = 0.5 / frequencies.min()
+
+    def envelope(t):
+        if t < ramp:
+            x = t / ramp
+            return (x ** 3 * (10 - 15 * x + 6 * x * x), 30 * x * x * (1 - x) ** 2 / ramp,
+                    60 * x * (1 - x) * (1 - 2 * x) / ramp ** 2)
+        if t > duration - ramp:
+            e, de, dde = envelope(duration - t)
+            return e, -de, dde
+        return 1.0, 0.0, 0.0
+
+    def state(t):
+        e, de, dde = envelope(t)
+        position, velocity, acceleration = center.copy(), 0.0 * center, 0.0 * center
+        for a, wk, phase in zip(amplitudes, w, phases):
+            sn, cs = math.sin(wk * t + phase), math.cos(wk * t + phase)
+            position = position + a * e * sn
+            velocity = velocity + a * (de * sn + e * wk * cs)
+            acceleration = acceleration + a * (dde * sn + 2 * de * wk * cs - e * wk * wk * sn)
+        return position, velocity, acceleration
+    return _hermite_pieces(state, duration, duration * frequencies.max() * pieces_per_period)
 
 
 def hold(position) -> PiecewiseBezier:

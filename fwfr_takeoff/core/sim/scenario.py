@@ -25,7 +25,8 @@ import numpy as np
 
 from . import parameters as P
 from ..control.balancers import make_balancer
-from ..control.bezier import PiecewiseBezier, TrajectoryError, sinusoid, waypoint_moves
+from ..control.bezier import (PiecewiseBezier, TrajectoryError, lowest_peak_phases,
+                              sine_sum, sinusoid, waypoint_moves)
 from ..control.cascade import CascadeController
 from ..control.leg_reference import LegReference
 from ..control.momentum import MomentumFlatOutput, MomentumObserver
@@ -191,6 +192,13 @@ def _trajectory(p: dict, n_actuated: int, start: np.ndarray) -> PiecewiseBezier:
     if amplitude.size != n_actuated:
         raise ScenarioError(f'trajectory.amplitude_deg needs {n_actuated} values (θ3..θn), '
                             f'got {amplitude.size}')
+    if p['trajectory.kind'] == 'multisine':
+        frequencies = p['trajectory.frequencies']
+        if not frequencies:
+            raise ScenarioError('trajectory.frequencies: a multisine needs at least one')
+        duration = p['trajectory.sine_duration']
+        return sine_sum(start, np.tile(amplitude, (len(frequencies), 1)), frequencies, duration,
+                        lowest_peak_phases(frequencies, duration))
     return sinusoid(start, amplitude, p['trajectory.frequency'], p['trajectory.sine_duration'])
 
 

@@ -1,0 +1,38 @@
+# Excitation for identifying the robot from its own logs: the prototype hanging at its
+# stable point (-90°, 0°, 0°), which is safe, the hip driven through a sum of six sines
+# (0.2-3.1 Hz, 4° each, signed for the lowest peak) for 20 s while the leg controller balances;
+# the logged angles and applied torques are what an identification takes. Run it like any
+# scenario: `fwfr-takeoff simulate excitation [--profile prototype] -o excitation.mcap`,
+# `fwfr-takeoff run excitation [--hardware PORT]`. (The identification itself is not built
+# yet: README, Not done yet.)
+/**:
+  ros__parameters:
+    scenario:
+      name: excitation
+      description: hanging point (-90°, 0°, 0°); θ3 a sum of six sines for 20 s, then hold
+    model:
+      masses: [0.158, 0.025, 0.0285]
+      lengths: [0.075, 0.125, 0.158]
+      gravity: 9.81
+    operating_point:
+      theta1_deg: -90.0
+      actuated_deg: [0.0]
+      theta2_guess_deg: 0.0
+    timing:
+      sample_period: 0.002
+      substeps: 1
+      duration: 21.0
+    limits:
+      torque: [0.6, 0.2]
+    controller:
+      mode: adrc
+      zeta: 1.0
+      omega: 5.0
+      fl_pole: 15.0
+    trajectory:
+      kind: multisine
+      amplitude_deg: [4.0]
+      frequencies: [0.2, 0.45, 0.8, 1.3, 2.0, 3.1]
+      sine_duration: 20.0
+    metrics:
+      fall_threshold_deg: 90.0
