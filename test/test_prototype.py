@@ -217,3 +217,25 @@ def test_bad_input_is_one_line_and_exit_2(args, message):
 def test_unknown_profile_in_core():
     with pytest.raises(ScenarioError, match='available: .*prototype'):
         load_scenario('paper_sim', profile='wind_tunnel')
+
+
+def test_the_papers_experiment_on_the_prototype_and_its_readings():
+    """
+    README "Which reading": the paper's LQR is stable and beats none only when the knee
+    follows each command; the paper's own ADRC falls; the momentum ADRC with the
+    experiment's gains holds the hanging robot.
+    """
+    from fwfr_takeoff.core.sim.loop_analysis import loop_poles
+    paper = load_scenario('paper_experiment', profile='prototype,paper_controllers')
+    none = simulate(paper, 'none').metrics()['tip_error_rms_mm']
+    lqr = simulate(paper, 'lqr').metrics()
+    assert lqr['upright'] and lqr['tip_error_rms_mm'] < 0.7 * none
+    assert loop_poles(paper, mode='lqr')[0].stable
+    assert simulate(paper, 'adrc').metrics()['fell']
+    held = load_scenario('paper_experiment', profile='prototype,knee200,paper_controllers')
+    assert not loop_poles(held, mode='lqr')[0].stable
+    ours = load_scenario('paper_experiment', {'controller.omega': 5.0, 'controller.fl_pole': 15.0,
+                                              'controller.fl_integral': False},
+                         profile='prototype')
+    m = simulate(ours).metrics()
+    assert m['upright'] and m['tip_error_rms_mm'] < 0.3 * none and loop_poles(ours)[0].stable
