@@ -221,9 +221,10 @@ def test_unknown_profile_in_core():
 
 def test_the_papers_experiment_on_the_prototype_and_its_readings():
     """
-    README "Which reading": the paper's LQR is stable and beats none only when the knee
-    follows each command; the paper's own ADRC falls; the momentum ADRC with the
-    experiment's gains holds the hanging robot.
+    Check the README's "Which reading" on the hanging prototype.
+
+    The paper's LQR is stable and beats none only when the knee follows each command; the
+    paper's own ADRC falls; the momentum ADRC with the experiment's gains holds it.
     """
     from fwfr_takeoff.core.sim.loop_analysis import loop_poles
     paper = load_scenario('paper_experiment', profile='prototype,paper_controllers')
