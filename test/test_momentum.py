@@ -175,3 +175,23 @@ def test_profiles_lay_over_one_another_in_order():
         load_scenario('paper_sim', profile='prototype,')
     with pytest.raises(ScenarioError, match="unknown profile 'nope'"):
         load_scenario('paper_sim', profile='prototype,nope')
+
+
+def test_observer_predicts_over_lost_samples():
+    """update(..., steps=k): the model's prediction k times (inputs held), then one correction."""
+    scenario = load_scenario('paper_experiment')
+    flat = MomentumFlatOutput(scenario.model, scenario.q0)
+    observer = MomentumObserver(flat, H, math.radians(0.03), 3.0, 0.001)
+    hip = np.array([[0.01]])
+    observer.update(np.array([1e-4]), np.array([2e-3]), hip, np.array([0.0]))
+    start = observer.x.copy()
+    knee, y, acceleration = 0.004, 3e-4, -1e-3
+    observer.update(np.array([y]), np.array([acceleration]), hip, np.array([knee]), steps=3)
+    inputs = np.concatenate(([knee], hip[0]))
+    x = start[0]
+    for _ in range(3):
+        x = observer.ad @ x + observer.bd @ inputs
+    x = x + observer.gain @ np.array([y - x[0], acceleration - x[2] - x[5]])
+    assert observer.x[0] == pytest.approx(x, rel=1e-12, abs=1e-18)
+    with pytest.raises(ValueError, match='steps'):
+        observer.update(np.array([y]), np.array([acceleration]), hip, np.array([knee]), steps=0)

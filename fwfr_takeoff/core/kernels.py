@@ -48,8 +48,8 @@ SIGNATURES = {
     'lqg_sample': (CONTROL, f'void({_A2},{_A2},{_A1},{_A1},f8,{_A2},i8,{_A2},{_A2},{_A2},'
                             f'{_A1},{_A2},{_A1},{_A1},b1,{_A1},f8,f8,f8,f8,{_A1})'),
     'momentum_measure': (CONTROL, f'void({_A2},{_A1},{_A1},{_A1},{_A1},{_A1},{_A1})'),
-    'momentum_update': (CONTROL, f'void({_A2},{_A2},{_A1},{_A1},{_A2},{_A1},b1,{_A2},{_A2},'
-                                 f'{_A2},f8,f8,{_A1},{_A2})'),
+    'momentum_update': (CONTROL, f'void({_A2},{_A2},{_A1},{_A1},{_A2},{_A1},b1,i8,{_A2},'
+                                 f'{_A2},{_A2},f8,f8,{_A1},{_A2})'),
     'momentum_prediction': (CONTROL, f'void({_A2},{_A2},{_A2},i8,f8,{_A2},{_A2},f8,f8,{_A1},'
                                      f'{_A2})'),
 }

@@ -29,6 +29,7 @@ class GpiObserverNode(FwfrNode):
                                  qos(ifc.JOINT_STATES), raw=True)
         self.state_layout = ifc.joint_states_layout(self.n)
         self.last_stamp = -1
+        self.period_ns = self.scenario.sample_period_ns
         self.last_message = None
         self.samples_handled = 0
         self.get_logger().info(f'waiting for {ifc.JOINT_STATES} ({self.scenario.name}, '
@@ -51,7 +52,10 @@ class GpiObserverNode(FwfrNode):
             self.get_logger().error(f'{ifc.JOINT_STATES}: {len(position)} positions and '
                                     f'{len(effort)} efforts for {self.n} joints; ignored')
             return
-        state = self.stage.process(np.array([position]), np.array([effort[1]]))[0]
+        # samples lost on the way (a bridge's dropped frames) are predicted over
+        steps = 1 if self.last_stamp < 0 else max(1, round((stamp - self.last_stamp)
+                                                           / self.period_ns))
+        state = self.stage.process(np.array([position]), np.array([effort[1]]), steps)[0]
         out = ifc.OBSERVER_WIRE.pack(ifc.pack_observer(stamp, state)[1])
         self.last_stamp, self.last_message = stamp, out
         self.trace('publish', stamp)

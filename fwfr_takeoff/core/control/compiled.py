@@ -239,32 +239,36 @@ def momentum_measure(q, q0, row, moment_along, moment_across, y, acceleration):
 
 
 @njit(cache=True, error_model='numpy')
-def momentum_update(state, hip, y, acceleration, new_hip, knee_increment, start, ad, bd,
-                    gain, c_y, c_s, c_r, out):
+def momentum_update(state, hip, y, acceleration, new_hip, knee_increment, start, steps, ad,
+                    bd, gain, c_y, c_s, c_r, out):
     """
     One sample of momentum.py's `MomentumObserver` for every run; the report into out.
 
     state (runs, 6) = (y, y', y'', y⁽³⁾, w, b) and hip (runs, n-2), the hip's angles held
     over the period just ended, in place. start: x = (y, 0, ÿ, 0, 0, 0). Else
-    x⁻ = Ad x + Bd (Γ2δ, r) and x = x⁻ + L ((y, ÿ) - (x⁻0, x⁻2 + x⁻5)). Then hip = new_hip
-    and out (runs, 5) = (x0..x3, z), z = c_y x0 + c_s x2 + c_r · r + x4.
+    x⁻ = Ad x + Bd (Γ2δ, r), `steps` times (the periods since the last sample: more than one
+    where a link lost samples, the inputs held), and x = x⁻ + L ((y, ÿ) - (x⁻0, x⁻2 + x⁻5)).
+    Then hip = new_hip and out (runs, 5) = (x0..x3, z), z = c_y x0 + c_s x2 + c_r · r + x4.
     """
     runs, states = state.shape
     hips = hip.shape[1]
-    predicted = np.empty(states)
+    predicted, carried = np.empty(states), np.empty(states)
     for r in range(runs):
         if start:
             for i in range(states):
                 state[r, i] = 0.0
             state[r, 0], state[r, 2] = y[r], acceleration[r]
         else:
-            for i in range(states):
-                total = bd[i, 0] * knee_increment[r]
-                for j in range(hips):
-                    total += bd[i, 1 + j] * hip[r, j]
-                for j in range(states):
-                    total += ad[i, j] * state[r, j]
-                predicted[i] = total
+            for step in range(steps):
+                for i in range(states):
+                    total = bd[i, 0] * knee_increment[r]
+                    for j in range(hips):
+                        total += bd[i, 1 + j] * hip[r, j]
+                    for j in range(states):
+                        total += ad[i, j] * (state[r, j] if step == 0 else carried[j])
+                    predicted[i] = total
+                for i in range(states):
+                    carried[i] = predicted[i]
             error_y = y[r] - predicted[0]
             error_acceleration = acceleration[r] - predicted[2] - predicted[5]
             for i in range(states):
@@ -333,7 +337,7 @@ def warm() -> None:
     one, hip = np.zeros(1), np.zeros((1, 1))
     momentum_measure(np.zeros((1, 3)), np.zeros(3), np.ones(3), np.ones(3), np.zeros(3), one,
                      np.zeros(1))
-    momentum_update(np.zeros((1, 6)), hip, one, one, hip, one, False, np.eye(6),
+    momentum_update(np.zeros((1, 6)), hip, one, one, hip, one, False, 1, np.eye(6),
                     np.zeros((6, 2)), np.zeros((6, 2)), 0.0, 0.0, np.zeros(1), np.empty((1, 5)))
     momentum_prediction(np.zeros((1, 5)), hip, np.zeros((1, 2)), 0, 0.0, np.eye(5),
                         np.zeros((5, 2)), 0.0, 0.0, np.zeros(1), np.empty((1, 5)))

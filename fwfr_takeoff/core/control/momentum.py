@@ -151,23 +151,27 @@ class MomentumObserver:
         self.hip = np.zeros((0, flat.c_r.size))   # r over the period just ended (held input)
         self.initialized = False
 
-    def estimate(self, q_measured, knee_increment) -> np.ndarray:
+    def estimate(self, q_measured, knee_increment, steps: int = 1) -> np.ndarray:
         """
         Process the measured angles q (runs, n) given Γ2δ (N·m, runs,) of the last period.
 
-        Returns (ŷ, ŷ', ŷ'', ŷ⁽³⁾, ẑ) per run, shape (runs, 5).
+        steps: the sample periods since the last call (more than 1 where a link lost
+        samples; the torque reported is taken as held over them). Returns (ŷ, ŷ', ŷ'',
+        ŷ⁽³⁾, ẑ) per run, shape (runs, 5).
         """
         q = kernel_array(q_measured)
         y, acceleration = self.flat.measure(q)
-        return self.update(y, acceleration, q[:, 2:] - self.flat.q0[2:], knee_increment)
+        return self.update(y, acceleration, q[:, 2:] - self.flat.q0[2:], knee_increment, steps)
 
-    def update(self, y, acceleration, hip, knee_increment) -> np.ndarray:
+    def update(self, y, acceleration, hip, knee_increment, steps: int = 1) -> np.ndarray:
         """
         `estimate` from the flat output's measurements: y and ÿ (runs,), r (runs, n-2).
 
         The first call starts at the measured y and ÿ, at rest, with w = b = 0. One
         compiled call for every run (control/compiled.py `momentum_update`).
         """
+        if not (isinstance(steps, int) and steps >= 1):
+            raise ValueError(f'steps must be an integer >= 1, got {steps!r}')
         y = kernel_array(y)
         start = not self.initialized
         if start:
@@ -176,7 +180,7 @@ class MomentumObserver:
             self.initialized = True
         reported = np.empty((len(y), REPORTED))
         kernels().momentum_update(self.x, self.hip, y, kernel_array(acceleration),
-                                  kernel_array(hip), kernel_array(knee_increment), start,
+                                  kernel_array(hip), kernel_array(knee_increment), start, steps,
                                   self.ad, self.bd, self.gain, self.flat.c_y, self.flat.c_s,
                                   self.flat.c_r, reported)
         return reported

@@ -75,17 +75,20 @@ class ObserverStage:
         (a11, a12), self._q012 = scenario.linearization.mass[0], scenario.q0[:2]
         self._flat_row = np.array([a11, a12])
 
-    def process(self, q_measured, applied_knee_torque) -> np.ndarray:
+    def process(self, q_measured, applied_knee_torque, steps: int = 1) -> np.ndarray:
         """
         (ŷ, ŷ', ŷ'', ŷ⁽³⁾, ẑ) per run from the measured angles (runs, n) and the applied Γ2.
 
         The paper's flat output is y = a11 θ1δ + a12 θ2δ (kg·m²·rad), the momentum one is
         the whole chain's (control/momentum.py); the observer's input is the applied Γ2
-        minus G2(q0).
+        minus G2(q0). steps: the periods since the last sample (a node's link may lose
+        samples); the momentum observer predicts over them, the paper's GPI observer takes
+        every sample as one period after the last.
         """
         if self.momentum:
             return self.observer.estimate(
-                q_measured, np.asarray(applied_knee_torque) - self.linearization.knee_torque0)
+                q_measured, np.asarray(applied_knee_torque) - self.linearization.knee_torque0,
+                steps)
         return self.observer.update_linear(q_measured[:, :2], self._q012, self._flat_row,
                                            applied_knee_torque,
                                            self.linearization.knee_torque0)
