@@ -80,8 +80,12 @@ def test_killed_recorder_is_restarted_and_the_loop_goes_on(tmp_path, realtime):
             stdout
     else:
         assert f'{second} (no samples)' in stdout, stdout
-    if not realtime:   # lockstep: every sample after the restart reaches the new recorder
-        assert held[-1] - held[0] == (len(held) - 1) * 2_000_000   # paper_sim: 500 Hz
+    if not realtime:
+        # lockstep: once the plant's writers have matched the new recorder, every sample
+        # reaches it; in its first samples Fast DDS delivers some, not all (the reader
+        # matched the writers first: a CI run lost 69 within 0.64 s; README, Faults)
+        settled = [stamp for stamp in held if stamp >= held[0] + 1_000_000_000]
+        assert settled[-1] - settled[0] == (len(settled) - 1) * 2_000_000   # paper_sim: 500 Hz
     report = repair_log(first, tmp_path / 'repaired.mcap')
     assert report.messages == sum(len(m) for m in cut.messages.values())
     assert rosbags_message_count(tmp_path / 'repaired.mcap') == report.messages
