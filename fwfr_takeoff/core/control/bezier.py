@@ -251,14 +251,10 @@ def sinusoid(center, amplitude, frequency: float, duration: float,
     ramp = 0.5 / frequency
     k = math.pi / ramp
 
-    def envelope(t):
-        if t < ramp:
-            c, s = math.cos(k * t), math.sin(k * t)
-            return 0.5 * (1 - c), 0.5 * k * s, 0.5 * k * k * c
-        if t > duration - ramp:
-            e, de, dde = envelope(duration - t)
-            return e, -de, dde
-        return 1.0, 0.0, 0.0
+    def raised_cosine(t):
+        c, s = math.cos(k * t), math.sin(k * t)
+        return 0.5 * (1 - c), 0.5 * k * s, 0.5 * k * k * c
+    envelope = _window(raised_cosine, ramp, duration)
 
     def state(t):
         e, de, dde = envelope(t)
@@ -266,6 +262,23 @@ def sinusoid(center, amplitude, frequency: float, duration: float,
         return (center + amplitude * e * sn, amplitude * (de * sn + e * w * cs),
                 amplitude * (dde * sn + 2 * de * w * cs - e * w * w * sn))
     return _hermite_pieces(state, duration, duration * frequency * pieces_per_period)
+
+
+def _window(rise, ramp: float, duration: float):
+    """
+    Return envelope(t) -> (e, ė, ë) of a window that rises and falls with rise.
+
+    rise(t) over [0, ramp], 1 until duration - ramp, then rise mirrored back to 0 at
+    duration (rise(ramp) must be (1, 0, 0)).
+    """
+    def envelope(t):
+        if t < ramp:
+            return rise(t)
+        if t > duration - ramp:
+            e, de, dde = rise(duration - t)
+            return e, -de, dde
+        return 1.0, 0.0, 0.0
+    return envelope
 
 
 def _hermite_pieces(state, duration: float, pieces: float) -> PiecewiseBezier:
@@ -327,15 +340,11 @@ def sine_sum(center, amplitudes, frequencies, duration: float, phases,
     w = 2.0 * math.pi * frequencies
     ramp = 0.5 / frequencies.min()
 
-    def envelope(t):
-        if t < ramp:
-            x = t / ramp
-            return (x ** 3 * (10 - 15 * x + 6 * x * x), 30 * x * x * (1 - x) ** 2 / ramp,
-                    60 * x * (1 - x) * (1 - 2 * x) / ramp ** 2)
-        if t > duration - ramp:
-            e, de, dde = envelope(duration - t)
-            return e, -de, dde
-        return 1.0, 0.0, 0.0
+    def smoothstep(t):
+        x = t / ramp
+        return (x ** 3 * (10 - 15 * x + 6 * x * x), 30 * x * x * (1 - x) ** 2 / ramp,
+                60 * x * (1 - x) * (1 - 2 * x) / ramp ** 2)
+    envelope = _window(smoothstep, ramp, duration)
 
     def state(t):
         e, de, dde = envelope(t)
