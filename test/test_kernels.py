@@ -28,13 +28,17 @@ def _arguments(rng):
                        gravity=9.81, com_along=[0.05, 0.07, 0.1, 0.05],
                        com_across=[0.0, 0.01, -0.01, 0.0], inertia=[1e-5, 2e-5, 3e-5, 1e-5])
     coefficients = chain.kernel_coefficients
+    friction = ChainModel(chain.masses, chain.lengths, torque_gain=[1.1, 0.9, 1.0],
+                          viscous_friction=[1e-3, 2e-4, 0.0],
+                          coulomb_friction=[2e-3, 1e-3, 5e-4]).joint_friction
     runs, n = 3, chain.n
     q, dq = rng.uniform(-np.pi, np.pi, (runs, n)), rng.normal(size=(runs, n))
     torque = rng.normal(size=(runs, n - 1)) * 0.05
     return {
-        'rk4': lambda: (q, dq, torque, 0.002, 2, *coefficients, np.empty((runs, n)),
+        'rk4': lambda: (q, dq, torque, 0.002, 2, *coefficients, friction, np.empty((runs, n)),
                         np.empty((runs, n))),
-        'accelerations': lambda: (q, dq, torque, *coefficients, np.empty((runs, n))),
+        'accelerations': lambda: (q, dq, torque, *coefficients, friction,
+                                  np.empty((runs, n))),
         'bezier_derivatives': lambda: (rng.normal(size=(5, 2, 8)), np.arange(1.0, 9.0), 0.5,
                                        2.0, 1.3, np.empty((5, 2))),
         'tracking_sample': lambda: (q, dq, torque[:, 0] * 10, rng.normal(size=(3, n - 2)),

@@ -173,3 +173,43 @@ def test_batched_parameters_give_one_chain_per_run(rng):
         single = ChainModel(masses[r], lengths[r])
         assert np.allclose(accelerations[r], single.forward_dynamics(q[r], dq[r], tau[r]),
                            rtol=1e-13, atol=1e-12)
+
+
+def test_joint_friction_dissipates_what_it_should(rigid, rng):
+    """Without torques, the energy lost equals ∫ (b q̇² + c |q̇|) dt over the actuated joints."""
+    viscous, coulomb = np.array([2e-4, 1e-4, 5e-5]), np.array([3e-4, 2e-4, 1e-4])
+    chain = ChainModel(**rigid, viscous_friction=viscous, coulomb_friction=coulomb)
+    q, dq = rng.uniform(-1, 1, chain.n), rng.normal(size=chain.n) * 3
+    e0, lost, h = chain.total_energy(q, dq), 0.0, 1e-4
+    zero = np.zeros(chain.n - 1)
+    for _ in range(2000):   # 0.2 s; the trapezoid of the loss over each step
+        before = viscous * dq[1:] ** 2 + coulomb * np.abs(dq[1:])
+        q, dq = rk4_step(chain, q, dq, zero, h)
+        lost += 0.5 * h * np.sum(before + viscous * dq[1:] ** 2 + coulomb * np.abs(dq[1:]))
+    assert lost > 0.01 * e0 if e0 > 0 else lost > 0
+    assert chain.total_energy(q, dq) == pytest.approx(e0 - lost, abs=2e-3 * lost)
+
+
+def test_torque_gain_scales_the_torque_and_defaults_change_nothing(rigid, rng):
+    gain = np.array([1.2, 0.8, 1.05])
+    q, dq = rng.uniform(-1, 1, (5, 4)), rng.normal(size=(5, 4))
+    torque = rng.normal(size=(5, 3)) * 0.02
+    scaled = ChainModel(**rigid, torque_gain=gain)
+    plain = ChainModel(**rigid)
+    np.testing.assert_allclose(scaled.forward_dynamics(q, dq, torque),
+                               plain.forward_dynamics(q, dq, gain * torque), rtol=1e-12)
+    explicit = ChainModel(**rigid, torque_gain=np.ones(3), viscous_friction=np.zeros(3),
+                          coulomb_friction=np.zeros(3))
+    for a, b in zip(rk4_step(explicit, q, dq, torque, 0.002, 2),
+                    rk4_step(plain, q, dq, torque, 0.002, 2)):
+        assert np.array_equal(a, b)
+
+
+@pytest.mark.parametrize('key, value, message', [
+    ('torque_gain', [1.0, 0.0, 1.0], 'torque_gain must be > 0'),
+    ('viscous_friction', [1e-3, -1e-3, 0.0], 'viscous_friction must be >= 0'),
+    ('coulomb_friction', [1e-3, 0.0], 'actuated joints'),
+])
+def test_bad_joint_friction_is_refused(rigid, key, value, message):
+    with pytest.raises(ModelError, match=message):
+        ChainModel(**rigid, **{key: value})

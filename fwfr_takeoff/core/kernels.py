@@ -34,8 +34,8 @@ _CHAIN = f'{_A3},{_A3},{_A2},{_A2}'   # ChainModel.kernel_coefficients
 DYNAMICS, CONTROL = 'fwfr_takeoff.core.dynamics.compiled', 'fwfr_takeoff.core.control.compiled'
 SIM = 'fwfr_takeoff.core.sim.compiled'
 SIGNATURES = {
-    'rk4': (DYNAMICS, f'i8({_A2},{_A2},{_A2},f8,i8,{_CHAIN},{_A2},{_A2})'),
-    'accelerations': (DYNAMICS, f'i8({_A2},{_A2},{_A2},{_CHAIN},{_A2})'),
+    'rk4': (DYNAMICS, f'i8({_A2},{_A2},{_A2},f8,i8,{_CHAIN},{_A3},{_A2},{_A2})'),
+    'accelerations': (DYNAMICS, f'i8({_A2},{_A2},{_A2},{_CHAIN},{_A3},{_A2})'),
     'bezier_derivatives': (CONTROL, f'void({_A3},{_A1},f8,f8,f8,{_A2})'),
     'tracking_sample': (CONTROL, f'void({_A2},{_A2},{_A1},{_A2},{_A1},b1,{_A2},f8,{_A1},'
                                  f'{_CHAIN},{_A2},{_A2})'),

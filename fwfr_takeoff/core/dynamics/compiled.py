@@ -17,7 +17,9 @@ Cholesky.
 
 Arrays: q, dq (rows, n) rad, rad/s; torque (rows, n-1) the actuated Γ2..Γn (N·m); the chain's
 coefficients carry a leading axis of 1 (one chain) or rows (one chain per run), see
-`ChainModel.kernel_coefficients`. Loaded through core/kernels.py: compiled ahead of time
+`ChainModel.kernel_coefficients`, and so does its joint friction (`ChainModel.joint_friction`:
+torque gain, viscous and Coulomb friction per actuated joint), which the integrator and the
+forward dynamics apply. Loaded through core/kernels.py: compiled ahead of time
 at installation, or by numba's JIT (`warm()`, cached beside this file; where that folder
 is read-only numba uses the user's cache directory).
 """
@@ -88,21 +90,37 @@ def _solve_spd(a, b, lower, out):
 
 
 @njit(cache=True, error_model='numpy')
-def _absolute_torques(torque, out):
-    """S⁻ᵀ U for U = (0, Γ2..Γn) of one run into out (n,): entries U_j - U_{j+1}."""
+def _absolute_torques(torque, friction, dq, out):
+    """
+    S⁻ᵀ U of one run into out (n,): entries U_j - U_{j+1}, U = (0, U2..Un) the joint torques.
+
+    U_j = g_j Γ_j - b_j q̇_j - c_j sgn q̇_j: friction (3, n-1) holds per actuated joint the
+    torque gain g, the viscous b (N·m·s/rad) and the Coulomb c (N·m) friction; with g = 1
+    and b = c = 0, U_j is Γ_j bit for bit.
+    """
     n = out.shape[0]
+    previous = 0.0
     for j in range(n):
-        here = torque[j - 1] if j > 0 else 0.0
-        out[j] = here - torque[j] if j < n - 1 else here
+        if j < n - 1:
+            rate = dq[j + 1]
+            sign = 1.0 if rate > 0.0 else (-1.0 if rate < 0.0 else 0.0)
+            here = (friction[0, j] * torque[j] - friction[1, j] * rate
+                    - friction[2, j] * sign)
+        else:
+            here = 0.0
+        out[j] = previous - here
+        previous = here
 
 
 @njit(cache=True, error_model='numpy')
-def _row_accelerations(q, dq, torque_abs, cos_coeff, sin_coeff, moment_along, moment_across,
-                       out, matrices, vectors):
+def _row_accelerations(q, dq, torque, friction, cos_coeff, sin_coeff, moment_along,
+                       moment_across, out, matrices, vectors):
     """Joint accelerations of one chain into out; False if M_φ is not positive definite."""
     n = q.shape[0]
     m_abs, lower = matrices[0], matrices[1]
     bias, phi, dphi_squared, ddphi = vectors[0], vectors[1], vectors[2], vectors[3]
+    torque_abs = vectors[4]
+    _absolute_torques(torque, friction, dq, torque_abs)
     _absolute_terms(q, dq, cos_coeff, sin_coeff, moment_along, moment_across, m_abs, bias,
                     phi, dphi_squared)
     for j in range(n):
@@ -116,15 +134,15 @@ def _row_accelerations(q, dq, torque_abs, cos_coeff, sin_coeff, moment_along, mo
 
 
 @njit(cache=True, error_model='numpy')
-def accelerations(q, dq, torque, cos_coeff, sin_coeff, moment_along, moment_across, out):
+def accelerations(q, dq, torque, cos_coeff, sin_coeff, moment_along, moment_across, friction,
+                  out):
     """q̈ (rows, n) into out; returns -1, or the first run whose M_φ is not SPD."""
     rows, n = q.shape
-    matrices, vectors = np.empty((2, n, n)), np.empty((4, n))
-    torque_abs = np.empty(n)
+    matrices, vectors = np.empty((2, n, n)), np.empty((5, n))
     for r in range(rows):
         p = r if cos_coeff.shape[0] > 1 else 0
-        _absolute_torques(torque[r], torque_abs)
-        if not _row_accelerations(q[r], dq[r], torque_abs, cos_coeff[p], sin_coeff[p],
+        f = friction[r if friction.shape[0] > 1 else 0]
+        if not _row_accelerations(q[r], dq[r], torque[r], f, cos_coeff[p], sin_coeff[p],
                                   moment_along[p], moment_across[p], out[r], matrices,
                                   vectors):
             return r
@@ -133,36 +151,45 @@ def accelerations(q, dq, torque, cos_coeff, sin_coeff, moment_along, moment_acro
 
 @njit(cache=True, error_model='numpy')
 def rk4(q, dq, torque, h, substeps, cos_coeff, sin_coeff, moment_along, moment_across,
-        q_out, dq_out):
-    """Classical RK4: `substeps` steps of h (s) per run, torques held, into q_out, dq_out."""
+        friction, q_out, dq_out):
+    """
+    Classical RK4: `substeps` steps of h (s) per run, torques held, into q_out, dq_out.
+
+    friction (chains, 3, n-1): per actuated joint the torque gain and the viscous and
+    Coulomb friction of the true plant (`_absolute_torques`), evaluated at each stage.
+    """
     rows, n = q.shape
-    matrices, vectors = np.empty((2, n, n)), np.empty((4, n))
+    matrices, vectors = np.empty((2, n, n)), np.empty((5, n))
     stages = np.empty((7, n))
     a1, a2, a3, a4, v2, v3, v4 = (stages[0], stages[1], stages[2], stages[3], stages[4],
                                   stages[5], stages[6])
-    probe, u = np.empty(n), np.empty(n)
+    probe = np.empty(n)
     half, sixth = 0.5 * h, h / 6.0
     for r in range(rows):
         p = r if cos_coeff.shape[0] > 1 else 0
         cc, sc, ga, gc = cos_coeff[p], sin_coeff[p], moment_along[p], moment_across[p]
+        f = friction[r if friction.shape[0] > 1 else 0]
+        u = torque[r]
         x, v = q_out[r], dq_out[r]
         x[:] = q[r]
         v[:] = dq[r]
-        _absolute_torques(torque[r], u)
         for _ in range(substeps):
-            ok = _row_accelerations(x, v, u, cc, sc, ga, gc, a1, matrices, vectors)
+            ok = _row_accelerations(x, v, u, f, cc, sc, ga, gc, a1, matrices, vectors)
             for i in range(n):
                 v2[i] = v[i] + half * a1[i]
                 probe[i] = x[i] + half * v[i]
-            ok = ok and _row_accelerations(probe, v2, u, cc, sc, ga, gc, a2, matrices, vectors)
+            ok = ok and _row_accelerations(probe, v2, u, f, cc, sc, ga, gc, a2, matrices,
+                                           vectors)
             for i in range(n):
                 v3[i] = v[i] + half * a2[i]
                 probe[i] = x[i] + half * v2[i]
-            ok = ok and _row_accelerations(probe, v3, u, cc, sc, ga, gc, a3, matrices, vectors)
+            ok = ok and _row_accelerations(probe, v3, u, f, cc, sc, ga, gc, a3, matrices,
+                                           vectors)
             for i in range(n):
                 v4[i] = v[i] + h * a3[i]
                 probe[i] = x[i] + h * v3[i]
-            ok = ok and _row_accelerations(probe, v4, u, cc, sc, ga, gc, a4, matrices, vectors)
+            ok = ok and _row_accelerations(probe, v4, u, f, cc, sc, ga, gc, a4, matrices,
+                                           vectors)
             if not ok:
                 return r
             for i in range(n):
@@ -236,6 +263,8 @@ def warm() -> None:
     cos_coeff, sin_coeff = square + 1.0, square * 0.0
     moments = np.ones((1, n))
     out, torque = np.empty((rows, n)), np.zeros((rows, n - 1))
-    accelerations(state, state, torque, cos_coeff, sin_coeff, moments, moments, out)
-    rk4(state, state, torque, 1e-3, 1, cos_coeff, sin_coeff, moments, moments, out,
+    friction = np.zeros((1, 3, n - 1))
+    friction[:, 0] = 1.0
+    accelerations(state, state, torque, cos_coeff, sin_coeff, moments, moments, friction, out)
+    rk4(state, state, torque, 1e-3, 1, cos_coeff, sin_coeff, moments, moments, friction, out,
         np.empty((rows, n)))

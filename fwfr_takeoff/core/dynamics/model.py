@@ -12,7 +12,13 @@ Conventions (they fit the paper's numbers best, see PAPER-NOTES.md):
   mass at the tip). Gravity g (m/s²) acts along -y.
 * Joint 1 is passive (the claw on the branch); joints 2..n carry the torques Γ2..Γn (N·m).
 
-The dynamics are M(q) q̈ + C(q, q̇) q̇ + G(q) = U with U = (0, Γ2, ..., Γn).
+The dynamics are M(q) q̈ + C(q, q̇) q̇ + G(q) = U with U = (0, U2, ..., Un) and, on each
+actuated joint, U_j = g_j Γ_j - b_j q̇_j - c_j sgn q̇_j: a torque gain g_j (1 by default)
+and viscous b_j (N·m·s/rad) and Coulomb c_j (N·m) friction (0 by default: the paper's
+model). The true plant of a simulation may carry them (`plant.*`); the controllers' model
+does not (they command Γ as if U = Γ). Coulomb friction is the sign of the velocity, with
+no sticking: a documented simplification, which RK4 integrates with a chatter of the
+velocity about zero of c_j h / (the joint's inertia) at most.
 They are written in absolute angles, where they are compact, and mapped to q by the
 constant S: M = Sᵀ M_φ S, C q̇ = Sᵀ C_φ φ̇, G = Sᵀ G_φ. With Δ_jk = φj - φk,
 
@@ -47,11 +53,11 @@ class ModelError(ValueError):
     """Raised for a physically meaningless chain description."""
 
 
-def _parameter(name: str, values, shape, positive: bool) -> np.ndarray:
+def _parameter(name: str, values, shape, positive: bool, per: str = 'links') -> np.ndarray:
     array = np.asarray(values, dtype=float)
     if array.shape[-1:] != shape[-1:]:
         raise ModelError(f'{name} has {array.shape[-1] if array.ndim else 1} entries, '
-                         f'the chain has {shape[-1]} links')
+                         f'the chain has {shape[-1]} {per}')
     bad = ~np.isfinite(array) | ((array <= 0.0) if positive else np.zeros(array.shape, bool))
     if np.any(bad):
         rule = 'finite and > 0' if positive else 'finite'
@@ -66,7 +72,9 @@ class ChainModel:
 
     com_along / com_across: centre of mass of each link along / across it (m); default the
     tip (lengths) and 0. inertia: each link's inertia about its centre of mass (kg·m²),
-    default 0. Any parameter may carry a leading batch axis (one chain per run).
+    default 0. torque_gain, viscous_friction (N·m·s/rad), coulomb_friction (N·m): per
+    actuated joint 2..n (n-1 values), default 1, 0, 0. Any parameter may carry a leading
+    batch axis (one chain per run).
     """
 
     masses: np.ndarray
@@ -76,12 +84,16 @@ class ChainModel:
     com_along: Any = None
     com_across: Any = None
     inertia: Any = None
+    torque_gain: Any = None
+    viscous_friction: Any = None
+    coulomb_friction: Any = None
     _cos_coeff: np.ndarray = field(init=False, repr=False, compare=False)
     _sin_coeff: np.ndarray = field(init=False, repr=False, compare=False)
     _moment_along: np.ndarray = field(init=False, repr=False, compare=False)
     _moment_across: np.ndarray = field(init=False, repr=False, compare=False)
     _selector: np.ndarray = field(init=False, repr=False, compare=False)
     kernel_coefficients: tuple = field(init=False, repr=False, compare=False)
+    joint_friction: np.ndarray = field(init=False, repr=False, compare=False)
 
     def __post_init__(self):
         masses = np.asarray(self.masses, dtype=float)
@@ -102,10 +114,25 @@ class ChainModel:
                              else self.inertia, (n,), False)
         if np.any(inertia < 0.0):
             raise ModelError(f'model.inertia must be >= 0, got {inertia.tolist()}')
+        actuation = [_parameter(f'model.{name}', default if value is None else value,
+                                (n - 1,), False, 'actuated joints')
+                     for name, value, default in (
+                         ('torque_gain', self.torque_gain, np.ones(n - 1)),
+                         ('viscous_friction', self.viscous_friction, np.zeros(n - 1)),
+                         ('coulomb_friction', self.coulomb_friction, np.zeros(n - 1)))]
+        for name, values, lowest in zip(('torque_gain', 'viscous_friction', 'coulomb_friction'),
+                                        actuation, (None, 0.0, 0.0)):
+            if np.any(values <= 0.0) if lowest is None else np.any(values < lowest):
+                rule = '> 0' if lowest is None else '>= 0'
+                raise ModelError(f'model.{name} must be {rule}, got {values.tolist()}')
         if not (math.isfinite(self.gravity) and self.gravity > 0.0):
             raise ModelError(f'model.gravity must be finite and > 0, got {self.gravity}')
-        masses, lengths, along, across, inertia = np.broadcast_arrays(
-            masses, lengths, along, across, inertia)
+        batch = np.broadcast_shapes(*(a.shape[:-1] for a in (masses, lengths, along, across,
+                                                             inertia, *actuation)))
+        masses, lengths, along, across, inertia = (
+            np.array(np.broadcast_to(a, batch + (n,)))
+            for a in (masses, lengths, along, across, inertia))
+        actuation = [np.array(np.broadcast_to(a, batch + (n - 1,))) for a in actuation]
         beyond = np.cumsum(masses[..., ::-1], axis=-1)[..., ::-1] - masses   # Σ_{i>k} m_i
         moment_along = masses * along + lengths * beyond
         moment_across = masses * across
@@ -123,13 +150,18 @@ class ChainModel:
                             ('_sin_coeff', sin_coeff),
                             ('_moment_along', self.gravity * moment_along),
                             ('_moment_across', self.gravity * moment_across),
-                            ('_selector', selector)):
+                            ('_selector', selector), ('torque_gain', actuation[0]),
+                            ('viscous_friction', actuation[1]),
+                            ('coulomb_friction', actuation[2])):
             object.__setattr__(self, name, value)
         # the compiled kernels' coefficients: a leading axis of one chain, or one per run
         object.__setattr__(self, 'kernel_coefficients', tuple(
             np.ascontiguousarray(c).reshape((-1,) + c.shape[c.ndim - tail:])
             for c, tail in ((cos_coeff, 2), (sin_coeff, 2), (self._moment_along, 1),
                             (self._moment_across, 1))))
+        table = np.stack(actuation, axis=-2)   # (..., 3, n-1)
+        object.__setattr__(self, 'joint_friction',
+                           np.ascontiguousarray(table).reshape((-1, 3, n - 1)))
 
     @property
     def n(self) -> int:
@@ -235,6 +267,8 @@ class ChainModel:
         """
         (batch shape, arrays as contiguous (rows, width), chain coefficients per row).
 
+        The coefficients are `kernel_coefficients` followed by `joint_friction`.
+
         The batch shape is None where the arrays are (rows, width) already.
 
         The kernels take writable C-contiguous float arrays only: numba compiles another
@@ -248,11 +282,13 @@ class ChainModel:
         runs = arrays[0].shape[0] if arrays[0].ndim == 2 else -1
         if runs >= 0 and chain_shape in ((), (runs,)) and all(
                 a.ndim == 2 and a.shape[0] == runs for a in arrays):
-            return None, arrays, self.kernel_coefficients
+            friction_rows = self.joint_friction.shape[0]
+            if friction_rows in (1, runs):
+                return None, arrays, self.kernel_coefficients + (self.joint_friction,)
         shape = np.broadcast_shapes(chain_shape, *(a.shape[:-1] for a in arrays))
         flat = [np.array(np.broadcast_to(a, shape + a.shape[-1:])).reshape(-1, a.shape[-1])
                 for a in arrays]
-        kernel = self.kernel_coefficients
+        kernel = self.kernel_coefficients + (self.joint_friction,)
         if chain_shape and chain_shape != shape:   # one chain per run, spread over the batch
             kernel = tuple(np.array(np.broadcast_to(c.reshape(chain_shape + c.shape[1:]),
                                                     shape + c.shape[1:]))

@@ -22,7 +22,7 @@ from __future__ import annotations
 
 from typing import Optional
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from fractions import Fraction
 from itertools import product
 
@@ -96,8 +96,9 @@ def _repeat(model: ChainModel, times: int) -> ChainModel:
     """Return a batched chain with every plant of `model` repeated `times` times in a row."""
     def rep(values):
         return np.repeat(np.atleast_2d(values), times, axis=0)
-    return ChainModel(rep(model.masses), rep(model.lengths), model.gravity, rep(model.com_along),
-                      rep(model.com_across), rep(model.inertia))
+    return replace(model, **{key: rep(getattr(model, key)) for key in (
+        'masses', 'lengths', 'com_along', 'com_across', 'inertia', 'torque_gain',
+        'viscous_friction', 'coulomb_friction')})
 
 
 class _PeriodMap:

@@ -16,7 +16,7 @@ from __future__ import annotations
 from typing import Optional
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -89,10 +89,11 @@ class MonteCarloStudy:
         self.model = model
 
     def plants(self, runs) -> ChainModel:
-        p = self.scenario.plant_model
-        return ChainModel(self.masses[runs], self.lengths[runs], p.gravity, self.com_along[runs],
-                          np.tile(p.com_across, (len(runs), 1)),
-                          np.tile(p.inertia, (len(runs), 1)))
+        p = self.scenario.plant_model   # its friction and torque gains stay as they are
+        return replace(p, masses=self.masses[runs], lengths=self.lengths[runs],
+                       com_along=self.com_along[runs],
+                       com_across=np.tile(p.com_across, (len(runs), 1)),
+                       inertia=np.tile(p.inertia, (len(runs), 1)))
 
     def uncertainty(self) -> np.ndarray:
         """Largest relative error of any mass or length, per run (fraction)."""

@@ -55,6 +55,15 @@ def _non_negative_list(size):
     return check
 
 
+def _empty_or_all(rule: str, test):
+    """Check a list that is empty (the default applies) or whose values are all finite and pass."""
+    def check(value):
+        if all(math.isfinite(v) and test(v) for v in value):
+            return None
+        return f'must be empty or finite values {rule}'
+    return check
+
+
 def _gain_list(*sizes):
     def check(value):
         if len(value) in sizes and all(math.isfinite(v) for v in value):
@@ -104,6 +113,14 @@ SPECS = [
                   'links (m); empty = model.com_across'),
     ParameterSpec('plant.inertia', list, [], 'the true plant\'s link inertias (kg·m²); '
                   'empty = model.inertia'),
+    ParameterSpec('plant.torque_gain', list, [], 'the true plant\'s torque per commanded '
+                  'torque on joints 2..n; empty = 1 (what is commanded acts)',
+                  _empty_or_all('> 0', lambda v: v > 0)),
+    ParameterSpec('plant.viscous_friction', list, [], 'the true plant\'s viscous friction on '
+                  'joints 2..n (N·m·s/rad); empty = 0', _empty_or_all('>= 0', lambda v: v >= 0)),
+    ParameterSpec('plant.coulomb_friction', list, [], 'the true plant\'s Coulomb friction on '
+                  'joints 2..n (N·m, the sign of the velocity, no sticking); empty = 0',
+                  _empty_or_all('>= 0', lambda v: v >= 0)),
     ParameterSpec('operating_point.theta1_deg', float, REQUIRED,
                   'passive joint angle θ1 of the equilibrium, from +x (deg)'),
     ParameterSpec('operating_point.actuated_deg', list, REQUIRED,

@@ -212,6 +212,15 @@ def _per_link(p: dict, key: str, n: int, fallback):
     return np.array(values)
 
 
+def _per_joint(p: dict, key: str, count: int):
+    """Return the list p[key] for the actuated joints (count values), or None when empty."""
+    values = p[key]
+    if values and len(values) != count:
+        raise ScenarioError(f'{key} needs {count} values (joints 2..{count + 1}), '
+                            f'got {len(values)}')
+    return np.array(values) if values else None
+
+
 def chain_models(p: dict):
     """(model, plant): the controller's chain (model.*) and the true plant's (plant.*)."""
     masses, lengths = np.array(p['model.masses']), np.array(p['model.lengths'])
@@ -226,10 +235,12 @@ def chain_models(p: dict):
         # unless given, a plant's centres of mass sit where the model's do relative to the link
         defaults = {'com_along': model.com_along / model.lengths * lengths,
                     'com_across': model.com_across, 'inertia': model.inertia}
+        actuation = {key: _per_joint(p, f'plant.{key}', n - 1)
+                     for key in ('torque_gain', 'viscous_friction', 'coulomb_friction')}
         plant = ChainModel(_per_link(p, 'plant.masses', n, model.masses), lengths,
                            p['model.gravity'],
                            **{key: _per_link(p, f'plant.{key}', n, defaults[key])
-                              for key in rigid})
+                              for key in rigid}, **actuation)
     except ModelError as exc:   # the chain's checks name model.*; these values are plant.*
         raise ScenarioError(str(exc).replace('model.', 'plant.')) from None
     return model, plant
