@@ -1,15 +1,16 @@
 # Excitation for identifying the robot from its own logs: the prototype hanging at its
 # stable point (-90°, 0°, 0°), which is safe, the hip driven through a sum of six sines
-# (0.2-3.1 Hz, 4° each, signed for the lowest peak) for 20 s while the leg controller balances;
-# the logged angles and applied torques are what an identification takes. Run it like any
-# scenario: `fwfr-takeoff simulate excitation [--profile prototype] -o excitation.mcap`,
-# `fwfr-takeoff run excitation [--hardware PORT]`. (The identification itself is not built
-# yet: README, Not done yet.)
+# (0.2-3.1 Hz, 4° each, signed for the lowest peak) for 20 s while the leg controller balances,
+# and a sum of eight sines (0.3-7.9 Hz, 3 mN·m each) added to the knee's torque: a knee torque
+# that were all feedback of the state could not tell the knee's friction from its inertia.
+# The logged angles and applied torques are what `fwfr-takeoff identify` takes. Run it like
+# any scenario: `fwfr-takeoff simulate excitation [--profile prototype] -o excitation.mcap`,
+# `fwfr-takeoff run excitation --hardware PORT` (README, "Identify the robot").
 /**:
   ros__parameters:
     scenario:
       name: excitation
-      description: hanging point (-90°, 0°, 0°); θ3 a sum of six sines for 20 s, then hold
+      description: hanging point (-90°, 0°, 0°); θ3 a sum of six sines and a knee torque dither for 20 s, then hold
     model:
       masses: [0.158, 0.025, 0.0285]
       lengths: [0.075, 0.125, 0.158]
@@ -29,6 +30,9 @@
       zeta: 1.0
       omega: 5.0
       fl_pole: 15.0
+      knee_dither_torque: 0.003
+      knee_dither_frequencies: [0.3, 0.7, 1.1, 1.7, 2.6, 3.7, 5.3, 7.9]
+      knee_dither_duration: 20.0
     trajectory:
       kind: multisine
       amplitude_deg: [4.0]

@@ -12,9 +12,10 @@ import argparse
 import os
 import sys
 
+from ..core.ident.identification import IdentificationError
 from ..core.logs.mcap_log import LogError
 from ..core.sim.parameters import ConfigError
-from .commands import analysis, bench, graph, hardware, logs, simulation
+from .commands import analysis, bench, graph, hardware, identify, logs, simulation
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -23,7 +24,7 @@ def build_parser() -> argparse.ArgumentParser:
         description='Balance a flapping-wing robot on a branch before take-off: simulate, '
                     'analyse and compare the leg controllers, run the ROS graph, study logs.')
     sub = parser.add_subparsers(dest='command', required=True, metavar='COMMAND')
-    for module in (simulation, analysis, graph, hardware, logs, bench):
+    for module in (simulation, analysis, graph, hardware, logs, identify, bench):
         module.register(sub)
     return parser
 
@@ -32,7 +33,7 @@ def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)
-    except (ConfigError, LogError) as exc:
+    except (ConfigError, LogError, IdentificationError) as exc:
         print(f'fwfr-takeoff: error: {exc}', file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -318,13 +318,24 @@ def sine_sum(center, amplitudes, frequencies, duration: float, phases,
     """
     Return center + e(t) Σ_k a_k sin(2π f_k t + φ_k) on [0, duration], then a hold.
 
-    amplitudes (m, joints) rad, frequencies (m,) Hz, phases (m,) rad. The envelope e(t)
+    As Bezier pieces of `windowed_sine_sum` (its arguments), pieces_per_period per period of
+    the highest frequency.
+    """
+    state = windowed_sine_sum(center, amplitudes, frequencies, duration, phases)
+    frequencies = np.asarray(frequencies, dtype=float).reshape(-1)
+    return _hermite_pieces(state, duration, duration * frequencies.max() * pieces_per_period)
+
+
+def windowed_sine_sum(center, amplitudes, frequencies, duration: float, phases):
+    """
+    Return state(t) -> (x, ẋ, ẍ) of center + e(t) Σ_k a_k sin(2π f_k t + φ_k), e = 0 after.
+
+    amplitudes (m, joints), frequencies (m,) Hz, phases (m,) rad. The envelope e(t)
     rises over half a period of the lowest frequency as the quintic 10τ³ - 15τ⁴ + 6τ⁵ and
     falls back the same way at the end: its slope and curvature are zero at both ends of
     each ramp, so the reference leaves and reaches its rest with no jump in acceleration
     whatever the phases and the duration (`sinusoid`'s raised cosine needs a sine at zero
-    there). The pieces are pieces_per_period per period of the highest frequency; duration
-    must be at least one period of the lowest.
+    there). duration must be at least one period of the lowest frequency.
     """
     center = np.atleast_1d(np.asarray(center, dtype=float))
     amplitudes = np.atleast_2d(np.asarray(amplitudes, dtype=float))
@@ -347,15 +358,17 @@ def sine_sum(center, amplitudes, frequencies, duration: float, phases,
     envelope = _window(smoothstep, ramp, duration)
 
     def state(t):
-        e, de, dde = envelope(t)
         position, velocity, acceleration = center.copy(), 0.0 * center, 0.0 * center
+        if not 0.0 < t < duration:
+            return position, velocity, acceleration
+        e, de, dde = envelope(t)
         for a, wk, phase in zip(amplitudes, w, phases):
             sn, cs = math.sin(wk * t + phase), math.cos(wk * t + phase)
             position = position + a * e * sn
             velocity = velocity + a * (de * sn + e * wk * cs)
             acceleration = acceleration + a * (dde * sn + 2 * de * wk * cs - e * wk * wk * sn)
         return position, velocity, acceleration
-    return _hermite_pieces(state, duration, duration * frequencies.max() * pieces_per_period)
+    return state
 
 
 def hold(position) -> PiecewiseBezier:

@@ -20,16 +20,21 @@ class CascadeController:
 
     torque_limits: (Γ2max, ..., Γnmax) in N·m, symmetric. trajectory: the reference of
     links 3..n (a PiecewiseBezier; the controller node replaces it at run time).
+    knee_dither: None, or dither(t) -> a torque (N·m) added to the balancer's knee torque,
+    a known excitation independent of the state for identifying the robot: a knee torque
+    that is all feedback of the state cannot tell the knee's friction from its inertia.
     """
 
     def __init__(self, linearization: LegLinearization, reference: LegReference, balancer,
-                 pfl: PartialFeedbackLinearization, torque_limits, trajectory):
+                 pfl: PartialFeedbackLinearization, torque_limits, trajectory,
+                 knee_dither=None):
         self.linearization = linearization
         self.reference = reference
         self.balancer = balancer
         self.pfl = pfl
         self.torque_limits = np.asarray(torque_limits, dtype=float)
         self.trajectory = trajectory
+        self.knee_dither = knee_dither
 
     @property
     def mode(self) -> str:
@@ -65,6 +70,8 @@ class CascadeController:
         target = self.reference.target(derivatives) if self.balancer.uses_target else None
         knee = self.balancer.knee_torque(t, q, dq, effort_knee, estimate, target,
                                          self.trajectory)
+        if self.knee_dither is not None:
+            knee = knee + self.knee_dither(t)
         commanded, limited = self.pfl.track(q, dq, knee, derivatives[:3], self.torque_limits)
         self.balancer.commit(limited[:, 0])
         return commanded, limited, derivatives

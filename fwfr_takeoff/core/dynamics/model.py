@@ -31,6 +31,13 @@ outboard of joint k, A_jk = l_j s_k and B_jk = l_j t_k for j < k (A symmetric, B
 antisymmetric), and A_kk = I_k + m_k (a_k² + b_k²) + l_k² Σ_{i>k} m_i. The Coriolis form
 follows from M_φ depending on angle differences only; Ṁ - 2C is skew-symmetric.
 
+These equations are linear in the constants A_jk (j <= k), B_jk (j < k), s_k and t_k: the
+chain's base parameters (`base_parameters`, named by `base_parameter_names`), n² + 2n of
+them. `regressor` gives the matrix Y(q, q̇, q̈) with Y θ = M q̈ + C q̇ + G, each column the
+same inverse dynamics evaluated with one base parameter 1 and the others 0, so that the
+identification (core/ident) fits exactly these equations. Masses, lengths and centres of
+mass enter only through them (the masses are not identifiable one by one).
+
 Every function accepts a batch: arrays of shape (..., n) give results of shape (..., n) or
 (..., n, n). The parameters may be batched too (masses of shape (runs, n), ...): then
 run r of a batch of states uses chain r, which is how a Monte-Carlo study integrates many
@@ -205,6 +212,49 @@ class ChainModel:
         return base + along * axis + across * normal
 
     # --- dynamics in absolute angles (numpy: batches of postures, analysis) ---------------
+    @property
+    def base_parameters(self) -> np.ndarray:
+        """
+        Return θ (..., n² + 2n): A_jk (j <= k, kg·m²), B_jk (j < k, kg·m²), s_k, t_k (kg·m).
+
+        In the order of `base_parameter_names`; `regressor` @ θ is the inverse dynamics.
+        """
+        upper, strict = np.triu_indices(self.n), np.triu_indices(self.n, 1)
+        return np.concatenate((self._cos_coeff[..., upper[0], upper[1]],
+                               self._sin_coeff[..., strict[0], strict[1]],
+                               self._moment_along / self.gravity,
+                               self._moment_across / self.gravity), axis=-1)
+
+    def inverse_dynamics(self, q, dq, ddq):
+        """Joint torques M q̈ + C q̇ + G (N·m) that give the accelerations q̈ (rad/s²)."""
+        return _inverse_dynamics(self._cos_coeff, self._sin_coeff, self._moment_along,
+                                 self._moment_across, self._selector, q, dq, ddq)
+
+    def regressor(self, q, dq, ddq):
+        """
+        Y(q, q̇, q̈) (..., n, n² + 2n): Y @ base_parameters = inverse_dynamics (N·m).
+
+        Column i is `inverse_dynamics` with base parameter i equal to 1 and the others 0.
+        """
+        n, count = self.n, self.n * self.n + 2 * self.n
+        cos_unit, sin_unit = np.zeros((count, n, n)), np.zeros((count, n, n))
+        along_unit, across_unit = np.zeros((count, n)), np.zeros((count, n))
+        upper, strict = np.triu_indices(n), np.triu_indices(n, 1)
+        column = 0
+        for j, k in zip(*upper):   # A symmetric
+            cos_unit[column, j, k] = cos_unit[column, k, j] = 1.0
+            column += 1
+        for j, k in zip(*strict):  # B antisymmetric
+            sin_unit[column, j, k], sin_unit[column, k, j] = 1.0, -1.0
+            column += 1
+        for k in range(n):
+            along_unit[column + k, k] = self.gravity
+            across_unit[column + n + k, k] = self.gravity
+        add = (Ellipsis, None, slice(None))   # the columns' axis, before the joints'
+        columns = _inverse_dynamics(cos_unit, sin_unit, along_unit, across_unit, self._selector,
+                                    *(np.asarray(x, dtype=float)[add] for x in (q, dq, ddq)))
+        return np.swapaxes(columns, -1, -2)
+
     def _absolute_terms(self, q, dq):
         """M_φ, C_φ φ̇ and G_φ of the absolute-angle form (written for few numpy calls)."""
         phi = rows(q, self._selector.T)
@@ -322,6 +372,28 @@ class ChainModel:
     def total_energy(self, q, dq):
         """Kinetic plus potential energy (J)."""
         return self.kinetic_energy(q, dq) + self.potential_energy(q)
+
+
+def base_parameter_names(n: int) -> list:
+    """Name the base parameters of an n-link chain, in the order of `base_parameters`."""
+    upper, strict = np.triu_indices(n), np.triu_indices(n, 1)
+    return ([f'A{j + 1}{k + 1}' for j, k in zip(*upper)]
+            + [f'B{j + 1}{k + 1}' for j, k in zip(*strict)]
+            + [f's{k + 1}' for k in range(n)] + [f't{k + 1}' for k in range(n)])
+
+
+def _inverse_dynamics(cos_coeff, sin_coeff, moment_along, moment_across, selector, q, dq, ddq):
+    """Sᵀ (M_φ φ̈ + C_φ φ̇ + G_φ) for coefficients and states that broadcast together."""
+    q, dq, ddq = (np.asarray(x, dtype=float) for x in (q, dq, ddq))
+    phi, dphi, ddphi = (rows(x, selector.T) for x in (q, dq, ddq))
+    diff = phi[..., :, None] - phi[..., None, :]
+    cos_diff, sin_diff = np.cos(diff), np.sin(diff)
+    m_abs = cos_coeff * cos_diff + sin_coeff * sin_diff
+    velocity_table = cos_coeff * sin_diff - sin_coeff * cos_diff
+    torque = (np.sum(m_abs * ddphi[..., None, :], axis=-1)
+              + np.sum(velocity_table * (dphi * dphi)[..., None, :], axis=-1)
+              + moment_along * np.cos(phi) - moment_across * np.sin(phi))
+    return np.cumsum(torque[..., ::-1], axis=-1)[..., ::-1]   # Sᵀ: Σ_{j >= i}
 
 
 def _check_spd(failed_run: int) -> None:

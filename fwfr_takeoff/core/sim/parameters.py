@@ -96,6 +96,8 @@ SPECS = [
                   _positive_list),
     ParameterSpec('model.lengths', list, REQUIRED, 'link lengths l1..ln (m)', _positive_list),
     ParameterSpec('model.gravity', float, 9.81, 'gravity acceleration along -y (m/s²)', _positive),
+    ParameterSpec('model.source', str, '', 'where the model comes from (an identified model '
+                  'file says which logs, their hashes and the date); "" = the scenario\'s'),
     ParameterSpec('model.com_along', list, [],
                   'centre of mass of each link along it, from its joint (m); empty = the tip'),
     ParameterSpec('model.com_across', list, [],
@@ -166,6 +168,15 @@ SPECS = [
     ParameterSpec('controller.fl_integral', bool, False,
                   'integral action in the tracking of links 3..n (triple pole at -p instead '
                   'of the paper\'s double pole)'),
+    ParameterSpec('controller.knee_dither_torque', float, 0.0,
+                  'identification: amplitude of each sine added to the knee torque (N·m); '
+                  '0 = none', _non_negative),
+    ParameterSpec('controller.knee_dither_frequencies', list, [],
+                  'identification: the frequencies of the knee dither\'s sines (Hz, 1 to 12, '
+                  'signed for the lowest peak)', _empty_or_all('> 0', lambda v: v > 0)),
+    ParameterSpec('controller.knee_dither_duration', float, 0.0,
+                  'identification: how long the knee dither lasts from t = 0 (s), within a '
+                  'smooth rise and fall', _non_negative),
     ParameterSpec('controller.lqr_q', float, 0.5, 'LQR state weight: Q = lqr_q·I', _positive),
     ParameterSpec('controller.lqr_r', float, 5.0, 'LQR input weight: R = lqr_r', _positive),
     ParameterSpec('controller.lqr_qi', float, 0.5,

@@ -26,7 +26,7 @@ import numpy as np
 from . import parameters as P
 from ..control.balancers import make_balancer
 from ..control.bezier import (PiecewiseBezier, TrajectoryError, lowest_peak_phases,
-                              sine_sum, sinusoid, waypoint_moves)
+                              sine_sum, sinusoid, waypoint_moves, windowed_sine_sum)
 from ..control.cascade import CascadeController
 from ..control.leg_reference import LegReference
 from ..control.momentum import MomentumFlatOutput, MomentumObserver
@@ -157,7 +157,8 @@ class Scenario:
                                            p['controller.fl_integral'], self.sample_period)
         return CascadeController(self.linearization, self.leg_reference, balancer, pfl,
                                  self.torque_limits,
-                                 self.trajectory if trajectory is None else trajectory)
+                                 self.trajectory if trajectory is None else trajectory,
+                                 _knee_dither(p))
 
     def make_sensors(self, seeds=None) -> SensorModel:
         """Build the sensors of the plant; seeds: one per run (default: sensors.seed)."""
@@ -177,6 +178,24 @@ class Scenario:
 
     def with_overrides(self, overrides: dict) -> 'Scenario':
         return build_scenario({**self.params, **overrides})
+
+
+def _knee_dither(p: dict):
+    """Return dither(t) -> knee torque (N·m) of controller.knee_dither_*, or None (off)."""
+    amplitude = p['controller.knee_dither_torque']
+    frequencies = p['controller.knee_dither_frequencies']
+    if not amplitude:
+        return None
+    duration = p['controller.knee_dither_duration']
+    try:
+        state = windowed_sine_sum(0.0, np.full((len(frequencies), 1), amplitude), frequencies,
+                                  duration, lowest_peak_phases(frequencies, duration))
+    except TrajectoryError as exc:
+        raise ScenarioError(f'controller.knee_dither_*: {exc}') from None
+
+    def dither(t: float) -> float:
+        return float(state(t)[0][0])
+    return dither
 
 
 def _trajectory(p: dict, n_actuated: int, start: np.ndarray) -> PiecewiseBezier:

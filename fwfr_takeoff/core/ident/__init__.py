@@ -1,0 +1,1 @@
+"""Identification of the robot from its own logs (no rclpy): see identification.py."""

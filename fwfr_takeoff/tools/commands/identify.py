@@ -1,0 +1,152 @@
+"""`identify`: the robot's model from its own excitation logs, and the parameter file of it."""
+from __future__ import annotations
+
+import datetime
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from ...core import contract as ifc
+from ...core.dynamics.model import ChainModel
+from ...core.ident import identification as ident
+from .common import check_output
+
+HELD_OUT = 0.25   # of a single log, the part kept for the validation
+
+
+def _model_of(values: dict) -> ChainModel:
+    return ChainModel(values['model.masses'], values['model.lengths'], values['model.gravity'],
+                      values['model.com_along'], values['model.com_across'],
+                      values['model.inertia'])
+
+
+def _validation(args, fitted):
+    """Return (fit logs, validation logs, how the validation was chosen)."""
+    if args.validate:
+        return (fitted, [ident.read_excitation(p) for p in args.validate],
+                'the log(s) of --validate')
+    if len(fitted) > 1:
+        return fitted[:-1], fitted[-1:], 'the last log, held out'
+    only = fitted[0]
+    return ([only.head(HELD_OUT)], [only.tail(HELD_OUT)],
+            f'the last {100 * HELD_OUT:g} % of the log, held out')
+
+
+def _table(result: ident.Identification, nominal: np.ndarray) -> list:
+    lines = [f"  {'parameter':9} {'estimate':>12} {'std error':>10} {'':>8} {'nominal':>11}"
+             '  unit']
+    for i, name in enumerate(result.names):
+        value, error = result.estimate[i], result.std_error[i]
+        relative = f'({100 * error / abs(value):.1f} %)' if value else ''
+        lines.append(f'  {name:9} {value:12.4e} {error:10.1e} {relative:>8} '
+                     f'{nominal[i]:11.4e}  {ident.parameter_units(name)}')
+    return lines
+
+
+def cmd_identify(args) -> int:
+    settings = ident.Settings(cutoff_hz=args.cutoff)
+    logs = [ident.read_excitation(p) for p in args.logs]
+    fit_logs, validation_logs, chosen = _validation(args, logs)
+    nominal = ident.nominal_model(logs[0])
+    n = nominal.n
+    result = ident.fit(nominal, fit_logs, settings)
+    nominal_values = ident.true_parameters(nominal)
+    realized = ident.realize(result, nominal)
+    chain = _model_of(realized)
+    mismatch = ident.rigid_mismatch(result, chain)
+    names = ifc.actuated_joint_names(n)
+    ident.check_logs(validation_logs, n, settings)
+    error_identified, relative_identified = ident.prediction_error(
+        result, nominal, validation_logs, settings)
+    error_nominal, relative_nominal = ident.prediction_error(None, nominal, validation_logs,
+                                                             settings)
+    validation = {name: {'rms_error_Nm': float(e), 'relative': float(r),
+                         'nominal_rms_error_Nm': float(en), 'nominal_relative': float(rn)}
+                  for name, e, r, en, rn in zip(names, error_identified, relative_identified,
+                                                error_nominal, relative_nominal)}
+    if args.json:
+        print(json.dumps({
+            'logs': result.logs, 'validation_logs': [str(v.path) for v in validation_logs],
+            'parameters': {name: {'estimate': float(v), 'std_error': float(e)}
+                           for name, v, e in zip(result.names, result.estimate,
+                                                 result.std_error)},
+            'condition_number': result.condition, 'equations': result.rows,
+            'duration_s': result.duration_s, 'validation': validation, 'model': realized,
+            'rigid_mismatch': mismatch}, indent=2))
+    else:
+        print(f'identified from {len(fit_logs)} log(s), {result.duration_s:.1f} s of samples, '
+              f'{result.rows} equations (filtered at {settings.cutoff_hz:g} Hz):')
+        for path, digest in result.logs:
+            print(f'  {path}  sha256 {digest[:16]}')
+        print('  unit of torque: the knee\'s (g2 = 1); A, B, s, t: dynamics/model.py; b viscous '
+              'and c Coulomb friction, g torque gain, per joint')
+        print('\n'.join(_table(result, nominal_values)))
+        print(f'  condition number of the regressor (weighted, columns scaled to unit norm): '
+              f'{result.condition:.1f}')
+        print('  residual std of each joint\'s equation (N·m): ' + ', '.join(
+            f'{name} {r:.2e}' for name, r in zip(ifc.joint_names(n), result.residual_std)))
+        print(f'validation on {chosen} ({", ".join(str(v.path) for v in validation_logs)}): '
+              'RMS error of the predicted torque')
+        for name, v in validation.items():
+            print(f"  {name}: {v['rms_error_Nm']:.2e} N·m = {100 * v['relative']:.1f} % of its "
+                  f"RMS (the nominal model: {100 * v['nominal_relative']:.1f} %)")
+        print('as a rigid chain (the masses one by one are not identifiable; l'
+              f'{n} does not enter the dynamics and stays nominal): base parameters within '
+              f'{100 * mismatch:.2g} % of the fit')
+        for key in ('model.lengths', 'model.masses', 'model.com_along', 'model.com_across',
+                    'model.inertia', 'plant.torque_gain', 'plant.viscous_friction',
+                    'plant.coulomb_friction'):
+            print(f'  {key}: ' + ', '.join(f'{v:.5g}' for v in realized[key]))
+    if args.output:
+        _write(Path(args.output), realized, result, validation_logs, validation, chosen,
+               mismatch)
+        print(f'written: {args.output} (lay it over a scenario: --profile prototype,'
+              f'{args.output}; a node: profile:=prototype,{Path(args.output).resolve()})')
+    return 0
+
+
+def _write(path: Path, realized: dict, result: ident.Identification, validation_logs,
+           validation: dict, chosen: str, mismatch: float) -> None:
+    check_output(path)
+    today = datetime.date.today().isoformat()
+    sources = ', '.join(f'{Path(p).name} (sha256 {digest[:16]})' for p, digest in result.logs)
+    comments = [
+        f'fwfr_takeoff model identified from the robot\'s own logs on {today}',
+        'fitted logs:'] + [f'  {p}  sha256 {digest}' for p, digest in result.logs] + [
+        f'validated on {chosen}: ' + ', '.join(str(v.path) for v in validation_logs),
+        '  ' + '; '.join(f"{name} torque predicted within {100 * v['relative']:.1f} % RMS "
+                         f"(nominal model {100 * v['nominal_relative']:.1f} %)"
+                         for name, v in validation.items()),
+        f'condition number {result.condition:.1f}, {result.rows} equations, '
+        f'{result.duration_s:.1f} s; the rigid chain below has the fit\'s base parameters '
+        f'within {100 * mismatch:.2g} %',
+        'estimates (unit of torque: the knee\'s) with standard errors:'] + [
+        f'  {name} = {value:.5e} ± {error:.1e} {ident.parameter_units(name)}'
+        for name, value, error in zip(result.names, result.estimate, result.std_error)] + [
+        'model.* is what the controllers and the analysis use; plant.* (friction, torque',
+        'gains) is what a simulation of this robot gives its plant: laid over a scenario',
+        'alone, this file makes the simulator the identified robot.']
+    values = {'model.source': f'identified on {today} from {sources}', **realized}
+    values = {k: (float(v) if isinstance(v, float) and math.isfinite(v) else v)
+              for k, v in values.items()}
+    path.write_text(ident.model_file_text(values, comments), encoding='utf-8')
+
+
+def register(sub) -> None:
+    text = ('identify the robot\'s base parameters, joint friction and torque gains from '
+            'excitation logs, validate them on a log not fitted, write a model file')
+    p = sub.add_parser('identify', help=text, description=text + '. The logs: runs of the '
+                       'excitation scenario (offline, over the graph or on the robot); the '
+                       'nominal model is the one their run used.')
+    p.add_argument('logs', nargs='+', metavar='LOG', help='MCAP logs of excitation runs')
+    p.add_argument('--validate', action='append', metavar='LOG',
+                   help='a log not fitted, to validate on (repeatable; default: the last '
+                        'LOG if several, else the last quarter of the one)')
+    p.add_argument('-o', '--output', metavar='MODEL.yaml',
+                   help='write the identified model as a ROS 2 parameter file')
+    p.add_argument('--cutoff', type=float, default=ident.Settings.cutoff_hz, metavar='HZ',
+                   help='the zero-phase filter of the regression (default %(default)s Hz)')
+    p.add_argument('--json', action='store_true', help='print the result as JSON')
+    p.set_defaults(func=cmd_identify)
