@@ -1,6 +1,6 @@
 # Excitation for identifying the robot from its own logs: the prototype hanging at its
 # stable point (-90°, 0°, 0°), which is safe, the hip driven through a sum of six sines
-# (0.2-3.1 Hz, 4° each, signed for the lowest peak) for 20 s while the leg controller balances,
+# (0.2-3.1 Hz, 4° each, signed for the lowest peak) for 40 s while the leg controller balances,
 # and a sum of eight sines (0.3-7.9 Hz, 3 mN·m each) added to the knee's torque: a knee torque
 # that were all feedback of the state could not tell the knee's friction from its inertia.
 # The logged angles and applied torques are what `fwfr-takeoff identify` takes. Run it like
@@ -10,7 +10,7 @@
   ros__parameters:
     scenario:
       name: excitation
-      description: hanging point (-90°, 0°, 0°); θ3 a sum of six sines and a knee torque dither for 20 s, then hold
+      description: hanging point (-90°, 0°, 0°); θ3 a sum of six sines and a knee torque dither for 40 s, then hold
     model:
       masses: [0.158, 0.025, 0.0285]
       lengths: [0.075, 0.125, 0.158]
@@ -22,7 +22,7 @@
     timing:
       sample_period: 0.002
       substeps: 1
-      duration: 21.0
+      duration: 41.0
     limits:
       torque: [0.6, 0.2]
     controller:
@@ -32,11 +32,11 @@
       fl_pole: 15.0
       knee_dither_torque: 0.003
       knee_dither_frequencies: [0.3, 0.7, 1.1, 1.7, 2.6, 3.7, 5.3, 7.9]
-      knee_dither_duration: 20.0
+      knee_dither_duration: 40.0
     trajectory:
       kind: multisine
       amplitude_deg: [4.0]
       frequencies: [0.2, 0.45, 0.8, 1.3, 2.0, 3.1]
-      sine_duration: 20.0
+      sine_duration: 40.0
     metrics:
       fall_threshold_deg: 90.0

@@ -15,15 +15,19 @@ g_2, every identified parameter would be the true one divided by g_2.
 
 From a log (the Nucleo sends angles only):
 
-* the angles and the torques pass the same zero-phase filter F (Butterworth, 4th order,
-  forward and backward, `cutoff_hz`); q̇ and q̈ are central differences of F q. A linear
-  filter on both sides of an equation keeps it (to first order in the nonlinearity); the
-  angles' noise twice differentiated above the cutoff would otherwise bias the fit (a
-  noisy regressor shrinks the estimates: errors in the variables);
+* the regressor is evaluated on angles filtered at `differentiation_cutoff_hz` (zero phase:
+  Butterworth, 4th order, forward and backward), q̇ and q̈ their central differences; the
+  Coulomb column takes the sign of the velocity of a wider filter (`sign_cutoff_hz`), so
+  that it changes when the joint turns;
 * the torque at sample t_k is the mean of the periods before and after it (the log's
   effort at t_k is the torque that acted over the period that ends there);
-* the Coulomb column is F(sgn v), v the velocity of a wider filter (`sign_cutoff_hz`): the
-  sign must change when the joint turns, not when the narrow filter's velocity does;
+* every column of the regressor and the torques then pass the same zero-phase filter F
+  (`cutoff_hz`): F(Y) θ = F(Y θ) exactly, the equations hold filtered, and the angles'
+  noise twice differentiated is cut to F's band. That matters: noise in the regressor
+  shrinks the estimates (errors in the variables), most of all in the passive joint's
+  equation, whose torque is zero. Measured on 20 plants within ±10 % under the prototype
+  profile, the worst error of a base parameter (inertias, low): 0.5 % with F at 3 Hz (40 s
+  runs), 2.2 % at 5 Hz and 16 % at 8 Hz (20 s runs);
 * the first and last `edge_s` of every contiguous stretch of samples are dropped (the
   filter's start and end), and one sample in every fs / (2 cutoff) is kept, so that the
   residuals of successive rows are nearly independent and the standard errors mean what
@@ -60,7 +64,8 @@ class IdentificationError(ValueError):
 class Settings:
     """How the logs are turned into equations (see the module's docstring)."""
 
-    cutoff_hz: float = 5.0        # F: the regression's zero-phase low-pass
+    cutoff_hz: float = 3.0        # F: the regression's zero-phase low-pass
+    differentiation_cutoff_hz: float = 25.0   # the angles the regressor is evaluated on
     sign_cutoff_hz: float = 40.0  # the velocity whose sign the Coulomb friction takes
     edge_s: float = 0.6           # dropped at both ends of a contiguous stretch (s)
     min_duration_s: float = 10.0  # of usable samples over all fitted logs (s)
@@ -244,23 +249,24 @@ def equations(model: ChainModel, logs: List[ExcitationLog], settings: Settings) 
             if len(q) <= 2 * edge + 2:
                 continue
             torque = np.vstack((0.5 * (effort[:-1] + effort[1:]), effort[-1:]))
-            angles = _zero_phase(q, settings.cutoff_hz, period)
-            torque = _zero_phase(torque, settings.cutoff_hz, period)
+            angles = _zero_phase(q, settings.differentiation_cutoff_hz, period)
             rates, accelerations = _differences(angles, period)
             sign_rates, _ = _differences(_zero_phase(q, settings.sign_cutoff_hz, period), period)
-            coulomb = _zero_phase(np.sign(sign_rates), settings.cutoff_hz, period)
-            rows = slice(edge, len(q) - edge, keep_every)
-            dynamics = model.regressor(angles[rows], rates[rows], accelerations[rows])
-            count = dynamics.shape[0]
-            for j in range(n):
-                extra = np.zeros((count, unknowns - dynamics.shape[2]))
-                if j >= 1:
-                    extra[:, j - 1] = rates[rows, j]
-                    extra[:, n - 1 + j - 1] = coulomb[rows, j]
+            base = n * n + 2 * n
+            columns = np.zeros((len(q), n, unknowns))
+            columns[..., :base] = model.regressor(angles, rates, accelerations)
+            for j in range(1, n):
+                columns[:, j, base + j - 1] = rates[:, j]
+                columns[:, j, base + n - 1 + j - 1] = np.sign(sign_rates[:, j])
                 if j >= 2:
-                    extra[:, 2 * (n - 1) + j - 2] = -torque[rows, j]
-                per_joint[j].append(np.hstack((dynamics[:, j, :], extra)))
-                targets[j].append(torque[rows, j] if j == 1 else np.zeros(count))
+                    columns[:, j, base + 2 * (n - 1) + j - 2] = -torque[:, j]
+            # F on every column and on the torque: F(Y) θ = F(Y θ) exactly
+            columns = _zero_phase(columns, settings.cutoff_hz, period)
+            torque = _zero_phase(torque, settings.cutoff_hz, period)
+            rows = slice(edge, len(q) - edge, keep_every)
+            for j in range(n):
+                per_joint[j].append(columns[rows, j, :])
+                targets[j].append(torque[rows, j] if j == 1 else np.zeros(len(torque[rows])))
     if not per_joint[0]:
         raise IdentificationError('too short: no stretch of contiguous samples longer than '
                                   f'{2 * settings.edge_s:g} s')

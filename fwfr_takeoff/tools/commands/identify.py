@@ -11,7 +11,10 @@ import numpy as np
 from ...core import contract as ifc
 from ...core.dynamics.model import ChainModel
 from ...core.ident import identification as ident
-from .common import check_output
+from ...core.ident import study
+from ...core.sim.scenario import load_scenario
+from .common import (Progress, add_scenario_arguments, check_output, overrides,
+                     scenario_from_args)
 
 HELD_OUT = 0.25   # of a single log, the part kept for the validation
 
@@ -134,6 +137,49 @@ def _write(path: Path, realized: dict, result: ident.Identification, validation_
     path.write_text(ident.model_file_text(values, comments), encoding='utf-8')
 
 
+def cmd_identify_study(args) -> int:
+    if args.draws < 1:
+        raise ident.IdentificationError(f'--draws must be >= 1, got {args.draws}')
+    if not 0.0 <= args.spread < 100.0:
+        raise ident.IdentificationError(f'--spread must be within 0-100 %, got {args.spread}')
+    target = scenario_from_args(args)
+    excitation = load_scenario(args.excitation, overrides(args.set), profile=args.profile)
+    entries = study.run_study(target, excitation, args.draws, args.spread / 100.0, args.seed,
+                              args.max_excursion, progress=Progress('identify-study'))
+    result = study.summary(entries)
+    if args.json:
+        print(json.dumps({'summary': result, 'draws': entries}, indent=2))
+        return 0
+    print(f'{args.draws} robots within ±{args.spread:g} % of the nominal model (masses, '
+          f'lengths, centres of mass, hip torque gain; friction 0.5-1.5 x the class values), '
+          f'each identified from its own {excitation.name} run under profile '
+          f'{args.profile or "none"} and validated on a second, then {target.name}:')
+    print(f"  {'draw':>4} {'base err':>9} {'friction':>9} {'gain':>7} {'valid.':>7}   "
+          f"max |θ1 - θ10| nominal -> identified model")
+    for e in entries:
+        if 'error' in e:
+            print(f"  {e['draw']:4d}  identification refused: {e['error']}")
+            continue
+        n_out, i_out = e['nominal'], e['identified']
+
+        def show(outcome):
+            return (f"{outcome['max_excursion_deg']:6.2f}°" if outcome['upright']
+                    else '  fell ')
+        print(f"  {e['draw']:4d} {100 * e['base_worst_error']:8.2f}% "
+              f"{100 * e['friction_worst_error']:8.2f}% {100 * e['gain_worst_error']:6.2f}% "
+              f"{100 * max(e['validation_relative']):6.1f}%   {show(n_out)} -> {show(i_out)}")
+    print(f"kept within {args.max_excursion:g}°: nominal model {result['nominal_within']}"
+          f"/{result['draws']}, identified model {result['identified_within']}/"
+          f"{result['identified_runs']}")
+    if result['identified_runs']:
+        print(f"worst identification error: base parameters "
+              f"{100 * result['base_worst_error']:.2f} %, friction "
+              f"{100 * result['friction_worst_error']:.2f} %, torque gain "
+              f"{100 * result['gain_worst_error']:.2f} % (base: each nonzero one against "
+              f"the true plant's; validation: the worse joint's RMS torque prediction error)")
+    return 0 if result['identified_within'] == result['draws'] else 1
+
+
 def register(sub) -> None:
     text = ('identify the robot\'s base parameters, joint friction and torque gains from '
             'excitation logs, validate them on a log not fitted, write a model file')
@@ -150,3 +196,21 @@ def register(sub) -> None:
                    help='the zero-phase filter of the regression (default %(default)s Hz)')
     p.add_argument('--json', action='store_true', help='print the result as JSON')
     p.set_defaults(func=cmd_identify)
+    text = ('what identification buys: robots drawn around the nominal model, each '
+            'identified from its own simulated excitation, then balanced with the nominal '
+            'and with the identified model')
+    p = sub.add_parser('identify-study', help=text, description=text + '. Exit 1 if a draw '
+                       'with the identified model ends beyond --max-excursion.')
+    add_scenario_arguments(p)
+    p.add_argument('--excitation', default='excitation', metavar='SCENARIO',
+                   help='the excitation scenario, run with the same profile and --set '
+                        '(default %(default)s)')
+    p.add_argument('--draws', type=int, default=20, help='robots drawn (default 20)')
+    p.add_argument('--spread', type=float, default=10.0, metavar='PERCENT',
+                   help='each mass, length, centre of mass and the hip gain within ± this '
+                        '(default 10)')
+    p.add_argument('--seed', type=int, default=0, help='seed of the draws (default 0)')
+    p.add_argument('--max-excursion', type=float, default=12.0, metavar='DEG',
+                   help='a balance succeeds if upright within this |θ1 - θ10| (default 12)')
+    p.add_argument('--json', action='store_true', help='print every draw as JSON')
+    p.set_defaults(func=cmd_identify_study)

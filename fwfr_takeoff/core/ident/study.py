@@ -1,0 +1,135 @@
+"""
+What identification buys, measured: robots drawn around the nominal model, each identified
+from its own simulated excitation and then balanced with the nominal and the identified model.
+
+Per draw: every mass, link length and centre of mass (its place along the link) of the true
+plant uniform within ±spread of the nominal model's, the hip's torque gain within ±spread
+of 1, and joint friction uniform within 0.5-1.5 times `FRICTION` (the 100:1 harmonic
+drive of the knee and the hip servo's gearbox: no datasheet gives them at this scale, the
+values are a class assumption, stated in the README). Two excitation runs of that plant
+with the profile's sensors and actuators (two noise seeds): the first is fitted, the second
+validates. Then the target scenario with the same plant, once with the nominal model in the
+controllers and once with the identified one. The excitation runs are kept in memory as
+the /joint_states a log of them would hold (the identify command reads the same from MCAP).
+"""
+from __future__ import annotations
+
+from dataclasses import replace
+import numpy as np
+
+from .. import contract as ifc
+from ..sim.metrics import run_metrics
+from ..sim.scenario import Scenario
+from ..sim.simulator import simulate_batch
+from . import identification as ident
+
+# per actuated joint (knee, hip): viscous (N·m·s/rad) and Coulomb (N·m) friction
+FRICTION = {'viscous': (1e-3, 2e-4), 'coulomb': (2e-3, 5e-4)}
+
+
+def draw_plants(model, draws: int, spread: float, seed: int):
+    """Return the true plants of the draws as one batched ChainModel (a chain per draw)."""
+    rng = np.random.default_rng(seed)
+    n = model.n
+
+    def factor(count):
+        return 1.0 + rng.uniform(-spread, spread, (draws, count))
+    masses, lengths = model.masses * factor(n), model.lengths * factor(n)
+    along = model.com_along / model.lengths * lengths * factor(n)
+    friction_factor = rng.uniform(0.5, 1.5, (draws, 2 * (n - 1)))
+    viscous = np.resize(FRICTION['viscous'], n - 1) * friction_factor[:, :n - 1]
+    coulomb = np.resize(FRICTION['coulomb'], n - 1) * friction_factor[:, n - 1:]
+    gain = np.column_stack((np.ones(draws), factor(n - 2)))
+    return replace(model, masses=masses, lengths=lengths, com_along=along,
+                   com_across=np.tile(model.com_across, (draws, 1)),
+                   inertia=np.tile(model.inertia, (draws, 1)), torque_gain=gain,
+                   viscous_friction=viscous, coulomb_friction=coulomb)
+
+
+def _one(plants, r: int):
+    return replace(plants, **{key: getattr(plants, key)[r] for key in (
+        'masses', 'lengths', 'com_along', 'com_across', 'inertia', 'torque_gain',
+        'viscous_friction', 'coulomb_friction')})
+
+
+def _excitation_logs(excitation: Scenario, plants, draws: int, seed: int) -> list:
+    results = simulate_batch(excitation, draws, plant_model=plants,
+                             seeds=[seed + r for r in range(draws)])
+    return [ident.ExcitationLog(
+        f'draw {r} (seed {seed + r})', '', excitation.params,
+        ifc.joint_names(excitation.model.n), result.record.stamps_ns,
+        result.record.q_measured, result.record.effort_measured, excitation.sample_period)
+        for r, result in enumerate(results)]
+
+
+def run_study(target: Scenario, excitation: Scenario, draws: int, spread: float,
+              seed: int = 0, max_excursion_deg: float = 12.0, progress=None) -> list:
+    """
+    Return one dict per draw: the identification's errors and both balances' outcomes.
+
+    progress(done, total), if given, is called after each stage.
+    """
+    nominal = excitation.model
+    plants = draw_plants(nominal, draws, spread, seed)
+    total = 4 + draws
+    fitted = _excitation_logs(excitation, plants, draws, 1000 + seed)
+    validating = _excitation_logs(excitation, plants, draws, 2000 + seed)
+    if progress:
+        progress(2, total)
+    balanced_nominal = simulate_batch(target, draws, plant_model=plants,
+                                      seeds=[seed + r for r in range(draws)])
+    if progress:
+        progress(3, total)
+    out = []
+    for r in range(draws):
+        plant = _one(plants, r)
+        truth = ident.true_parameters(plant)
+        entry: dict = {'draw': r}
+        entry['nominal'] = _outcome(target, balanced_nominal[r], max_excursion_deg)
+        try:
+            result = ident.fit(nominal, [fitted[r]])
+            realized = ident.realize(result, nominal)
+        except ident.IdentificationError as exc:
+            entry['error'] = str(exc)
+            out.append(entry)
+            continue
+        base = nominal.n ** 2 + 2 * nominal.n
+        relevant = np.abs(truth[:base]) > 1e-3 * np.max(np.abs(truth[:base]))
+        relative = np.abs(result.estimate - truth) / np.where(truth != 0, np.abs(truth), 1.0)
+        entry['base_worst_error'] = float(np.max(relative[:base][relevant]))
+        entry['friction_worst_error'] = float(np.max(relative[base:base + 2 * (nominal.n - 1)]))
+        entry['gain_worst_error'] = float(np.max(relative[base + 2 * (nominal.n - 1):]))
+        entry['condition'] = result.condition
+        entry['validation_relative'] = ident.prediction_error(
+            result, nominal, [validating[r]])[1].tolist()
+        model_values = {k: v for k, v in realized.items() if k.startswith('model.')}
+        identified = target.with_overrides(model_values)
+        balanced = simulate_batch(identified, 1, plant_model=plant, seeds=[seed + r])[0]
+        entry['identified'] = _outcome(identified, balanced, max_excursion_deg)
+        out.append(entry)
+        if progress:
+            progress(4 + r, total)
+    if progress:
+        progress(total, total)
+    return out
+
+
+def _outcome(scenario: Scenario, result, max_excursion_deg: float) -> dict:
+    metrics = run_metrics(scenario, result.record.arrays(), result.mode)
+    return {'upright': metrics['upright'],
+            'max_excursion_deg': metrics['max_passive_excursion_deg'],
+            'within': bool(metrics['upright']
+                           and metrics['max_passive_excursion_deg'] <= max_excursion_deg),
+            'tip_error_rms_mm': metrics['tip_error_rms_mm']}
+
+
+def summary(entries: list) -> dict:
+    """Return how many draws each model kept within the bound, and the identification's worst."""
+    done = [e for e in entries if 'identified' in e]
+    return {'draws': len(entries), 'identified_runs': len(done),
+            'nominal_within': sum(e['nominal']['within'] for e in entries),
+            'identified_within': sum(e['identified']['within'] for e in done),
+            'base_worst_error': max((e['base_worst_error'] for e in done), default=None),
+            'friction_worst_error': max((e['friction_worst_error'] for e in done),
+                                        default=None),
+            'gain_worst_error': max((e['gain_worst_error'] for e in done), default=None)}
