@@ -1,20 +1,22 @@
 """
-What identification buys, measured: robots drawn around the nominal model, each identified
-from its own simulated excitation and then balanced with the nominal and the identified model.
+What identification buys, measured on robots drawn around the nominal model.
 
-Per draw: every mass, link length and centre of mass (its place along the link) of the true
-plant uniform within ±spread of the nominal model's, the hip's torque gain within ±spread
-of 1, and joint friction uniform within 0.5-1.5 times `FRICTION` (the 100:1 harmonic
-drive of the knee and the hip servo's gearbox: no datasheet gives them at this scale, the
-values are a class assumption, stated in the README). Two excitation runs of that plant
-with the profile's sensors and actuators (two noise seeds): the first is fitted, the second
-validates. Then the target scenario with the same plant, once with the nominal model in the
-controllers and once with the identified one. The excitation runs are kept in memory as
-the /joint_states a log of them would hold (the identify command reads the same from MCAP).
+Each is identified from its own simulated excitation and then balanced with the nominal and
+the identified model. Per draw: every mass, link length and centre of mass (its place
+along the link) of the true plant uniform within ±spread of the nominal model's, the hip's
+torque gain within ±spread of 1, and joint friction uniform within 0.5-1.5 times
+`FRICTION` (the 100:1 harmonic drive of the knee and the hip servo's gearbox: no datasheet
+gives them at this scale, the values are a class assumption, stated in the README). Two
+excitation runs of that plant with the profile's sensors and actuators (two noise seeds):
+the first is fitted, the second validates. Then the target scenario with the same plant,
+once with the nominal model in the controllers and once with the identified one. The
+excitation runs are kept in memory as the /joint_states a log of them would hold (the
+identify command reads the same from MCAP). The draws of a seed depend on their count.
 """
 from __future__ import annotations
 
 from dataclasses import replace
+from pathlib import Path
 import numpy as np
 
 from .. import contract as ifc
@@ -56,7 +58,7 @@ def _excitation_logs(excitation: Scenario, plants, draws: int, seed: int) -> lis
     results = simulate_batch(excitation, draws, plant_model=plants,
                              seeds=[seed + r for r in range(draws)])
     return [ident.ExcitationLog(
-        f'draw {r} (seed {seed + r})', '', excitation.params,
+        Path(f'draw {r} (seed {seed + r})'), '', excitation.params,
         ifc.joint_names(excitation.model.n), result.record.stamps_ns,
         result.record.q_measured, result.record.effort_measured, excitation.sample_period)
         for r, result in enumerate(results)]
