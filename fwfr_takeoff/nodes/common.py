@@ -69,6 +69,10 @@ RECORDER_SILENT_S = 6.0   # s: no progress from the recorder for this long: it i
 _TYPES = {float: ParameterType.PARAMETER_DOUBLE, int: ParameterType.PARAMETER_INTEGER,
           str: ParameterType.PARAMETER_STRING, bool: ParameterType.PARAMETER_BOOL,
           list: ParameterType.PARAMETER_DOUBLE_ARRAY}
+# what declares a statically typed parameter without a value
+_UNSET = {float: Parameter.Type.DOUBLE, int: Parameter.Type.INTEGER,
+          str: Parameter.Type.STRING, bool: Parameter.Type.BOOL,
+          list: Parameter.Type.DOUBLE_ARRAY}
 # names rclpy or a launch system may set on any node
 _ALWAYS_ALLOWED = ('use_sim_time', 'start_type_description_service')
 
@@ -159,9 +163,11 @@ class FwfrNode(Node):
         values = dict(file_values)   # another stage's groups come from the scenario file
         for spec in P.specs_for(stage):
             default = file_values.get(spec.name, spec.default)
-            declared = self._declare(spec.name, _TYPES[spec.kind] if default is P.REQUIRED
-                                     else default, descriptor(spec.kind, spec.description,
-                                                              spec.check), spec)
+            # no value to declare (required, or an empty list: rclpy would take [] for a
+            # byte array and refuse the doubles a user gives): a typed parameter, unset
+            unset = default is P.REQUIRED or (spec.kind is list and not default)
+            declared = self._declare(spec.name, _UNSET[spec.kind] if unset else default,
+                                     descriptor(spec.kind, spec.description, spec.check), spec)
             if declared.type_ != Parameter.Type.NOT_SET:
                 values[spec.name] = _value(declared)
         self.node_parameters = {}

@@ -319,8 +319,18 @@ def profile_values(profile: str) -> dict:
 
 
 def profile_label(profile: str) -> str:
-    """Return the profile as a log records it: each part's name, no folder or suffix."""
-    return ','.join(Path(name.strip()).stem for name in profile.split(','))
+    """
+    Return the profile as a log records it and the nodes find it again.
+
+    An installed profile by its name, a file (an identified model, say) by its absolute
+    path: a node started from another folder reads the same file.
+    """
+    parts = []
+    for name in profile.split(','):
+        name = name.strip()
+        path = Path(name)
+        parts.append(str(path.resolve()) if path.suffix in ('.yaml', '.yml') else name)
+    return ','.join(parts)
 
 
 def scenario_values(name_or_path: str, profile: Optional[str] = None) -> dict:
