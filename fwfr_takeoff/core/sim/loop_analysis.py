@@ -13,7 +13,9 @@ stability, and its eigenvalues z give poles s = ln(z) / (P h).
 
 Not in the linear model, by their nature: quantization and noise (they are not smooth;
 the Monte-Carlo study covers them), the hip's clearance (a dead zone: its linearization
-at rest is no torque change at all), saturation (`LoopPoles.equilibrium_torque` says
+at rest is no torque change at all), the joints' Coulomb friction (a sign: at rest, its
+derivative is infinite; the viscous friction is kept), saturation
+(`LoopPoles.equilibrium_torque` says
 whether the equilibrium itself needs more than the limits). The equilibrium is found by Newton's
 method on the loop map, so a plant that differs from the controller's model (`mismatch`)
 is analysed at its own balance point, with the integrators where they settle.
@@ -36,7 +38,7 @@ from .scenario import Scenario
 
 # Parameters the linear analysis sets: the smooth part of the sensing and the actuation.
 NONSMOOTH_OFF = {'sensors.encoder_bits': 0, 'sensors.hip_bits': 0, 'sensors.noise_std_deg': 0.0,
-                 'actuators.hip_backlash_deg': 0.0}
+                 'actuators.hip_backlash_deg': 0.0, 'plant.coulomb_friction': []}
 STEP = 1e-6   # finite-difference step: STEP · max(1, |x|) (rounding and truncation balanced)
 WARM_UP = 40         # periods run with the plant held at rest before the state is read
 
