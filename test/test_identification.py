@@ -61,7 +61,7 @@ def draw(tmp_path_factory):
     folder = tmp_path_factory.mktemp('ident')
     nominal = load_scenario('excitation', profile='prototype').model
     plants = study.draw_plants(nominal, 20, 0.10, 0)
-    truth = ident.true_parameters(study._one(plants, DRAW))
+    truth = study.one_plant(plants, DRAW)
     overrides = _plant_overrides(plants, DRAW)
     paths = []
     for name, seed in (('fit', 11), ('check', 12)):
@@ -74,12 +74,15 @@ def draw(tmp_path_factory):
 
 
 def test_identify_finds_the_plant_and_writes_a_model_that_balances_it(draw):
-    folder, (fit, check), truth, overrides = draw
+    folder, (fit, check), plant, overrides = draw
     model = folder / 'model.yaml'
     out = run('identify', fit, '--validate', check, '-o', model, '--json')
     assert out.returncode == 0, out.stderr
     result = json.loads(out.stdout[:out.stdout.rindex('}') + 1])
-    names = ident.parameter_names(3)
+    names = list(result['parameters'])
+    # the hip's clearance (the profile's 2°: 4 samples of lost torque) is found, to a step
+    assert names[-1] == 'k3' and 1.8 < result['hip_clearance_deg'] <= 2.4
+    truth = ident.true_parameters(plant, clearance=True)
     estimate = np.array([result['parameters'][k]['estimate'] for k in names])
     std_error = np.array([result['parameters'][k]['std_error'] for k in names])
     base = 15
@@ -88,7 +91,8 @@ def test_identify_finds_the_plant_and_writes_a_model_that_balances_it(draw):
     assert relative.max() < 0.02, dict(zip(np.array(names[:base])[nonzero], relative))
     friction = np.abs(estimate - truth)[base:base + 4] / truth[base:base + 4]
     assert friction.max() < 0.10, friction
-    assert abs(estimate[-1] - truth[-1]) < 0.02 * truth[-1]
+    assert abs(estimate[19] - truth[19]) < 0.02 * truth[19]                 # g3
+    assert abs(estimate[20] - truth[20]) < 0.10 * truth[20]                 # k3
     assert np.all(std_error > 0) and 1.0 < result['condition_number'] < 100.0
     for joint in ('knee', 'hip'):
         assert result['validation'][joint]['relative'] < 0.05
@@ -174,3 +178,13 @@ def test_knee_dither_adds_its_windowed_sines_to_the_balancer_torque():
     assert differences[0] == 0.0 and differences[-1] == 0.0   # before and after the window
     assert max(abs(d) for d in differences) > 1e-3
     assert max(abs(d) for d in differences) <= 8 * 0.003
+
+
+def test_the_robot_reports_the_hip_torque_it_set_not_what_crossed_the_clearance():
+    result = simulate(load_scenario('excitation', {'timing.duration': 4.0}, profile='prototype'))
+    record = result.record
+    np.testing.assert_array_equal(record.effort_measured[:, 1], record.effort[:, 1])   # knee
+    lost = (record.effort[:, 2] == 0.0) & (record.effort_measured[:, 2] != 0.0)
+    assert lost.sum() >= 8   # the samples of the clearance's crossings after reversals
+    kept = ~lost & (record.effort[:, 2] != 0.0)
+    np.testing.assert_array_equal(record.effort_measured[kept, 2], record.effort[kept, 2])

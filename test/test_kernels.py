@@ -79,7 +79,7 @@ def _arguments(rng):
                             np.array([0.1, 0.2]), bool(rng.integers(2)), rng.normal(size=6),
                             rng.integers(0, 3, 6), 0.01, 0.003,
                             np.array([np.nan, 0.0, 0.01, -0.01, 0.004, np.nan]),
-                            np.empty((6, 2))),
+                            np.empty((6, 2)), np.empty((6, 2))),
         'lqg_sample': lambda: (rng.normal(size=(runs, 4)), q, rng.normal(size=2),
                                rng.normal(size=runs), 0.1, rng.normal(size=(runs, 2)), 1,
                                rng.normal(size=(1, 4)), rng.normal(size=(2, 4)),

@@ -219,7 +219,7 @@ class PlantNode(FwfrNode):
         """
         stamp = self.k * self.period_ns
         stage = self.stage
-        q_m, dq_m, effort_m = self.sensors.measure(stage.q, stage.dq, stage.effort)
+        q_m, dq_m, effort_m = self.sensors.measure(stage.q, stage.dq, stage.reported)
         # the true state is packed once /joint_states is out (send_sample): the loop waits
         # for /joint_states only; the stage replaces its arrays, so these stay this sample's
         self.prepared = (stamp, self.state_layout.pack(stamp, q_m[0], dq_m[0], effort_m[0]),
@@ -278,7 +278,8 @@ class PlantNode(FwfrNode):
 
     def advance(self, command):
         refused = int(self.actuators.refused[0])
-        self.stage.advance(self.actuators.apply(self.k, np.array([command], dtype=float)))
+        acting = self.actuators.apply(self.k, np.array([command], dtype=float))
+        self.stage.advance(acting, self.actuators.sent)
         if self.actuators.refused[0] > refused:
             self.counts['refused_commands'] = int(self.actuators.refused[0])
             self.get_logger().warning(f'sample {self.k}: command {list(command)} refused '

@@ -36,6 +36,16 @@ From a log (the Nucleo sends angles only):
   deviation of the previous pass, three passes from ordinary least squares), on columns
   scaled to unit norm; the condition number is that of the weighted, scaled regressor.
 
+The hip's clearance: the robot reports the torques it set, and while the hip's gear crosses
+its clearance after a reversal none of that torque reaches the link (sim/actuators.py). Left
+out, this made the hip's friction come out 55 % off and its gain 2.5 % (20 draws, the
+prototype). The fit therefore adds, on the hip's equation, the torque the clearance's model
+keeps from the link, L3 (`clearance_losses`), with an unknown gain k3 (g3 where the model
+holds), and tries the clearances of a grid (`clearance_candidates`, in steps of what the
+gear crosses in one sample): the one whose hip equation fits best is taken, 0 (none) unless
+another explains 1 % of its residual. The grid's clearances act through whole samples of
+lost torque, so the clearance is found to one step (0.6° at the profile's 300°/s).
+
 The knee's torque must carry an excitation of its own (`controller.knee_dither_*`): a knee
 torque that is all feedback of the state cannot tell the knee's friction from its inertia
 (measured: without it the estimates fall by 70 % at a condition number of 130).
@@ -72,6 +82,7 @@ class Settings:
     max_condition: float = 1e3    # above it the regressor is not exciting enough
     max_saturated: float = 0.01   # the share of samples a torque may sit at its limit
     max_passes: int = 3
+    clearance_deg: Optional[float] = None   # the hip's clearance; None: the log's profile's
 
 
 @dataclass
@@ -187,22 +198,48 @@ def check_logs(logs: List[ExcitationLog], n: int, settings: Settings) -> None:
                 f'from its inertia; record config/excitation.yaml')
 
 
-def parameter_names(n: int) -> list:
-    """Name every unknown: the base parameters, then b2..bn, c2..cn, g3..gn."""
+def parameter_names(n: int, clearance: bool = False) -> list:
+    """
+    Name every unknown: the base parameters, then b2..bn, c2..cn, g3..gn (and k3).
+
+    k3, where the hip has a clearance: the gain of the torque the clearance's model says
+    never reached the link (`clearance_losses`); g3 where the model holds, 0 where there is
+    no clearance at all.
+    """
     return (base_parameter_names(n) + [f'b{j}' for j in range(2, n + 1)]
-            + [f'c{j}' for j in range(2, n + 1)] + [f'g{j}' for j in range(3, n + 1)])
+            + [f'c{j}' for j in range(2, n + 1)] + [f'g{j}' for j in range(3, n + 1)]
+            + (['k3'] if clearance else []))
 
 
 def parameter_units(name: str) -> str:
     return {'A': 'kg·m²', 'B': 'kg·m²', 's': 'kg·m', 't': 'kg·m', 'b': 'N·m·s/rad',
-            'c': 'N·m', 'g': '1'}[name[0]]
+            'c': 'N·m', 'g': '1', 'k': '1'}[name[0]]
 
 
-def true_parameters(chain: ChainModel) -> np.ndarray:
+def true_parameters(chain: ChainModel, clearance: bool = False) -> np.ndarray:
     """Return a chain's unknowns in `parameter_names` order, its gains relative to the knee's."""
     gain = chain.torque_gain
     return np.concatenate((chain.base_parameters / gain[0], chain.viscous_friction / gain[0],
-                           chain.coulomb_friction / gain[0], gain[1:] / gain[0]))
+                           chain.coulomb_friction / gain[0], gain[1:] / gain[0],
+                           gain[1:2] / gain[0] if clearance else []))
+
+
+def clearance_candidates(logs: List['ExcitationLog'], settings: 'Settings') -> list:
+    """
+    Return the hip clearances (deg) to try: the one given, or a grid the fit searches.
+
+    The grid steps by what the gear crosses in one sample at the profile's speed
+    (`actuators.hip_backlash_speed_dps`): the clearance acts through whole samples of lost
+    torque, so a finer step changes nothing. Up to twice the profile's clearance, and 4°.
+    """
+    if settings.clearance_deg is not None:
+        return [float(settings.clearance_deg)]
+    log = logs[0]
+    speed = float(log.parameters.get('actuators.hip_backlash_speed_dps') or 300.0)
+    step = speed * log.period
+    stated = float(log.parameters.get('actuators.hip_backlash_deg') or 0.0)
+    count = int(math.ceil(max(4.0, 2.0 * stated) / step))
+    return [round(k * step, 9) for k in range(count + 1)]
 
 
 def _zero_phase(signal: np.ndarray, cutoff_hz: float, period: float) -> np.ndarray:
@@ -228,18 +265,60 @@ class Equations:
 
     regressors: list
     targets: list
+    losses: dict   # clearance (deg) -> the hip's equation's lost-torque column (rows,)
 
     @property
     def rows(self) -> int:
         return sum(len(t) for t in self.targets)
 
+    def with_clearance(self, clearance_deg: float) -> list:
+        """Return the regressors with the k3 column of this clearance (none for 0)."""
+        if not clearance_deg:
+            return self.regressors
+        return [np.hstack((a, (self.losses[clearance_deg] if j == 2
+                               else np.zeros(len(a)))[:, None]))
+                for j, a in enumerate(self.regressors)]
 
-def equations(model: ChainModel, logs: List[ExcitationLog], settings: Settings) -> Equations:
-    """Return the filtered equations of every contiguous stretch of the logs, joint by joint."""
+
+def clearance_losses(log: ExcitationLog, effort: np.ndarray,
+                     clearance_deg: Optional[float] = None) -> np.ndarray:
+    """
+    Return the torques (N·m, rows × n) the hip's clearance keeps from the link, by its model.
+
+    The log's profile says the clearance (`actuators.hip_backlash_deg`) and the speed the
+    gear crosses it at; the robot reports the torques it set, before the clearance, and
+    the simulator's own actuator model (sim/actuators.py) says which of them never
+    reached the link. Zero where the log has no clearance.
+    """
+    from ..sim.actuators import ActuatorModel
+    p = log.parameters
+    lost = np.zeros_like(effort)
+    clearance = math.radians(float(p.get('actuators.hip_backlash_deg') or 0.0)
+                             if clearance_deg is None else float(clearance_deg))
+    if not clearance or effort.shape[1] < 3:
+        return lost
+    speed = math.radians(float(p.get('actuators.hip_backlash_speed_dps') or 300.0))
+    actuators = ActuatorModel(np.full(effort.shape[1] - 1, np.inf), log.period, 0, 0.0,
+                              clearance, speed)
+    for k in range(1, len(effort)):   # effort[k]: the period that ends at sample k
+        acting = actuators.apply(k, effort[k:k + 1, 1:])
+        lost[k, 1:] = effort[k, 1:] - acting[0]
+    return lost
+
+
+def equations(model: ChainModel, logs: List[ExcitationLog], settings: Settings,
+              clearances=(0.0,)) -> Equations:
+    """
+    Return the filtered equations of every contiguous stretch of the logs, joint by joint.
+
+    The unknowns of `parameter_names` without k3; the k3 column of each clearance (deg) of
+    `clearances` in `Equations.losses`.
+    """
     n = model.n
     unknowns = len(parameter_names(n))
     per_joint: list = [[] for _ in range(n)]
     targets: list = [[] for _ in range(n)]
+    losses: dict = {c: [] for c in clearances if c}
     for log in logs:
         period = log.period
         edge = int(math.ceil(settings.edge_s / period))
@@ -248,6 +327,7 @@ def equations(model: ChainModel, logs: List[ExcitationLog], settings: Settings) 
             q, effort = log.q[part], log.effort[part]
             if len(q) <= 2 * edge + 2:
                 continue
+            # the torque at t_k: the mean of the periods before and after it
             torque = np.vstack((0.5 * (effort[:-1] + effort[1:]), effort[-1:]))
             angles = _zero_phase(q, settings.differentiation_cutoff_hz, period)
             rates, accelerations = _differences(angles, period)
@@ -262,15 +342,20 @@ def equations(model: ChainModel, logs: List[ExcitationLog], settings: Settings) 
                     columns[:, j, base + 2 * (n - 1) + j - 2] = -torque[:, j]
             # F on every column and on the torque: F(Y) θ = F(Y θ) exactly
             columns = _zero_phase(columns, settings.cutoff_hz, period)
-            torque = _zero_phase(torque, settings.cutoff_hz, period)
             rows = slice(edge, len(q) - edge, keep_every)
+            for clearance_deg, parts in losses.items():   # g3 (Γ3 - κ L3), k3 = g3 κ
+                lost = clearance_losses(log, effort, clearance_deg)[:, 2]
+                lost = np.concatenate((0.5 * (lost[:-1] + lost[1:]), lost[-1:]))
+                parts.append(_zero_phase(lost, settings.cutoff_hz, period)[rows])
+            torque = _zero_phase(torque, settings.cutoff_hz, period)
             for j in range(n):
                 per_joint[j].append(columns[rows, j, :])
                 targets[j].append(torque[rows, j] if j == 1 else np.zeros(len(torque[rows])))
     if not per_joint[0]:
         raise IdentificationError('too short: no stretch of contiguous samples longer than '
                                   f'{2 * settings.edge_s:g} s')
-    return Equations([np.vstack(r) for r in per_joint], [np.concatenate(t) for t in targets])
+    return Equations([np.vstack(r) for r in per_joint], [np.concatenate(t) for t in targets],
+                     {c: np.concatenate(parts) for c, parts in losses.items()})
 
 
 @dataclass
@@ -285,6 +370,12 @@ class Identification:
     rows: int
     duration_s: float
     logs: list                    # (path, sha256) of the fitted logs
+    clearance_deg: float = 0.0    # the hip's clearance (deg) the fit found; k3 if > 0
+    clearance_grid: tuple = ()    # ((clearance, the hip equation's residual std), ...)
+
+    @property
+    def clearance(self) -> bool:
+        return self.clearance_deg > 0.0
 
     def value(self, name: str) -> float:
         return float(self.estimate[self.names.index(name)])
@@ -294,7 +385,7 @@ class Identification:
         base = n * n + 2 * n
         e = self.estimate
         return (e[:base], e[base:base + n - 1], e[base + n - 1:base + 2 * (n - 1)],
-                np.concatenate(([1.0], e[base + 2 * (n - 1):])))
+                np.concatenate(([1.0], e[base + 2 * (n - 1):base + 3 * n - 4])))
 
 
 def fit(model: ChainModel, logs: List[ExcitationLog],
@@ -308,25 +399,47 @@ def fit(model: ChainModel, logs: List[ExcitationLog],
     if duration < settings.min_duration_s:
         raise IdentificationError(f'too short: {duration:.1f} s of usable samples, the fit '
                                   f'needs {settings.min_duration_s:g} s or more')
-    eq = equations(model, logs, settings)
-    weights = np.ones(n)
+    candidates = clearance_candidates(logs, settings)
+    eq = equations(model, logs, settings, candidates)
+    grid, best, refused = [], None, None
+    for clearance_deg in candidates:   # the clearance whose hip equation fits best
+        try:
+            solved = _weighted_fit(eq.with_clearance(clearance_deg), eq.targets,
+                                   parameter_names(n, clearance_deg > 0), settings)
+        except IdentificationError as exc:
+            refused = refused or exc
+            continue
+        grid.append((clearance_deg, float(solved[3][2])))
+        # a clearance must explain 1 % of the hip's residual to be taken for one
+        if best is None or solved[3][2] < (0.99 if best[0] == 0.0 else 1.0) * best[1][3][2]:
+            best = (clearance_deg, solved)
+    if best is None:
+        raise refused
+    clearance_deg, (estimate, std_error, condition, residual_std) = best
+    return Identification(parameter_names(n, clearance_deg > 0), estimate, std_error,
+                          condition, residual_std, eq.rows, duration,
+                          [(str(log.path), log.sha256) for log in logs], clearance_deg,
+                          tuple(grid))
+
+
+def _weighted_fit(regressors: list, targets: list, names: list, settings: Settings):
+    """Return (estimate, standard errors, condition number, residual std per joint)."""
+    weights = np.ones(len(regressors))
     for _ in range(settings.max_passes):
-        stacked = np.vstack([w * a for w, a in zip(weights, eq.regressors)])
-        rhs = np.concatenate([w * b for w, b in zip(weights, eq.targets)])
+        stacked = np.vstack([w * a for w, a in zip(weights, regressors)])
+        rhs = np.concatenate([w * b for w, b in zip(weights, targets)])
         scale = np.linalg.norm(stacked, axis=0)
         if np.any(scale == 0.0):
-            dead = [parameter_names(n)[i] for i in np.flatnonzero(scale == 0.0)]
+            dead = [names[i] for i in np.flatnonzero(scale == 0.0)]
             raise IdentificationError(f'not exciting enough: {", ".join(dead)} never enter '
                                       f'the equations of these logs')
         solution, _, rank, singular = np.linalg.lstsq(stacked / scale, rhs, rcond=None)
         estimate = solution / scale
-        residual_std = np.array([np.std(a @ estimate - b)
-                                 for a, b in zip(eq.regressors, eq.targets)])
+        residual_std = np.array([np.std(a @ estimate - b) for a, b in zip(regressors, targets)])
         if np.any(residual_std == 0.0):
             break
         weights = 1.0 / residual_std
     condition = float(singular[0] / singular[-1]) if singular[-1] > 0 else math.inf
-    names = parameter_names(n)
     if rank < len(names) or condition > settings.max_condition:
         _, _, vt = np.linalg.svd(stacked / scale, full_matrices=False)
         weakest = [names[i] for i in np.argsort(-np.abs(vt[-1]))[:3]]
@@ -338,9 +451,7 @@ def fit(model: ChainModel, logs: List[ExcitationLog],
     sigma2 = float(np.sum((stacked @ estimate - rhs) ** 2)) / dof
     unit = stacked / scale
     covariance = sigma2 * np.linalg.inv(unit.T @ unit) / np.outer(scale, scale)
-    return Identification(names, estimate, np.sqrt(np.diag(covariance)), condition,
-                          residual_std, eq.rows, duration,
-                          [(str(log.path), log.sha256) for log in logs])
+    return estimate, np.sqrt(np.diag(covariance)), condition, residual_std
 
 
 def predicted_torques(identification: Optional[Identification], model: ChainModel,
@@ -353,15 +464,18 @@ def predicted_torques(identification: Optional[Identification], model: ChainMode
     """
     settings = settings or Settings()
     n = model.n
-    eq = equations(model, logs, settings)
+    # the nominal model: no friction, gains 1, the clearance as the profile says
+    clearance_deg = (identification.clearance_deg if identification is not None
+                     else float(logs[0].parameters.get('actuators.hip_backlash_deg') or 0.0))
+    eq = equations(model, logs, settings, (clearance_deg,))
     estimate = (identification.estimate if identification is not None
                 else np.concatenate((model.base_parameters, np.zeros(2 * (n - 1)),
-                                     np.ones(n - 2))))
+                                     np.ones(n - 2 + int(clearance_deg > 0)))))
     base = n * n + 2 * n
-    gains = np.concatenate(([1.0], estimate[base + 2 * (n - 1):]))
+    gains = np.concatenate(([1.0], estimate[base + 2 * (n - 1):base + 3 * n - 4]))
     measured, predicted = [], []
     for j in range(1, n):
-        a = eq.regressors[j]
+        a = eq.with_clearance(clearance_deg)[j]
         without_torque = a.copy()
         if j >= 2:
             without_torque[:, base + 2 * (n - 1) + j - 2] = 0.0
@@ -383,7 +497,7 @@ def prediction_error(identification: Optional[Identification], model: ChainModel
 
 def realize(identification: Identification, nominal: ChainModel) -> dict:
     """
-    Return model.* (and plant.* friction and gains) values of a rigid chain with these dynamics.
+    Return model.* values of a rigid chain with these dynamics, plant.* and the clearance.
 
     Lengths l_1..l_{n-1} from A_jk = l_j s_k and B_jk = l_j t_k (least squares over k > j);
     l_n does not enter the dynamics (the nominal one is kept). The masses one by one are not
@@ -432,7 +546,8 @@ def realize(identification: Identification, nominal: ChainModel) -> dict:
             'model.com_across': across.tolist(), 'model.inertia': inertia.tolist(),
             'plant.torque_gain': gains.tolist(),
             'plant.viscous_friction': np.maximum(viscous, 0.0).tolist(),
-            'plant.coulomb_friction': np.maximum(coulomb, 0.0).tolist()}
+            'plant.coulomb_friction': np.maximum(coulomb, 0.0).tolist(),
+            'actuators.hip_backlash_deg': float(identification.clearance_deg)}
 
 
 def model_file_text(values: dict, comments: List[str]) -> str:

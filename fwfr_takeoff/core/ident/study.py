@@ -48,7 +48,8 @@ def draw_plants(model, draws: int, spread: float, seed: int):
                    viscous_friction=viscous, coulomb_friction=coulomb)
 
 
-def _one(plants, r: int):
+def one_plant(plants, r: int):
+    """Return chain r of a batch of chains (`draw_plants`) as a chain of its own."""
     return replace(plants, **{key: getattr(plants, key)[r] for key in (
         'masses', 'lengths', 'com_along', 'com_across', 'inertia', 'torque_gain',
         'viscous_friction', 'coulomb_friction')})
@@ -84,8 +85,7 @@ def run_study(target: Scenario, excitation: Scenario, draws: int, spread: float,
         progress(3, total)
     out = []
     for r in range(draws):
-        plant = _one(plants, r)
-        truth = ident.true_parameters(plant)
+        plant = one_plant(plants, r)
         entry: dict = {'draw': r}
         entry['nominal'] = _outcome(target, balanced_nominal[r], max_excursion_deg)
         try:
@@ -95,13 +95,16 @@ def run_study(target: Scenario, excitation: Scenario, draws: int, spread: float,
             entry['error'] = str(exc)
             out.append(entry)
             continue
-        base = nominal.n ** 2 + 2 * nominal.n
+        truth = ident.true_parameters(plant, result.clearance)
+        n = nominal.n
+        base = n * n + 2 * n
         relevant = np.abs(truth[:base]) > 1e-3 * np.max(np.abs(truth[:base]))
         relative = np.abs(result.estimate - truth) / np.where(truth != 0, np.abs(truth), 1.0)
         entry['base_worst_error'] = float(np.max(relative[:base][relevant]))
-        entry['friction_worst_error'] = float(np.max(relative[base:base + 2 * (nominal.n - 1)]))
-        entry['gain_worst_error'] = float(np.max(relative[base + 2 * (nominal.n - 1):]))
+        entry['friction_worst_error'] = float(np.max(relative[base:base + 2 * (n - 1)]))
+        entry['gain_worst_error'] = float(np.max(relative[base + 2 * (n - 1):base + 3 * n - 4]))
         entry['condition'] = result.condition
+        entry['clearance_deg'] = result.clearance_deg
         entry['validation_relative'] = ident.prediction_error(
             result, nominal, [validating[r]])[1].tolist()
         model_values = {k: v for k, v in realized.items() if k.startswith('model.')}

@@ -16,6 +16,8 @@ Per sample k and run:
    no-load speed) before it touches the other flank; while it crosses, no torque reaches
    the link. The potentiometer is on the output shaft, so it sees the link itself.
    (The link's own motion during the crossing is neglected: a documented simplification.)
+   What the robot reports as its torques is what the Nucleo sets (`sent`): the torque
+   before the clearance, which no sensor on the prototype sees.
 4. the torque limits (control/limits.py's rule, compiled with the rest: sim/compiled.py
    `actuate`); a command that is not finite is refused and that run gets zero torque for
    the period (counted in `refused`).
@@ -52,6 +54,7 @@ class ActuatorModel:
         # finds the gear resting on its flank (the load held it there before the start)
         self.gap = np.full(runs, np.nan)
         self.refused = np.zeros(runs, dtype=np.int64)
+        self.sent = np.zeros((runs, m))   # the last torques before the clearance (N·m)
 
     def tick(self, k: int) -> bool:
         """Tell whether the knee's torque loop takes a new reference at sample k."""
@@ -67,9 +70,10 @@ class ActuatorModel:
         """Return the torques (runs, n-1) acting over [t_k, t_k+1] for the command of sample k."""
         command = kernel_array(command)
         torque = np.empty_like(command)
+        self.sent = np.empty_like(command)
         kernels().actuate(command, self.queue, self.queue_head, self.limits, self.tick(k),
                           self.knee_held, self.refused,
-                          0.5 * self.hip_backlash, self.gap_step, self.gap, torque)
+                          0.5 * self.hip_backlash, self.gap_step, self.gap, torque, self.sent)
         if self.delay:
             self.queue_head = (self.queue_head + 1) % self.delay
         return torque

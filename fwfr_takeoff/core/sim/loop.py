@@ -33,7 +33,8 @@ class PlantStage:
     The true chain, integrated over one sample period with the torques held (RK4 sub-steps).
 
     q, dq: (runs, n) rad, rad/s; effort: (runs, n) N·m, the torque that acted over the last
-    period (0 on the passive joint): what /joint_states reports beside the state.
+    period (0 on the passive joint); reported: the same as the robot reports it, the torques
+    it set before the hip's clearance (`ActuatorModel.sent`): what /joint_states carries.
     """
 
     def __init__(self, model: ChainModel, sample_period: float, substeps: int, q, dq=None):
@@ -43,16 +44,21 @@ class PlantStage:
         self.q = np.array(q, dtype=float)
         self.dq = np.zeros_like(self.q) if dq is None else np.array(dq, dtype=float)
         self.effort = np.zeros_like(self.q)
+        self.reported = self.effort
         kernels()   # loaded now rather than at the first sample
 
-    def advance(self, torque) -> None:
+    def advance(self, torque, reported=None) -> None:
         """Integrate over one period with the actuated torques (runs, n-1) held."""
         self.q, self.dq = rk4_step(self.model, self.q, self.dq, torque, self.period,
                                    self.substeps)
+        self.effort = self._joint_torques(torque)
+        self.reported = self.effort if reported is None else self._joint_torques(reported)
+
+    def _joint_torques(self, actuated) -> np.ndarray:
         effort = np.empty_like(self.q)
         effort[:, 0] = 0.0   # the passive joint
-        effort[:, 1:] = torque
-        self.effort = effort
+        effort[:, 1:] = actuated
+        return effort
 
     @property
     def state(self) -> np.ndarray:
@@ -62,7 +68,10 @@ class PlantStage:
     def state(self, value) -> None:
         n = self.q.shape[1]
         self.q, self.dq = value[:, :n].copy(), value[:, n:2 * n].copy()
+        # the hip's reported torque reaches no stage of the loop (the observer and the
+        # controller take the knee's, which the clearance leaves alone)
         self.effort = value[:, 2 * n:].copy()
+        self.reported = self.effort
 
 
 class ObserverStage:
@@ -195,7 +204,7 @@ class ClosedLoop:
     def sample(self, k: int) -> Sample:
         """Stages 1-3 at t_k: measure, estimate, control (t_k from integer ns, as in the graph)."""
         plant = self.plant
-        q_m, dq_m, effort_m = self.sensors.measure(plant.q, plant.dq, plant.effort)
+        q_m, dq_m, effort_m = self.sensors.measure(plant.q, plant.dq, plant.reported)
         estimate = self.observer.process(q_m, effort_m[:, 1])
         commanded, limited, derivatives = self.controller.process(
             seconds(k * self.period_ns), q_m, dq_m, effort_m[:, 1],
@@ -205,7 +214,8 @@ class ClosedLoop:
 
     def advance(self, k: int, command) -> None:
         """Stage 4: actuate the command of sample k and integrate to t_{k+1}."""
-        self.plant.advance(self.actuators.apply(k, command))
+        acting = self.actuators.apply(k, command)
+        self.plant.advance(acting, self.actuators.sent)
 
     # --- the whole loop's state (for the linear analysis) -----------------------------
     def _stages(self):

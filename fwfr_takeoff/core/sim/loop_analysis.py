@@ -151,7 +151,7 @@ def loop_poles(scenario: Scenario, plants: Optional[ChainModel] = None, mode: Op
     for k in range(WARM_UP * period):
         warm.actuators.apply(k, warm.sample(k).commanded)
         warm.plant.q, warm.plant.dq = starts.copy(), np.zeros_like(starts)
-        warm.plant.effort = holding.copy()
+        warm.plant.effort = warm.plant.reported = holding.copy()
     loop_map = _PeriodMap(base, mode, plants, WARM_UP * period, warm.actuators.last_tick,
                           period)
     x = warm.state

@@ -48,6 +48,20 @@ def _table(result: ident.Identification, nominal: np.ndarray) -> list:
     return lines
 
 
+def _clearance_text(result: ident.Identification, log: ident.ExcitationLog) -> str:
+    stated = float(log.parameters.get('actuators.hip_backlash_deg') or 0.0)
+    grid = ', '.join(f'{c:g}° {r:.3e}' for c, r in result.clearance_grid)
+    if not result.clearance:
+        return (f'  hip clearance: none seen (the profile says {stated:g}°); the hip equation\'s '
+                f'residual (N·m) per clearance tried: {grid}')
+    step = result.clearance_grid[1][0] if len(result.clearance_grid) > 1 else 0.0
+    share = result.value('k3') / result.value('g3')
+    return (f'  hip clearance: {result.clearance_deg - step:.2g}-{result.clearance_deg:.2g}° '
+            f'(the profile says {stated:g}°; the torque of the samples its gear crosses it '
+            f'in is lost, at the profile\'s speed; {100 * share:.0f} % of that loss confirmed '
+            f'by k3 / g3); the hip equation\'s residual (N·m) per clearance tried: {grid}')
+
+
 def cmd_identify(args) -> int:
     settings = ident.Settings(cutoff_hz=args.cutoff)
     logs = [ident.read_excitation(p) for p in args.logs]
@@ -55,7 +69,7 @@ def cmd_identify(args) -> int:
     nominal = ident.nominal_model(logs[0])
     n = nominal.n
     result = ident.fit(nominal, fit_logs, settings)
-    nominal_values = ident.true_parameters(nominal)
+    nominal_values = ident.true_parameters(nominal, result.clearance)
     realized = ident.realize(result, nominal)
     chain = _model_of(realized)
     mismatch = ident.rigid_mismatch(result, chain)
@@ -76,6 +90,8 @@ def cmd_identify(args) -> int:
                            for name, v, e in zip(result.names, result.estimate,
                                                  result.std_error)},
             'condition_number': result.condition, 'equations': result.rows,
+            'hip_clearance_deg': result.clearance_deg,
+            'hip_clearance_grid': [list(item) for item in result.clearance_grid],
             'duration_s': result.duration_s, 'validation': validation, 'model': realized,
             'rigid_mismatch': mismatch}, indent=2))
     else:
@@ -90,6 +106,7 @@ def cmd_identify(args) -> int:
               f'{result.condition:.1f}')
         print('  residual std of each joint\'s equation (N·m): ' + ', '.join(
             f'{name} {r:.2e}' for name, r in zip(ifc.joint_names(n), result.residual_std)))
+        print(_clearance_text(result, logs[0]))
         print(f'validation on {chosen} ({", ".join(str(v.path) for v in validation_logs)}): '
               'RMS error of the predicted torque')
         for name, v in validation.items():
@@ -102,6 +119,7 @@ def cmd_identify(args) -> int:
                     'model.inertia', 'plant.torque_gain', 'plant.viscous_friction',
                     'plant.coulomb_friction'):
             print(f'  {key}: ' + ', '.join(f'{v:.5g}' for v in realized[key]))
+        print(f"  actuators.hip_backlash_deg: {realized['actuators.hip_backlash_deg']:.5g}")
     if args.output:
         _write(Path(args.output), realized, result, validation_logs, validation, chosen,
                mismatch)
@@ -129,8 +147,9 @@ def _write(path: Path, realized: dict, result: ident.Identification, validation_
         f'  {name} = {value:.5e} ± {error:.1e} {ident.parameter_units(name)}'
         for name, value, error in zip(result.names, result.estimate, result.std_error)] + [
         'model.* is what the controllers and the analysis use; plant.* (friction, torque',
-        'gains) is what a simulation of this robot gives its plant: laid over a scenario',
-        'alone, this file makes the simulator the identified robot.']
+        'gains) and the hip\'s clearance are what a simulation of this robot gives its',
+        'plant: laid over a scenario alone, this file makes the simulator the identified',
+        'robot.']
     values = {'model.source': f'identified on {today} from {sources}', **realized}
     values = {k: (float(v) if isinstance(v, float) and math.isfinite(v) else v)
               for k, v in values.items()}
