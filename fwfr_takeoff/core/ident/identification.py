@@ -401,7 +401,9 @@ def fit(model: ChainModel, logs: List[ExcitationLog],
                                   f'needs {settings.min_duration_s:g} s or more')
     candidates = clearance_candidates(logs, settings)
     eq = equations(model, logs, settings, candidates)
-    grid, best, refused = [], None, None
+    grid: list = []
+    best = None
+    refused: Optional[IdentificationError] = None
     for clearance_deg in candidates:   # the clearance whose hip equation fits best
         try:
             solved = _weighted_fit(eq.with_clearance(clearance_deg), eq.targets,
@@ -414,7 +416,7 @@ def fit(model: ChainModel, logs: List[ExcitationLog],
         if best is None or solved[3][2] < (0.99 if best[0] == 0.0 else 1.0) * best[1][3][2]:
             best = (clearance_deg, solved)
     if best is None:
-        raise refused
+        raise refused or IdentificationError('no clearance of the grid gave a fit')
     clearance_deg, (estimate, std_error, condition, residual_std) = best
     return Identification(parameter_names(n, clearance_deg > 0), estimate, std_error,
                           condition, residual_std, eq.rows, duration,
