@@ -9,7 +9,7 @@ from fwfr_takeoff.core.dynamics.model import ChainModel, base_parameter_names
 from fwfr_takeoff.core.dynamics.verification import JacobianChain
 from fwfr_takeoff.core.ident import identification as ident
 from fwfr_takeoff.core.ident import study
-from fwfr_takeoff.core.logs.mcap_log import LogWriter
+from fwfr_takeoff.core.logs.mcap_log import LogWriter, read_log
 from fwfr_takeoff.core.logs.runlog import write_simulation
 from fwfr_takeoff.core.logs import cdr
 from fwfr_takeoff.core import contract as ifc
@@ -188,3 +188,20 @@ def test_the_robot_reports_the_hip_torque_it_set_not_what_crossed_the_clearance(
     assert lost.sum() >= 8   # the samples of the clearance's crossings after reversals
     kept = ~lost & (record.effort[:, 2] != 0.0)
     np.testing.assert_array_equal(record.effort_measured[kept, 2], record.effort[kept, 2])
+
+
+@pytest.mark.graph
+def test_graph_run_with_an_identified_model_and_a_true_plant(draw, tmp_path):
+    """Over the graph: a model file given by a relative path, the true plant by --set."""
+    folder, (fit, _), _, overrides = draw
+    assert run('identify', fit, '-o', tmp_path / 'robot.yaml').returncode == 0
+    sets = [f'--set={key}={json.dumps(value)}' for key, value in overrides.items()]
+    out = subprocess.run(CLI + ['run', 'paper_sim', '--profile', 'prototype,robot.yaml',
+                                '--set', 'timing.duration=2.0', '--no-plots', '-o', 'run',
+                                *sets], capture_output=True, text=True, timeout=300,
+                         cwd=tmp_path)
+    assert out.returncode == 0, out.stdout + out.stderr
+    parameters = read_log(tmp_path / 'run' / 'paper_sim.mcap').parameters
+    assert parameters['model.source'].startswith('identified on')
+    assert parameters['plant.masses'] == overrides['plant.masses']
+    assert parameters['scenario.profile'] == f'prototype,{tmp_path / "robot.yaml"}'

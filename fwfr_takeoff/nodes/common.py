@@ -163,9 +163,12 @@ class FwfrNode(Node):
         values = dict(file_values)   # another stage's groups come from the scenario file
         for spec in P.specs_for(stage):
             default = file_values.get(spec.name, spec.default)
-            # no value to declare (required, or an empty list: rclpy would take [] for a
-            # byte array and refuse the doubles a user gives): a typed parameter, unset
-            unset = default is P.REQUIRED or (spec.kind is list and not default)
+            # no value to declare (required), or an empty list that a user sets: rclpy would
+            # take [] for a byte array and refuse the doubles given, so the parameter is
+            # declared by its type and takes the user's value (an empty list nobody sets
+            # stays [], which `ros2 param dump` can write, an unset parameter not)
+            unset = default is P.REQUIRED or (spec.kind is list and not default
+                                              and spec.name in self._parameter_overrides)
             declared = self._declare(spec.name, _UNSET[spec.kind] if unset else default,
                                      descriptor(spec.kind, spec.description, spec.check), spec)
             if declared.type_ != Parameter.Type.NOT_SET:

@@ -22,7 +22,7 @@ class CascadeController:
     links 3..n (a PiecewiseBezier; the controller node replaces it at run time).
     knee_dither: None, or dither(t) -> a torque (N·m) added to the balancer's knee torque,
     a known excitation independent of the state for identifying the robot: a knee torque
-    that is all feedback of the state cannot tell the knee's friction from its inertia.
+    that is all feedback of the state biases the fit (core/ident/identification.py).
     """
 
     def __init__(self, linearization: LegLinearization, reference: LegReference, balancer,

@@ -47,8 +47,10 @@ another explains 1 % of its residual. The grid's clearances act through whole sa
 lost torque, so the clearance is found to one step (0.6° at the profile's 300°/s).
 
 The knee's torque must carry an excitation of its own (`controller.knee_dither_*`): a knee
-torque that is all feedback of the state cannot tell the knee's friction from its inertia
-(measured: without it the estimates fall by 70 % at a condition number of 130).
+torque that is all feedback of the state is correlated with the state's errors, and the
+fit is biased (measured on 5 draws without it: condition numbers 56-101, base parameters up
+to 6.4 % off; with it 9-18 and 0.5 %). Early in this work, with the filter on the angles
+only, the estimates came out 70 % low without it.
 """
 from __future__ import annotations
 
@@ -194,8 +196,9 @@ def check_logs(logs: List[ExcitationLog], n: int, settings: Settings) -> None:
         if not log.parameters.get('controller.knee_dither_torque'):
             raise IdentificationError(
                 f'{log.path}: not exciting enough: the knee torque has no excitation of its '
-                f'own (controller.knee_dither_torque is 0), so its friction cannot be told '
-                f'from its inertia; record config/excitation.yaml')
+                f'own (controller.knee_dither_torque is 0), it is all feedback of the state, '
+                f'which biases the fit (base parameters up to 6 % off against 0.5 %); '
+                f'record config/excitation.yaml')
 
 
 def parameter_names(n: int, clearance: bool = False) -> list:

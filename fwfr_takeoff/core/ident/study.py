@@ -107,6 +107,8 @@ def run_study(target: Scenario, excitation: Scenario, draws: int, spread: float,
         entry['clearance_deg'] = result.clearance_deg
         entry['validation_relative'] = ident.prediction_error(
             result, nominal, [validating[r]])[1].tolist()
+        entry['validation_nominal_relative'] = ident.prediction_error(
+            None, nominal, [validating[r]])[1].tolist()
         model_values = {k: v for k, v in realized.items() if k.startswith('model.')}
         identified = target.with_overrides(model_values)
         balanced = simulate_batch(identified, 1, plant_model=plant, seeds=[seed + r])[0]
