@@ -8,6 +8,7 @@
 #include <stdlib.h>
 #include <string.h>
 
+#include "fwfr_drives.h"
 #include "fwfr_firmware.h"
 
 static int failures;
@@ -380,6 +381,32 @@ static void fuzz(long frames)
            frames, valid_commands);
 }
 
+/* the encoders' frames, the ESCON's set value and the hip servo's command */
+static void drives(void)
+{
+    uint16_t angle = 0xFFFFu;
+    uint8_t bytes[2] = {0, 0};
+    CHECK(fwfr_as5047_angle(0x0000u, &angle) == FWFR_AS5047_OK && angle == 0, "as5047 0");
+    CHECK(fwfr_as5047_angle(0x8001u, &angle) == FWFR_AS5047_OK && angle == 1, "as5047 1");
+    CHECK(fwfr_as5047_angle(0x3FFFu, &angle) == FWFR_AS5047_OK && angle == 0x3FFFu,
+          "as5047 full");
+    CHECK(fwfr_as5047_angle(0x0001u, &angle) == FWFR_AS5047_PARITY, "as5047 parity");
+    CHECK(fwfr_as5047_angle(0xBFFFu, &angle) == FWFR_AS5047_PARITY, "as5047 parity 2");
+    CHECK(fwfr_as5047_angle(0xC000u, &angle) == FWFR_AS5047_ERROR_FLAG, "as5047 flag");
+    CHECK(fwfr_escon_compare(0, 6000, 16800u) == 8400u, "escon zero");
+    CHECK(fwfr_escon_compare(6000, 6000, 16800u) == 15120u, "escon +full (90 %%)");
+    CHECK(fwfr_escon_compare(-6000, 6000, 16800u) == 1680u, "escon -full (10 %%)");
+    CHECK(fwfr_escon_compare(32000, 6000, 16800u) == 15120u, "escon beyond full");
+    CHECK(fwfr_escon_compare(3000, 6000, 16800u) == 11760u, "escon half");
+    CHECK(fwfr_jrk_command(100, 2000, 0, bytes) == 1 && bytes[0] == 0xFFu, "jrk off");
+    CHECK(fwfr_jrk_command(0, 2000, 1, bytes) == 2 && bytes[0] == 0xC0u && bytes[1] == 0x40u,
+          "jrk zero: target 2048");
+    CHECK(fwfr_jrk_command(2000, 2000, 1, bytes) == 2 && bytes[0] == 0xD8u &&
+          bytes[1] == 0x52u, "jrk +full: target 2648");
+    CHECK(fwfr_jrk_command(-2000, 2000, 1, bytes) == 2 && bytes[0] == 0xC8u &&
+          bytes[1] == 0x2Du, "jrk -full: target 1448");
+}
+
 int main(int argc, char **argv)
 {
     int count;
@@ -391,6 +418,7 @@ int main(int argc, char **argv)
     CHECK(count > 20, "only %d vectors read from %s", count, argv[1]);
     logic();
     fixed_delay();
+    drives();
     fuzz(argc > 2 ? atol(argv[2]) : 1000000L);
     printf("vectors: %d; %s\n", count, failures ? "FAILED" : "all passed");
     return failures ? 1 : 0;

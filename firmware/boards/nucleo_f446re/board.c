@@ -1,0 +1,279 @@
+/*
+ * NUCLEO-F446RE: the clock, the pins, the peripherals and the HAL of fwfr_firmware.h, and
+ * the main loop (board.h has the pin map).
+ *
+ * Everything of the firmware core runs in the main loop, never in an interrupt: the
+ * cycle timer's interrupt only marks the cycle due, and the PC link's receive interrupt
+ * only fills a ring. So the cycle and the frames received never run at once, and the
+ * core needs no locks. The transmit side is a ring emptied by the USART's interrupt: a
+ * STATE (up to 24 bytes, 1 ms at 230400 bit/s) never blocks the loop.
+ *
+ * The torques are off from reset (the ESCON's enable low, its set value at 50 %, the
+ * hip's motor off) until the core enables them: after a HELLO, with a valid command, and
+ * again on any watchdog trip or encoder error (the core's rules).
+ */
+#include <stddef.h>
+#include <stdint.h>
+
+#include "board.h"
+#include "fwfr_drives.h"
+#include "fwfr_firmware.h"
+#include "stm32f446.h"
+
+#define RING 256u   /* bytes; a power of two */
+
+typedef struct {
+    volatile uint8_t data[RING];
+    volatile uint16_t head, tail;   /* head: written by the producer, tail: by the consumer */
+} ring;
+
+static ring rx, tx;
+static volatile uint8_t cycle_due;
+/* the longest cycle so far in CPU cycles (DWT), for a debugger: `print fwfr_cycle_max` */
+volatile uint32_t fwfr_cycle_max;
+static fwfr_firmware firmware;
+
+static int ring_put(ring *r, uint8_t byte)
+{
+    uint16_t next = (uint16_t)((r->head + 1u) & (RING - 1u));
+    if (next == r->tail)
+        return 0;   /* full: the byte is dropped (the protocol's CRC and COBS see it) */
+    r->data[r->head] = byte;
+    r->head = next;
+    return 1;
+}
+
+static int ring_get(ring *r, uint8_t *byte)
+{
+    if (r->tail == r->head)
+        return 0;
+    *byte = r->data[r->tail];
+    r->tail = (uint16_t)((r->tail + 1u) & (RING - 1u));
+    return 1;
+}
+
+/* --- clock and pins ------------------------------------------------------------------ */
+static void clock_init(void)
+{
+    RCC_CR |= RCC_CR_HSION;
+    while (!(RCC_CR & RCC_CR_HSIRDY)) {
+    }
+    /* HSI 16 MHz / M 16 = 1 MHz, x N 336 = 336 MHz, / P 4 = 84 MHz; Q 7, R 2 (unused) */
+    RCC_PLLCFGR = 16u | (336u << 6) | (1u << 16) | (7u << 24) | (2u << 28);
+    RCC_CR |= RCC_CR_PLLON;
+    while (!(RCC_CR & RCC_CR_PLLRDY)) {
+    }
+    FLASH_ACR = 2u | FLASH_ACR_PRFTEN | FLASH_ACR_ICEN | FLASH_ACR_DCEN;   /* 2 wait states */
+    RCC_CFGR = RCC_CFGR_PPRE1_DIV2 | RCC_CFGR_SW_PLL;   /* AHB /1, APB1 /2, APB2 /1 */
+    while ((RCC_CFGR & RCC_CFGR_SWS_MASK) != RCC_CFGR_SWS_PLL) {
+    }
+}
+
+static void pin_mode(uint32_t port, unsigned pin, uint32_t mode, uint32_t alternate)
+{
+    GPIO_MODER(port) = (GPIO_MODER(port) & ~(3u << (2 * pin))) | (mode << (2 * pin));
+    GPIO_OSPEEDR(port) |= 2u << (2 * pin);   /* fast */
+    if (mode == GPIO_MODE_AF) {
+        if (pin < 8)
+            GPIO_AFRL(port) = (GPIO_AFRL(port) & ~(0xFu << (4 * pin))) |
+                              (alternate << (4 * pin));
+        else
+            GPIO_AFRH(port) = (GPIO_AFRH(port) & ~(0xFu << (4 * (pin - 8)))) |
+                              (alternate << (4 * (pin - 8)));
+    }
+}
+
+static void pin_write(uint32_t port, unsigned pin, int high)
+{
+    GPIO_BSRR(port) = high ? (1u << pin) : (1u << (pin + 16));
+}
+
+/* --- the peripherals --------------------------------------------------------------- */
+static void usart_init(uint32_t usart, uint32_t clock_hz, uint32_t baud, int interrupts)
+{
+    USART_BRR(usart) = (clock_hz + baud / 2u) / baud;   /* oversampling by 16 */
+    USART_CR1(usart) = USART_CR1_UE | USART_CR1_TE | USART_CR1_RE |
+                       (interrupts ? USART_CR1_RXNEIE : 0u);
+}
+
+static void peripherals_init(void)
+{
+    RCC_AHB1ENR |= RCC_AHB1ENR_GPIOA | RCC_AHB1ENR_GPIOB | RCC_AHB1ENR_GPIOC;
+    RCC_APB1ENR |= RCC_APB1ENR_TIM2 | RCC_APB1ENR_TIM3 | RCC_APB1ENR_TIM5 |
+                   RCC_APB1ENR_USART2;
+    RCC_APB2ENR |= RCC_APB2ENR_USART1 | RCC_APB2ENR_ADC1 | RCC_APB2ENR_SPI1;
+    /* the drives off before any pin drives them */
+    pin_write(GPIOA_BASE, 8, 0);
+    pin_mode(GPIOA_BASE, 8, GPIO_MODE_OUTPUT, 0);          /* ESCON enable */
+    pin_mode(GPIOA_BASE, 2, GPIO_MODE_AF, 7);              /* USART2: the PC */
+    pin_mode(GPIOA_BASE, 3, GPIO_MODE_AF, 7);
+    pin_mode(GPIOA_BASE, 9, GPIO_MODE_AF, 7);              /* USART1: the hip's drive */
+    pin_mode(GPIOA_BASE, 10, GPIO_MODE_AF, 7);
+    pin_mode(GPIOA_BASE, 5, GPIO_MODE_AF, 5);              /* SPI1: the encoders */
+    pin_mode(GPIOA_BASE, 6, GPIO_MODE_AF, 5);
+    pin_mode(GPIOA_BASE, 7, GPIO_MODE_AF, 5);
+    pin_write(GPIOB_BASE, 6, 1);
+    pin_write(GPIOC_BASE, 7, 1);
+    pin_mode(GPIOB_BASE, 6, GPIO_MODE_OUTPUT, 0);          /* θ1's chip select */
+    pin_mode(GPIOC_BASE, 7, GPIO_MODE_OUTPUT, 0);          /* θ2's chip select */
+    pin_mode(GPIOA_BASE, 0, GPIO_MODE_ANALOG, 0);          /* the hip's potentiometer */
+    pin_mode(GPIOB_BASE, 4, GPIO_MODE_AF, 2);              /* TIM3 CH1: the ESCON's PWM */
+
+    usart_init(USART2_BASE, BOARD_APB1_HZ, BOARD_PC_BAUD, 1);
+    usart_init(USART1_BASE, BOARD_APB2_HZ, BOARD_HIP_BAUD, 0);
+    SPI_CR1(SPI1_BASE) = SPI_CR1_CPHA | SPI_CR1_MSTR | SPI_CR1_BR_DIV16 | SPI_CR1_SSI |
+                         SPI_CR1_SSM | SPI_CR1_DFF;
+    SPI_CR1(SPI1_BASE) |= SPI_CR1_SPE;
+    ADC_CCR = ADC_CCR_ADCPRE_DIV4;         /* 21 MHz */
+    ADC_SMPR2 = 4u;                        /* channel 0: 84 cycles */
+    ADC_SQR1 = 0u;                         /* one conversion */
+    ADC_SQR3 = 0u;                         /* of channel 0 */
+    ADC_CR2 = ADC_CR2_ADON;
+
+    /* TIM3: the ESCON's PWM at 5 kHz from 84 MHz, 50 % (no torque) */
+    TIM_PSC(TIM3_BASE) = 0u;
+    TIM_ARR(TIM3_BASE) = 2u * BOARD_APB1_HZ / BOARD_PWM_HZ - 1u;
+    TIM_CCR1(TIM3_BASE) = fwfr_escon_compare(0, BOARD_KNEE_FULL_SCALE,
+                                             2u * BOARD_APB1_HZ / BOARD_PWM_HZ);
+    TIM_CCMR1(TIM3_BASE) = TIM_CCMR1_OC1M_PWM1 | TIM_CCMR1_OC1PE;
+    TIM_CCER(TIM3_BASE) = TIM_CCER_CC1E;
+    TIM_EGR(TIM3_BASE) = TIM_EGR_UG;
+    TIM_CR1(TIM3_BASE) = TIM_CR1_ARPE | TIM_CR1_CEN;
+    /* TIM5: the free-running µs clock */
+    TIM_PSC(TIM5_BASE) = 2u * BOARD_APB1_HZ / 1000000u - 1u;
+    TIM_ARR(TIM5_BASE) = 0xFFFFFFFFu;
+    TIM_EGR(TIM5_BASE) = TIM_EGR_UG;
+    TIM_CR1(TIM5_BASE) = TIM_CR1_CEN;
+    /* the DWT's cycle counter, for the cycle's time */
+    DEMCR |= DEMCR_TRCENA;
+    DWT_CYCCNT = 0u;
+    DWT_CTRL |= DWT_CTRL_CYCCNTENA;
+}
+
+static void cycle_timer_start(uint16_t period_us)
+{
+    TIM_PSC(TIM2_BASE) = 2u * BOARD_APB1_HZ / 1000000u - 1u;   /* 1 MHz */
+    TIM_ARR(TIM2_BASE) = (uint32_t)period_us - 1u;
+    TIM_EGR(TIM2_BASE) = TIM_EGR_UG;
+    TIM_SR(TIM2_BASE) = 0u;
+    TIM_DIER(TIM2_BASE) = TIM_DIER_UIE;
+    NVIC_ISER(IRQ_TIM2 / 32u) = 1u << (IRQ_TIM2 % 32u);
+    NVIC_ISER(IRQ_USART2 / 32u) = 1u << (IRQ_USART2 % 32u);
+    TIM_CR1(TIM2_BASE) = TIM_CR1_CEN;
+}
+
+/* --- interrupts ---------------------------------------------------------------------- */
+void TIM2_IRQHandler(void)
+{
+    TIM_SR(TIM2_BASE) = 0u;
+    cycle_due = 1;
+}
+
+void USART2_IRQHandler(void)
+{
+    uint32_t status = USART_SR(USART2_BASE);
+    uint8_t byte;
+    if (status & (USART_SR_RXNE | USART_SR_ORE))   /* reading DR clears both */
+        (void)ring_put(&rx, (uint8_t)USART_DR(USART2_BASE));
+    if ((USART_CR1(USART2_BASE) & USART_CR1_TXEIE) && (status & USART_SR_TXE)) {
+        if (ring_get(&tx, &byte))
+            USART_DR(USART2_BASE) = byte;
+        else
+            USART_CR1(USART2_BASE) &= ~USART_CR1_TXEIE;
+    }
+}
+
+/* --- the HAL of the firmware core ---------------------------------------------------- */
+static uint16_t spi_frame(uint32_t cs_port, unsigned cs_pin, uint16_t out)
+{
+    uint16_t in;
+    pin_write(cs_port, cs_pin, 0);
+    SPI_DR(SPI1_BASE) = out;
+    while (!(SPI_SR(SPI1_BASE) & SPI_SR_RXNE)) {
+    }
+    in = (uint16_t)SPI_DR(SPI1_BASE);
+    while (SPI_SR(SPI1_BASE) & SPI_SR_BSY) {
+    }
+    pin_write(cs_port, cs_pin, 1);   /* the AS5047 needs CS high >= 350 ns between frames */
+    return in;
+}
+
+/* the angle of one AS5047: ask for ANGLECOM, then clock the answer out with a NOP */
+static int read_as5047(uint32_t cs_port, unsigned cs_pin, uint16_t *angle)
+{
+    (void)spi_frame(cs_port, cs_pin, FWFR_AS5047_READ_ANGLE);
+    return fwfr_as5047_angle(spi_frame(cs_port, cs_pin, FWFR_AS5047_NOP), angle);
+}
+
+static int hal_read_encoders(void *context, uint16_t *theta1, uint16_t *theta2)
+{
+    int first = read_as5047(GPIOB_BASE, 6, theta1);
+    int second = read_as5047(GPIOC_BASE, 7, theta2);
+    (void)context;
+    return first != FWFR_AS5047_OK || second != FWFR_AS5047_OK;   /* STATE's flag */
+}
+
+static uint16_t hal_read_hip(void *context)
+{
+    (void)context;
+    ADC_CR2 |= ADC_CR2_SWSTART;
+    while (!(ADC_SR & ADC_SR_EOC)) {
+    }
+    return (uint16_t)(ADC_DR & 0x0FFFu);
+}
+
+static void hal_set_torques(void *context, int16_t knee, int16_t hip, int enabled)
+{
+    uint8_t command[2];
+    size_t length = fwfr_jrk_command(hip, BOARD_HIP_FULL_SCALE, enabled, command);
+    size_t i;
+    (void)context;
+    TIM_CCR1(TIM3_BASE) = fwfr_escon_compare(enabled ? knee : 0, BOARD_KNEE_FULL_SCALE,
+                                             TIM_ARR(TIM3_BASE) + 1u);
+    pin_write(GPIOA_BASE, 8, enabled);
+    for (i = 0; i < length; ++i) {   /* 2 bytes: 0.17 ms at 115200 bit/s */
+        while (!(USART_SR(USART1_BASE) & USART_SR_TXE)) {
+        }
+        USART_DR(USART1_BASE) = command[i];
+    }
+}
+
+static void hal_uart_write(void *context, const uint8_t *bytes, size_t n)
+{
+    size_t i;
+    (void)context;
+    for (i = 0; i < n; ++i)
+        (void)ring_put(&tx, bytes[i]);   /* a full ring drops bytes: counted by the PC */
+    USART_CR1(USART2_BASE) |= USART_CR1_TXEIE;
+}
+
+static uint32_t hal_micros(void *context)
+{
+    (void)context;
+    return TIM_CNT(TIM5_BASE);
+}
+
+int main(void)
+{
+    static const fwfr_hal hal = {0, hal_read_encoders, hal_read_hip, hal_set_torques,
+                                 hal_uart_write, hal_micros};
+    fwfr_config config = fwfr_default_config();
+    uint8_t byte;
+    clock_init();
+    peripherals_init();
+    hal_set_torques(0, 0, 0, 0);
+    fwfr_fw_init(&firmware, &hal, &config);
+    cycle_timer_start(config.period_us);
+    for (;;) {
+        while (ring_get(&rx, &byte))
+            fwfr_fw_receive(&firmware, &byte, 1);
+        if (cycle_due) {
+            uint32_t start = DWT_CYCCNT, spent;
+            cycle_due = 0;
+            fwfr_fw_cycle(&firmware);
+            spent = DWT_CYCCNT - start;
+            if (spent > fwfr_cycle_max)
+                fwfr_cycle_max = spent;
+        }
+    }
+}

@@ -1,0 +1,46 @@
+"""The firmware on its target: the board's image for the Cortex-M4, the core's tests under QEMU."""
+import re
+import subprocess
+from pathlib import Path
+
+import pytest
+
+pytestmark = pytest.mark.unit
+
+REPO = Path(__file__).resolve().parents[1]
+FIRMWARE = REPO / 'firmware'
+
+
+@pytest.fixture(scope='module')
+def toolchain():
+    """Install the Arm toolchain and QEMU where they are missing (apt), or fail saying so."""
+    result = subprocess.run(['bash', str(REPO / 'scripts' / 'arm_toolchain.sh')],
+                            capture_output=True, text=True, timeout=1200)
+    assert result.returncode == 0, result.stdout + result.stderr
+
+
+def make(target, build):
+    return subprocess.run(['make', '-C', str(FIRMWARE), target, f'BUILD={build}'],
+                          capture_output=True, text=True, timeout=900)
+
+
+def test_board_image_builds_without_warnings_and_fits(toolchain, tmp_path):
+    out = make('arm', tmp_path)
+    assert out.returncode == 0, out.stdout + out.stderr
+    assert 'warning' not in out.stderr.lower(), out.stderr
+    use = re.search(r'flash (\d+) of 524288 bytes .* RAM (\d+) of 131072 bytes', out.stdout)
+    assert use, out.stdout
+    flash, ram = int(use.group(1)), int(use.group(2))
+    assert 2000 < flash < 64 * 1024 and 500 < ram < 16 * 1024, out.stdout
+    image = tmp_path / 'arm' / 'fwfr_nucleo_f446re.bin'
+    assert flash - 64 <= image.stat().st_size <= flash + 64
+    vectors = image.read_bytes()[:8]   # the stack's top in RAM, a Thumb reset address
+    stack, reset = int.from_bytes(vectors[:4], 'little'), int.from_bytes(vectors[4:], 'little')
+    assert stack == 0x20020000 and 0x08000000 < reset < 0x08080000 and reset & 1
+
+
+def test_core_passes_the_shared_vectors_on_a_cortex_m4_under_qemu(toolchain, tmp_path):
+    out = make('qemu-test', tmp_path)
+    assert out.returncode == 0, out.stdout + out.stderr
+    assert re.search(r'vectors: (\d+); all passed', out.stdout), out.stdout
+    assert 'fuzz: 200000 random or mutated frames fed' in out.stdout, out.stdout
