@@ -1,10 +1,12 @@
-"""Tests that start node processes: the package's own launcher in a domain of their own."""
+"""Tests that start node processes (the launcher in a domain of their own), and a fake board."""
 import os
 import sys
+import threading
 from pathlib import Path
 
 import yaml
 
+from fwfr_takeoff.core.bridge import protocol as pr
 from fwfr_takeoff.tools.launch import DomainLock, Graph, graph_environment, nest
 
 REPO = Path(__file__).resolve().parents[1]
@@ -35,3 +37,29 @@ def close_graph(graph: Graph) -> dict:
     codes = graph.stop()
     graph.domain.close()
     return codes
+
+
+def fake_nucleo(ack):
+    """
+    Open a pty whose far end answers every HELLO with the HELLO_ACK `ack`; (path, close).
+
+    A board that answers, with another version, cycle or delay than the PC asks for.
+    """
+    master, slave = os.openpty()
+
+    def serve():
+        reader = pr.FrameReader()
+        while True:
+            try:
+                data = os.read(master, 256)
+            except OSError:
+                return
+            for frame in reader.feed(data):
+                if isinstance(frame, pr.Hello):
+                    os.write(master, pr.encode_frame(ack))
+    threading.Thread(target=serve, daemon=True).start()
+
+    def close():
+        os.close(master)
+        os.close(slave)
+    return os.ttyname(slave), close

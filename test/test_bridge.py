@@ -29,7 +29,7 @@ from fwfr_takeoff.core.sim.simulator import simulate
 from fwfr_takeoff.hardware.emulator import Faults, NucleoEmulator
 from fwfr_takeoff.hardware.link import LinkError, NucleoLink
 from fwfr_takeoff.ros_env import localhost_by_default
-from graph_helpers import CLI
+from graph_helpers import CLI, fake_nucleo
 
 # the prototype as it is: 500 Hz, answers two cycles after their sample (its profile);
 # paper_experiment is the hanging balance, paper_sim the inverted one
@@ -112,28 +112,6 @@ def test_a_port_that_cannot_be_opened_is_named(tmp_path):
                       answer_cycles=2)
     with pytest.raises(LinkError, match='no-such-port'):
         link.start()
-
-
-def fake_nucleo(ack):
-    """Open a pty whose far end answers every HELLO with the HELLO_ACK `ack`; (path, close)."""
-    master, slave = os.openpty()
-
-    def serve():
-        reader = pr.FrameReader()
-        while True:
-            try:
-                data = os.read(master, 256)
-            except OSError:
-                return
-            for frame in reader.feed(data):
-                if isinstance(frame, pr.Hello):
-                    os.write(master, pr.encode_frame(ack))
-    threading.Thread(target=serve, daemon=True).start()
-
-    def close():
-        os.close(master)
-        os.close(slave)
-    return os.ttyname(slave), close
 
 
 @pytest.mark.node

@@ -3,7 +3,8 @@
 # file (or --bridge-config FILE); the Nucleo emulator mounts its sensors by the same
 # calibration, so `nucleo-emulator` and the bridge agree out of the box.
 #
-# Calibrate on the bench (README, "From the simulator to the bench"): hold each joint at
+# Calibrate on the bench with `fwfr-takeoff bringup PORT` (README, "From the simulator to the
+# bench", step 3), or by hand: hold each joint at
 # θ = 0 and read its counts (offsets); turn it by a known angle for the sign (directions);
 # the hip potentiometer's scale from two known angles.
 /plant:

@@ -12,10 +12,11 @@ import argparse
 import os
 import sys
 
+from ..core.bridge.bringup import BringupError
 from ..core.ident.identification import IdentificationError
 from ..core.logs.mcap_log import LogError
 from ..core.sim.parameters import ConfigError
-from .commands import analysis, bench, graph, hardware, identify, logs, simulation
+from .commands import analysis, bench, bringup, graph, hardware, identify, logs, simulation
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -24,7 +25,7 @@ def build_parser() -> argparse.ArgumentParser:
         description='Balance a flapping-wing robot on a branch before take-off: simulate, '
                     'analyse and compare the leg controllers, run the ROS graph, study logs.')
     sub = parser.add_subparsers(dest='command', required=True, metavar='COMMAND')
-    for module in (simulation, analysis, graph, hardware, logs, identify, bench):
+    for module in (simulation, analysis, graph, hardware, bringup, logs, identify, bench):
         module.register(sub)
     return parser
 
@@ -33,7 +34,7 @@ def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)
-    except (ConfigError, LogError, IdentificationError) as exc:
+    except (ConfigError, LogError, IdentificationError, BringupError) as exc:
         print(f'fwfr-takeoff: error: {exc}', file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -1,0 +1,151 @@
+"""`fwfr-takeoff bringup` against the Nucleo emulator, its computations, and bad benches."""
+import os
+import pty
+import subprocess
+import time
+
+import numpy as np
+import pytest
+
+from fwfr_takeoff.core.bridge import bringup as bu
+from fwfr_takeoff.core.bridge import protocol as pr
+from fwfr_takeoff.core.bridge.calibration import Calibration
+from fwfr_takeoff.core.sim.parameters import read_parameter_file
+from fwfr_takeoff.core.sim.scenario import load_scenario
+from fwfr_takeoff.ros_env import localhost_by_default
+from graph_helpers import CLI, fake_nucleo
+
+# how the emulator's sensors are mounted: offsets and directions a bring-up must find
+MOUNTING = """/plant:
+  ros__parameters:
+    serial:
+      baud: 230400
+    calibration:
+      offsets: [1000.0, 15000.0, 1800.0]
+      scales: [0.00038349519697141, 0.00038349519697141, 0.0015339807878856]
+      directions: [-1.0, 1.0, -1.0]
+      torque_gains: [1.0, 1.0]
+"""
+
+
+def _state(k, counts, flags=0):
+    return pr.State(seq=k % 256, sample=k, time_us=2000 * k, theta1=counts[0],
+                    theta2=counts[1], hip=counts[2], command_seq=0, flags=flags)
+
+
+@pytest.mark.unit
+def test_offsets_directions_and_encoder_checks():
+    calibration = Calibration()
+    scales = calibration.scales
+    pose = np.radians([-90.0, 10.0, -5.0])
+    mounted = Calibration((1000, 15000, 1800), scales, (-1, 1, -1))
+    counts = mounted.counts(pose)
+    assert bu.offsets_at_pose(counts, pose, scales, (-1, 1, -1)) == pytest.approx(
+        [1000, 15000, 1800], abs=1.0)
+    assert bu.direction(+40.0, -2.0, 1.0, 'θ1') == -1 and bu.direction(-40.0, -2.0, 1.0, 'θ1') == 1
+    with pytest.raises(bu.BringupError, match='did not move clearly'):
+        bu.direction(3.0, 1.0, 1.0, 'θ2')
+    rest = [_state(k, (100 + k % 2, 200, 2000)) for k in range(100)]
+    report = bu.encoder_report(rest, calibration)
+    assert report[0]['distinct_counts'] == 2 and report[1]['distinct_counts'] == 1
+    bu.check_encoders(report, len(rest))
+    flagged = rest[:50] + [_state(k, (100, 200, 2000), pr.ENCODER_FAULT) for k in range(50, 53)]
+    with pytest.raises(bu.BringupError, match='encoder error flag in 3 of 53'):
+        bu.check_encoders(bu.encoder_report(flagged, calibration), len(flagged))
+    railed = [_state(k, (100, 200, 4095)) for k in range(10)]
+    with pytest.raises(bu.BringupError, match='on a rail'):
+        bu.check_encoders(bu.encoder_report(railed, calibration), len(railed))
+    # the step torque moves every joint, the way M⁻¹ says
+    model = load_scenario('paper_experiment').model
+    q = np.radians([-90.0, 0.0, 0.0])
+    torque, acceleration = bu.step_torque(model.mass_matrix(q), model.gravity_vector(q),
+                                          0.005, [1e-3] * 3)
+    assert max(abs(t) for t in torque) == 0.005 and np.all(np.abs(acceleration) > 0.1)
+
+
+def _emulator(tmp_path, env, extra=()):
+    mounting = tmp_path / 'mounting.yaml'
+    mounting.write_text(MOUNTING)
+    link = tmp_path / 'nucleo'
+    emulator = subprocess.Popen(
+        CLI + ['nucleo-emulator', 'paper_experiment', '--profile', 'prototype', '--set',
+               'initial.offset_deg=[0]', '--bridge-config', str(mounting), '--link', str(link),
+               '--duration', '60', *extra],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    deadline = time.monotonic() + 60
+    while not link.exists() and time.monotonic() < deadline and emulator.poll() is None:
+        time.sleep(0.05)
+    assert link.exists(), emulator.communicate(timeout=10)
+    return emulator, link
+
+
+@pytest.mark.graph
+def test_bringup_on_the_emulator_finds_the_mounting_and_the_run_holds(tmp_path):
+    env = localhost_by_default(dict(os.environ))
+    pose = ','.join(f'{v:.4f}' for v in np.degrees(
+        load_scenario('paper_experiment', {'initial.offset_deg': [0.0]}).initial_q))
+    emulator, link = _emulator(tmp_path, env)
+    try:
+        out = subprocess.run(CLI + ['bringup', str(link), f'--pose-deg={pose}', '--directions',
+                                    'torque', '--yes', '--link-s', '3', '-o',
+                                    str(tmp_path / 'cal.yaml')],
+                             capture_output=True, text=True, env=env, timeout=120)
+    finally:
+        emulator.terminate()
+        emulator.communicate(timeout=30)
+    assert out.returncode == 0, out.stdout + out.stderr
+    for step in ('1 link: handshake accepted', '2 encoders at rest', '3 pose', '4 directions',
+                 '5 torque step'):
+        assert step in out.stdout, out.stdout
+    found = read_parameter_file(tmp_path / 'cal.yaml')
+    np.testing.assert_allclose(found['calibration.offsets'], [1000, 15000, 1800], atol=2.0)
+    assert found['calibration.directions'] == [-1.0, 1.0, -1.0]
+    assert (tmp_path / 'cal.mcap').stat().st_size > 1000
+    # the calibration found makes a run through the bridge hold the hanging robot
+    (tmp_path / 'again').mkdir()
+    emulator, link = _emulator(tmp_path / 'again', env)
+    try:
+        run = subprocess.run(CLI + ['run', 'paper_experiment', '--profile', 'prototype', '--set',
+                                    'timing.duration=4', '--hardware', str(link),
+                                    '--bridge-config', str(tmp_path / 'cal.yaml'),
+                                    '--no-plots', '-o', str(tmp_path / 'run')],
+                             capture_output=True, text=True, env=env, timeout=300)
+    finally:
+        emulator.terminate()
+        emulator.communicate(timeout=30)
+    assert run.returncode == 0, run.stdout + run.stderr
+    assert 'stayed upright                      yes' in run.stdout, run.stdout
+
+
+@pytest.mark.unit
+def test_bad_benches_are_refused_with_one_line_and_no_torque(tmp_path):
+    env = localhost_by_default(dict(os.environ))
+    master, slave = pty.openpty()
+    silent = os.ttyname(slave)
+    bad = tmp_path / 'bad.yaml'
+    bad.write_text(MOUNTING.replace('[1000.0, 15000.0, 1800.0]', '[1000.0, 15000.0, 9000.0]'))
+    short = tmp_path / 'short.yaml'
+    short.write_text(MOUNTING.replace('[1000.0, 15000.0, 1800.0]', '[1000.0, 15000.0]'))
+    for args, message in (
+            ((silent, '--yes'), 'link:'),
+            ((silent, '--bridge-config', str(bad), '--yes'), 'offsets must lie within'),
+            ((silent, '--bridge-config', str(short), '--yes'), 'calibration.offsets needs 3'),
+            ((silent, '--scenario', 'bird5', '--yes'), 'the prototype has 3 joints'),
+            ((silent, '--pose-deg', '0,0', '--yes'), '--pose-deg takes'),
+            ((silent, '--step-torque', '0.5', '--yes'), '--step-torque must be')):
+        out = subprocess.run(CLI + ['bringup', *args, '-o', str(tmp_path / 'cal.yaml')],
+                             capture_output=True, text=True, env=env, timeout=60)
+        assert out.returncode == 2, (args, out.stdout, out.stderr)
+        assert message in out.stderr and len(out.stderr.strip().splitlines()) == 1, out.stderr
+        assert not (tmp_path / 'cal.yaml').exists()   # nothing written, no torque sent
+    os.close(slave)
+    os.close(master)
+    # a board of another protocol version
+    path, close = fake_nucleo(pr.HelloAck(0, 1, False, 2000))
+    try:
+        out = subprocess.run(CLI + ['bringup', path, '--yes', '-o', str(tmp_path / 'v.yaml')],
+                             capture_output=True, text=True, env=env, timeout=60)
+    finally:
+        close()
+    assert out.returncode == 2 and 'version' in out.stderr, out.stdout + out.stderr
+    assert len(out.stderr.strip().splitlines()) == 1, out.stderr
