@@ -143,3 +143,27 @@ def test_excitation_drives_the_hip_through_its_sines_and_stays_safe():
     for frequency in scenario.params['trajectory.frequencies']:
         near = np.abs(bins - frequency) < 0.06
         assert spectrum[near].max() > 0.2 * spectrum.max(), frequency
+
+
+# the final true state (q, q̇) of 3 s runs of point-mass chains, recorded by the code before
+# the plant took joint friction and torque gains (commit b65a36c): with their defaults the
+# same simulation
+BEFORE_FRICTION = {
+    ('paper_sim', None): [1.9058794084112967, -0.6959371342059857, -0.3353745323018589,
+                          -0.0010213101333171807, 0.05419466383523364, -0.16149161805675],
+    ('paper_sim', 'prototype'): [1.9070413766947751, -0.6986599225777893, -0.3349122378357269,
+                                 0.024873201033797247, 0.033544220897324555,
+                                 -0.20718641587253395],
+    ('bird5', None): [1.8814235716958945, -0.2809879647368914, -0.6597505550261984,
+                      -0.5605803720061395, 1.1722194308542944, -0.01271029983962514,
+                      0.03364089603413979, 5.01381748590738e-05, -0.24185807250031935,
+                      -0.32381524647496823],
+}
+
+
+@pytest.mark.parametrize('name, profile', list(BEFORE_FRICTION))
+def test_point_mass_runs_are_the_same_as_before_friction_and_gains(name, profile):
+    scenario = load_scenario(name, {'timing.duration': 3.0}, profile=profile)
+    record = simulate(scenario).record
+    final = np.concatenate((record.q[-1], record.dq[-1]))
+    np.testing.assert_allclose(final, BEFORE_FRICTION[(name, profile)], rtol=0, atol=1e-12)
