@@ -117,6 +117,35 @@ def test_bringup_on_the_emulator_finds_the_mounting_and_the_run_holds(tmp_path):
     assert 'stayed upright                      yes' in run.stdout, run.stdout
 
 
+@pytest.mark.graph
+def test_an_encoder_flag_or_a_joint_that_does_not_turn_stops_the_bringup(tmp_path):
+    env = localhost_by_default(dict(os.environ))
+    emulator, link = _emulator(tmp_path, env, ('--encoder-fault-rate', '0.01'))
+    try:
+        flagged = subprocess.run(CLI + ['bringup', str(link), '--yes', '--link-s', '1', '-o',
+                                        str(tmp_path / 'cal.yaml')],
+                                 capture_output=True, text=True, env=env, timeout=120)
+    finally:
+        emulator.terminate()
+        emulator.communicate(timeout=30)
+    assert flagged.returncode == 2, flagged.stdout + flagged.stderr
+    assert 'encoder error flag in' in flagged.stderr, flagged.stderr
+    assert '5 torque step' not in flagged.stdout and not (tmp_path / 'cal.yaml').exists()
+    # by hand: the emulator's joints are not turned, and the step says so before any torque
+    (tmp_path / 'hand').mkdir()
+    emulator, link = _emulator(tmp_path / 'hand', env)
+    try:
+        still = subprocess.run(CLI + ['bringup', str(link), '--link-s', '1', '-o',
+                                      str(tmp_path / 'hand.yaml')], input='\n' * 8,
+                               capture_output=True, text=True, env=env, timeout=120)
+    finally:
+        emulator.terminate()
+        emulator.communicate(timeout=30)
+    assert still.returncode == 2, still.stdout + still.stderr
+    assert 'θ1, turned by hand, did not move clearly' in still.stderr, still.stderr
+    assert 'torque step' not in still.stdout and not (tmp_path / 'hand.yaml').exists()
+
+
 @pytest.mark.unit
 def test_bad_benches_are_refused_with_one_line_and_no_torque(tmp_path):
     env = localhost_by_default(dict(os.environ))

@@ -64,9 +64,10 @@ class Faults:
     freeze_at: float = -1.0       # the link stops at this time (s after the first HELLO)
     freeze_ms: float = 0.0
     reopen_at: float = -1.0       # the port closes at this time and reopens 0.3 s later
+    encoder_fault_rate: float = 0.0   # per cycle: the encoders answer with an error
 
     def __post_init__(self):
-        for name in ('corrupt_rate', 'drop_rate'):
+        for name in ('corrupt_rate', 'drop_rate', 'encoder_fault_rate'):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ValueError(f'{name} must be within 0..1, got {getattr(self, name)}')
         if self.latency_ms < 0 or self.freeze_ms < 0:
@@ -216,6 +217,8 @@ class NucleoEmulator:
         q = self.stage.q[0] + (self.noise_std * self.rng.standard_normal(3)
                                if self.noise_std else 0.0)
         self.board.theta1, self.board.theta2, self.board.hip = self.calibration.counts(q)
+        rate = self.faults.encoder_fault_rate
+        self.board.encoder_fault = bool(rate) and bool(self.rng.random() < rate)
 
     def _faults_at(self, now: float) -> bool:
         """Apply the timed faults; return True while the link carries bytes."""

@@ -44,7 +44,7 @@ def cmd_emulator(args) -> int:
         calibration = calibration_from_parameters(
             P.read_parameter_file(hardware_config_path(args.bridge_config)))
         faults = Faults(args.corrupt_rate, args.drop_rate, args.latency_ms, args.freeze_at,
-                        args.freeze_ms, args.reopen_at)
+                        args.freeze_ms, args.reopen_at, args.encoder_fault_rate)
         emulator = NucleoEmulator(scenario, calibration, faults,
                                   Path(args.link) if args.link else None, args.seed,
                                   report=lambda text: print(text, flush=True),
@@ -104,6 +104,9 @@ def register(sub) -> None:
     p.add_argument('--freeze-ms', type=float, default=0.0, help='length of the freeze (ms)')
     p.add_argument('--reopen-at', type=float, default=-1.0, metavar='S',
                    help='close the port at S s and reopen it 0.3 s later')
+    p.add_argument('--encoder-fault-rate', type=float, default=0.0, metavar='P',
+                   help='probability per cycle that the encoders answer with their error '
+                        'flag (the firmware reports it in STATE and turns the torques off)')
     p.add_argument('--seed', type=int, default=0, help='seed of the sensor noise and faults')
     p.add_argument('--firmware', choices=('auto', 'c', 'python'), default='auto',
                    help='the firmware logic: the C core (auto: if a C compiler builds it) or '
