@@ -1,7 +1,10 @@
 """Tests that start node processes (the launcher in a domain of their own), and a fake board."""
+import contextlib
 import os
+import subprocess
 import sys
 import threading
+import time
 from pathlib import Path
 
 import yaml
@@ -63,3 +66,24 @@ def fake_nucleo(ack):
         os.close(master)
         os.close(slave)
     return os.ttyname(slave), close
+
+
+@contextlib.contextmanager
+def nucleo_emulator(args, link, env):
+    """
+    Run `fwfr-takeoff nucleo-emulator *args --link link`; yield it once its port is up.
+
+    On leaving, it is stopped and its (stdout, stderr) are in `.output`.
+    """
+    emulator = subprocess.Popen(CLI + ['nucleo-emulator', *map(str, args), '--link', str(link)],
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                                env=env)
+    try:
+        deadline = time.monotonic() + 60
+        while not link.exists() and time.monotonic() < deadline and emulator.poll() is None:
+            time.sleep(0.05)
+        assert link.exists(), emulator.communicate(timeout=10)
+        yield emulator
+    finally:
+        emulator.terminate()
+        emulator.output = emulator.communicate(timeout=30)

@@ -29,7 +29,7 @@ from fwfr_takeoff.core.sim.simulator import simulate
 from fwfr_takeoff.hardware.emulator import Faults, NucleoEmulator
 from fwfr_takeoff.hardware.link import LinkError, NucleoLink
 from fwfr_takeoff.ros_env import localhost_by_default
-from graph_helpers import CLI, fake_nucleo
+from graph_helpers import CLI, fake_nucleo, nucleo_emulator
 
 # the prototype as it is: 500 Hz, answers two cycles after their sample (its profile);
 # paper_experiment is the hanging balance, paper_sim the inverted one
@@ -210,23 +210,13 @@ def test_a_port_closed_and_reopened_is_reconnected_within_a_second(bench):
 def run_on_emulator(tmp_path, scenario, emulator_args=(), duration=10.0):
     env = localhost_by_default(dict(os.environ))
     link = tmp_path / 'nucleo'
-    emulator = subprocess.Popen(
-        CLI + ['nucleo-emulator', scenario, *BENCH_ARGS, '--link', str(link),
-               *emulator_args, '--json'],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
-    try:
-        deadline = time.monotonic() + 60
-        while not link.exists() and time.monotonic() < deadline and emulator.poll() is None:
-            time.sleep(0.05)
-        assert link.exists(), emulator.communicate(timeout=10)
+    with nucleo_emulator([scenario, *BENCH_ARGS, *emulator_args, '--json'], link,
+                         env) as emulator:
         run = subprocess.run(
             CLI + ['run', scenario, *BENCH_ARGS, '--set', f'timing.duration={duration}',
                    '--hardware', str(link), '--no-plots', '-o', str(tmp_path / 'run')],
             capture_output=True, text=True, env=env, timeout=300)
-    finally:
-        emulator.terminate()
-        out, err = emulator.communicate(timeout=30)
-    summary = [line for line in out.splitlines() if line.startswith('{')]
+    summary = [line for line in emulator.output[0].splitlines() if line.startswith('{')]
     return run, (json.loads(summary[-1]) if summary else {}), tmp_path / 'run' / f'{scenario}.mcap'
 
 

@@ -1,8 +1,8 @@
 """`fwfr-takeoff bringup` against the Nucleo emulator, its computations, and bad benches."""
+import contextlib
 import os
 import pty
 import subprocess
-import time
 
 import numpy as np
 import pytest
@@ -13,7 +13,7 @@ from fwfr_takeoff.core.bridge.calibration import Calibration
 from fwfr_takeoff.core.sim.parameters import read_parameter_file
 from fwfr_takeoff.core.sim.scenario import load_scenario
 from fwfr_takeoff.ros_env import localhost_by_default
-from graph_helpers import CLI, fake_nucleo
+from graph_helpers import CLI, fake_nucleo, nucleo_emulator
 
 # how the emulator's sensors are mounted: offsets and directions a bring-up must find
 MOUNTING = """/plant:
@@ -63,20 +63,20 @@ def test_offsets_directions_and_encoder_checks():
     assert max(abs(t) for t in torque) == 0.005 and np.all(np.abs(acceleration) > 0.1)
 
 
-def _emulator(tmp_path, env, extra=()):
-    mounting = tmp_path / 'mounting.yaml'
+@contextlib.contextmanager
+def emulator_port(folder, env, extra=()):
+    """Run the emulator with the sensors as MOUNTING says; yield its port, stop it after."""
+    mounting = folder / 'mounting.yaml'
     mounting.write_text(MOUNTING)
-    link = tmp_path / 'nucleo'
-    emulator = subprocess.Popen(
-        CLI + ['nucleo-emulator', 'paper_experiment', '--profile', 'prototype', '--set',
-               'initial.offset_deg=[0]', '--bridge-config', str(mounting), '--link', str(link),
-               '--duration', '60', *extra],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
-    deadline = time.monotonic() + 60
-    while not link.exists() and time.monotonic() < deadline and emulator.poll() is None:
-        time.sleep(0.05)
-    assert link.exists(), emulator.communicate(timeout=10)
-    return emulator, link
+    with nucleo_emulator(['paper_experiment', '--profile', 'prototype', '--set',
+                          'initial.offset_deg=[0]', '--bridge-config', mounting,
+                          '--duration', '60', *extra], folder / 'nucleo', env):
+        yield folder / 'nucleo'
+
+
+def cli(env, *args, stdin=None, timeout=120):
+    return subprocess.run(CLI + [str(a) for a in args], input=stdin, capture_output=True,
+                          text=True, env=env, timeout=timeout)
 
 
 @pytest.mark.graph
@@ -84,15 +84,9 @@ def test_bringup_on_the_emulator_finds_the_mounting_and_the_run_holds(tmp_path):
     env = localhost_by_default(dict(os.environ))
     pose = ','.join(f'{v:.4f}' for v in np.degrees(
         load_scenario('paper_experiment', {'initial.offset_deg': [0.0]}).initial_q))
-    emulator, link = _emulator(tmp_path, env)
-    try:
-        out = subprocess.run(CLI + ['bringup', str(link), f'--pose-deg={pose}', '--directions',
-                                    'torque', '--yes', '--link-s', '3', '-o',
-                                    str(tmp_path / 'cal.yaml')],
-                             capture_output=True, text=True, env=env, timeout=120)
-    finally:
-        emulator.terminate()
-        emulator.communicate(timeout=30)
+    with emulator_port(tmp_path, env) as link:
+        out = cli(env, 'bringup', link, f'--pose-deg={pose}', '--directions', 'torque', '--yes',
+                  '--link-s', '3', '-o', tmp_path / 'cal.yaml')
     assert out.returncode == 0, out.stdout + out.stderr
     for step in ('1 link: handshake accepted', '2 encoders at rest', '3 pose', '4 directions',
                  '5 torque step'):
@@ -103,16 +97,10 @@ def test_bringup_on_the_emulator_finds_the_mounting_and_the_run_holds(tmp_path):
     assert (tmp_path / 'cal.mcap').stat().st_size > 1000
     # the calibration found makes a run through the bridge hold the hanging robot
     (tmp_path / 'again').mkdir()
-    emulator, link = _emulator(tmp_path / 'again', env)
-    try:
-        run = subprocess.run(CLI + ['run', 'paper_experiment', '--profile', 'prototype', '--set',
-                                    'timing.duration=4', '--hardware', str(link),
-                                    '--bridge-config', str(tmp_path / 'cal.yaml'),
-                                    '--no-plots', '-o', str(tmp_path / 'run')],
-                             capture_output=True, text=True, env=env, timeout=300)
-    finally:
-        emulator.terminate()
-        emulator.communicate(timeout=30)
+    with emulator_port(tmp_path / 'again', env) as link:
+        run = cli(env, 'run', 'paper_experiment', '--profile', 'prototype', '--set',
+                  'timing.duration=4', '--hardware', link, '--bridge-config',
+                  tmp_path / 'cal.yaml', '--no-plots', '-o', tmp_path / 'run', timeout=300)
     assert run.returncode == 0, run.stdout + run.stderr
     assert 'stayed upright                      yes' in run.stdout, run.stdout
 
@@ -120,27 +108,16 @@ def test_bringup_on_the_emulator_finds_the_mounting_and_the_run_holds(tmp_path):
 @pytest.mark.graph
 def test_an_encoder_flag_or_a_joint_that_does_not_turn_stops_the_bringup(tmp_path):
     env = localhost_by_default(dict(os.environ))
-    emulator, link = _emulator(tmp_path, env, ('--encoder-fault-rate', '0.01'))
-    try:
-        flagged = subprocess.run(CLI + ['bringup', str(link), '--yes', '--link-s', '1', '-o',
-                                        str(tmp_path / 'cal.yaml')],
-                                 capture_output=True, text=True, env=env, timeout=120)
-    finally:
-        emulator.terminate()
-        emulator.communicate(timeout=30)
+    with emulator_port(tmp_path, env, ('--encoder-fault-rate', '0.01')) as link:
+        flagged = cli(env, 'bringup', link, '--yes', '--link-s', '1', '-o', tmp_path / 'cal.yaml')
     assert flagged.returncode == 2, flagged.stdout + flagged.stderr
     assert 'encoder error flag in' in flagged.stderr, flagged.stderr
     assert '5 torque step' not in flagged.stdout and not (tmp_path / 'cal.yaml').exists()
     # by hand: the emulator's joints are not turned, and the step says so before any torque
     (tmp_path / 'hand').mkdir()
-    emulator, link = _emulator(tmp_path / 'hand', env)
-    try:
-        still = subprocess.run(CLI + ['bringup', str(link), '--link-s', '1', '-o',
-                                      str(tmp_path / 'hand.yaml')], input='\n' * 8,
-                               capture_output=True, text=True, env=env, timeout=120)
-    finally:
-        emulator.terminate()
-        emulator.communicate(timeout=30)
+    with emulator_port(tmp_path / 'hand', env) as link:
+        still = cli(env, 'bringup', link, '--link-s', '1', '-o', tmp_path / 'hand.yaml',
+                    stdin='\n' * 8)
     assert still.returncode == 2, still.stdout + still.stderr
     assert 'θ1, turned by hand, did not move clearly' in still.stderr, still.stderr
     assert 'torque step' not in still.stdout and not (tmp_path / 'hand.yaml').exists()
@@ -162,8 +139,7 @@ def test_bad_benches_are_refused_with_one_line_and_no_torque(tmp_path):
             ((silent, '--scenario', 'bird5', '--yes'), 'the prototype has 3 joints'),
             ((silent, '--pose-deg', '0,0', '--yes'), '--pose-deg takes'),
             ((silent, '--step-torque', '0.5', '--yes'), '--step-torque must be')):
-        out = subprocess.run(CLI + ['bringup', *args, '-o', str(tmp_path / 'cal.yaml')],
-                             capture_output=True, text=True, env=env, timeout=60)
+        out = cli(env, 'bringup', *args, '-o', tmp_path / 'cal.yaml', timeout=60)
         assert out.returncode == 2, (args, out.stdout, out.stderr)
         assert message in out.stderr and len(out.stderr.strip().splitlines()) == 1, out.stderr
         assert not (tmp_path / 'cal.yaml').exists()   # nothing written, no torque sent
@@ -172,8 +148,7 @@ def test_bad_benches_are_refused_with_one_line_and_no_torque(tmp_path):
     # a board of another protocol version
     path, close = fake_nucleo(pr.HelloAck(0, 1, False, 2000))
     try:
-        out = subprocess.run(CLI + ['bringup', path, '--yes', '-o', str(tmp_path / 'v.yaml')],
-                             capture_output=True, text=True, env=env, timeout=60)
+        out = cli(env, 'bringup', path, '--yes', '-o', tmp_path / 'v.yaml', timeout=60)
     finally:
         close()
     assert out.returncode == 2 and 'version' in out.stderr, out.stdout + out.stderr

@@ -158,13 +158,18 @@ def read_excitation(path) -> ExcitationLog:
                          np.array([rows[s][1] for s in stamps], dtype=float), float(period))
 
 
+def chain_of(values: dict) -> ChainModel:
+    """Return the chain of flat model.* values (a log's parameters, a realized model)."""
+    return ChainModel(values['model.masses'], values['model.lengths'],
+                      values.get('model.gravity', 9.81),
+                      **{key: (values.get(f'model.{key}') or None)
+                         for key in ('com_along', 'com_across', 'inertia')})
+
+
 def nominal_model(log: ExcitationLog) -> ChainModel:
     """Return the model the log's run used (its model.* parameters): the nominal one."""
-    p = log.parameters
     try:
-        return ChainModel(p['model.masses'], p['model.lengths'], p.get('model.gravity', 9.81),
-                          **{key: (p.get(f'model.{key}') or None)
-                             for key in ('com_along', 'com_across', 'inertia')})
+        return chain_of(log.parameters)
     except (KeyError, ModelError) as exc:
         raise IdentificationError(f'{log.path}: its model parameters do not describe a '
                                   f'chain ({exc})') from None

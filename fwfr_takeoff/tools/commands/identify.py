@@ -9,7 +9,6 @@ from pathlib import Path
 import numpy as np
 
 from ...core import contract as ifc
-from ...core.dynamics.model import ChainModel
 from ...core.ident import identification as ident
 from ...core.ident import study
 from ...core.sim.scenario import load_scenario
@@ -17,12 +16,6 @@ from .common import (Progress, add_scenario_arguments, check_output, overrides,
                      scenario_from_args)
 
 HELD_OUT = 0.25   # of a single log, the part kept for the validation
-
-
-def _model_of(values: dict) -> ChainModel:
-    return ChainModel(values['model.masses'], values['model.lengths'], values['model.gravity'],
-                      values['model.com_along'], values['model.com_across'],
-                      values['model.inertia'])
 
 
 def _validation(args, fitted):
@@ -71,7 +64,7 @@ def cmd_identify(args) -> int:
     result = ident.fit(nominal, fit_logs, settings)
     nominal_values = ident.true_parameters(nominal, result.clearance)
     realized = ident.realize(result, nominal)
-    chain = _model_of(realized)
+    chain = ident.chain_of(realized)
     mismatch = ident.rigid_mismatch(result, chain)
     names = ifc.actuated_joint_names(n)
     ident.check_logs(validation_logs, n, settings)
