@@ -253,6 +253,16 @@ def run_on_emulator_unless_stalled(tmp_path, scenario, emulator_args=(), duratio
     return result
 
 
+START_S = 2.0   # s: the start's transient, before a run's motion is the loop's own
+
+
+def _peaks_from_start(q: np.ndarray) -> tuple:
+    """Peak |θ - θ(0)| per joint (deg) over the first START_S and after it."""
+    swing = np.degrees(np.abs(q - q[0]))
+    split = round(START_S / PERIOD)
+    return swing[:split].max(axis=0), swing[split:].max(axis=0)
+
+
 @pytest.mark.graph
 @pytest.mark.parametrize('scenario', ['paper_sim', 'paper_experiment'])
 def test_the_graph_holds_the_balance_for_10_s_through_the_bridge(tmp_path, scenario):
@@ -265,10 +275,16 @@ def test_the_graph_holds_the_balance_for_10_s_through_the_bridge(tmp_path, scena
     assert series['state_source'] == 'measured' and len(series['q']) >= SAMPLES_10S - 5
     offline = simulate(load_scenario(scenario, {'timing.duration': 10.0},
                                      'prototype')).record.arrays()
-    # as physically consistent as a simulated run: the same motion within a degree
-    bridge_peak = np.degrees(np.abs(series['q'] - series['q'][0]).max(axis=0))
-    offline_peak = np.degrees(np.abs(offline['q'] - offline['q'][0]).max(axis=0))
-    assert np.abs(bridge_peak - offline_peak).max() < 1.5, (bridge_peak, offline_peak)
+    # as physically consistent as a simulated run: once started, the same motion within
+    # half a degree (noise seeds apart, offline runs differ by 0.1-0.2 degrees)
+    bridge_start, bridge_on = _peaks_from_start(series['q'])
+    offline_start, offline_on = _peaks_from_start(offline['q'])
+    assert np.abs(bridge_on - offline_on).max() < 0.5, (bridge_on, offline_on)
+    # the start is the machine's: the Nucleo keeps the time, an answer behind its cycle is
+    # not sent, and the claw opens with the first one applied; the graph's first answers
+    # (its endpoints warming up) miss 2-4 cycles on this machine, and the inverted robot's
+    # first swing grows from 0.8 degrees (offline) to 1.4-2.8 (measured under a CPU hog)
+    assert np.abs(bridge_start - offline_start).max() < 3.0, (bridge_start, offline_start)
     # the Nucleo's view of the loop's delay: answers act on their intended cycle (2), never
     # earlier; the share on time is a timing figure of this machine (bench), loosely held
     pairs = cdr.decode_diagnostic_array(log.messages[ifc.DIAGNOSTICS][-1][1])[2][0][4]

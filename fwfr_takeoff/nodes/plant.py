@@ -10,9 +10,13 @@ Lockstep (default): the plant owns time. For sample k it publishes /clock and
 clock) it says which node is missing and sends the sample again (observer and controller
 answer a repeated stamp idempotently); after `lockstep_retries` it gives up (exit 1).
 
-Real time (`realtime: true`): a steady-clock timer at the sample rate; each tick applies
-the newest command for the previous sample, else holds the last one (counted as late); a
-command older than `command_timeout` drives the torques to zero. Counts and the
+Real time (`realtime: true`): the clock starts when the loop has answered the first sample
+(t = 0 is the claw's release: until then the robot is held, as on the bench, and the
+nodes' first call, seconds of warm-up on a busy machine, is not a missed deadline; an
+unanswered first sample is sent again like a lockstep one). Then a steady-clock timer at
+the sample rate; each tick applies the newest command for the previous sample, else holds
+the last one (counted as late); a command older than `command_timeout` drives the torques
+to zero. Counts and the
 state-to-command latency go to /diagnostics (and so into the log).
 
 Exit code: 0 when the run completed upright, 1 when the robot fell or the loop stalled.
@@ -197,11 +201,8 @@ class PlantNode(FwfrNode):
         self.get_logger().info(f'starting {self.scenario.name} ({mode}, {self.steps} steps of '
                                f'{self.period_ns / 1e6:g} ms)')
         self.publish_sample()
-        if self.node_parameters['realtime']:
-            # an absolute deadline: a late wake-up never shifts the ticks after it
-            self.deadline_ns = time.monotonic_ns() + self.period_ns
-        else:
-            self.create_timer(0.25, self.lockstep_watchdog, clock=STEADY)
+        # real time too, until the first answer starts the clock (on_command)
+        self.create_timer(0.25, self.lockstep_watchdog, clock=STEADY)
 
     # --- samples ------------------------------------------------------------------
     def publish_sample(self):
@@ -345,6 +346,11 @@ class PlantNode(FwfrNode):
             if not self.hold.offer(stamp, effort, now / 1e9, self.current_stamp):
                 self.counts['stale_commands'] = self.hold.stale
                 return
+            if self.deadline_ns is None:
+                # the first answer: the clock starts at it, on absolute deadlines (a late
+                # wake-up never shifts the ticks after it)
+                self.deadline_ns = now + self.period_ns
+                self.waiting_since = None
             if stamp in self.sent_at:   # every answer counts, a late one too
                 self.latencies.add(now - self.sent_at.pop(stamp))
             if stamp == self.current_stamp:
@@ -373,7 +379,8 @@ class PlantNode(FwfrNode):
                 f'the recorder reported no progress for {RECORDER_SILENT_S} s (gone?): the '
                 'loop goes on without waiting for it')
             self.publish_sample()
-        if self.finished or self.waiting_since is None or self.held_since is not None:
+        if self.finished or self.waiting_since is None or self.held_since is not None or \
+                self.deadline_ns is not None:   # real time, running: the hold's timeout rules
             return
         if time.monotonic() - self.waiting_since < self.node_parameters['lockstep_timeout']:
             return
