@@ -280,17 +280,19 @@ def test_the_graph_holds_the_balance_for_10_s_through_the_bridge(tmp_path, scena
     bridge_start, bridge_on = _peaks_from_start(series['q'])
     offline_start, offline_on = _peaks_from_start(offline['q'])
     assert np.abs(bridge_on - offline_on).max() < 0.5, (bridge_on, offline_on)
-    # the start is the machine's: the Nucleo keeps the time, an answer behind its cycle is
-    # not sent, and the claw opens with the first one applied; the graph's first answers
-    # (its endpoints warming up) miss 2-4 cycles on this machine, and the inverted robot's
-    # first swing grows from 0.8 degrees (offline) to 1.4-2.8 (measured under a CPU hog)
-    assert np.abs(bridge_start - offline_start).max() < 3.0, (bridge_start, offline_start)
+    # the start: the run starts with the answer to sample 0 (the robot held meanwhile), so
+    # the graph's slow first answer (3-5 ms, its endpoints warming up) misses no cycle; the
+    # next ones may still miss theirs on a busy machine: the inverted robot's first swing
+    # is 0.8-0.9 degrees (offline 0.8), 0.9-1.5 under a CPU hog (before the start waited
+    # for the first answer: 1.4-2.2, and 1.7-2.8 under the hog)
+    assert np.abs(bridge_start - offline_start).max() < 1.5, (bridge_start, offline_start)
     # the Nucleo's view of the loop's delay: answers act on their intended cycle (2), never
     # earlier; the share on time is a timing figure of this machine (bench), loosely held
     pairs = cdr.decode_diagnostic_array(log.messages[ifc.DIAGNOSTICS][-1][1])[2][0][4]
     keys = [key for key, _ in pairs]
     assert len(keys) == len(set(keys)), keys   # each key once (last_fault was twice)
     values = dict(pairs)
+    assert float(values['first_answer_ms']) > 0, values
     after = {int(k.rstrip('+')): int(n) for k, n in
              (item.split(':') for item in values['applied_after_samples'].split())}
     assert min(after) == ANSWER_CYCLES and values['answer_cycles'] == str(ANSWER_CYCLES)

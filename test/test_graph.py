@@ -77,6 +77,7 @@ def test_realtime_run_at_500_hz_stays_upright_inverted(tmp_path):
     values = dict(status[4])
     assert status[2] == 'completed' and values['sample'] == '5000'
     assert 0 <= int(values['late_commands']) < 5000 and int(values['zeroed_samples']) == 0
+    assert float(values['first_answer_ms']) > 0   # the clock started with it
     p50, p99 = float(values['latency_p50_ms']), float(values['latency_p99_ms'])
     assert 0 < p50 <= p99 <= float(values['latency_max_ms'])
 

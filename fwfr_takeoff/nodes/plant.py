@@ -131,6 +131,7 @@ class PlantNode(FwfrNode):
         self.counts = {'refused_commands': 0, 'stale_commands': 0, 'late_commands': 0,
                        'timeouts': 0, 'resent_samples': 0, 'zeroed_samples': 0}
         self.latencies = LatencyHistogram()
+        self.first_answer_ms = None   # real time: the loop's first answer (ms), the warm-up
         self.timed_out = False
         self.last_fault = ''
         self.hold = CommandHold(self.n - 1, self.node_parameters['command_timeout'])
@@ -194,6 +195,8 @@ class PlantNode(FwfrNode):
             return
         self.startup_timer.cancel()
         self.started = True
+        # real time (and the bridge) too, until the loop's first answer starts the clock
+        self.create_timer(0.25, self.lockstep_watchdog, clock=STEADY)
         if self.bridge is not None:
             self.bridge.start()
             return
@@ -201,8 +204,6 @@ class PlantNode(FwfrNode):
         self.get_logger().info(f'starting {self.scenario.name} ({mode}, {self.steps} steps of '
                                f'{self.period_ns / 1e6:g} ms)')
         self.publish_sample()
-        # real time too, until the first answer starts the clock (on_command)
-        self.create_timer(0.25, self.lockstep_watchdog, clock=STEADY)
 
     # --- samples ------------------------------------------------------------------
     def publish_sample(self):
@@ -350,7 +351,7 @@ class PlantNode(FwfrNode):
                 # the first answer: the clock starts at it, on absolute deadlines (a late
                 # wake-up never shifts the ticks after it)
                 self.deadline_ns = now + self.period_ns
-                self.waiting_since = None
+                self.started_by_answer(now - self.sent_at.pop(stamp))
             if stamp in self.sent_at:   # every answer counts, a late one too
                 self.latencies.add(now - self.sent_at.pop(stamp))
             if stamp == self.current_stamp:
@@ -369,6 +370,13 @@ class PlantNode(FwfrNode):
             self.held_since = time.monotonic()   # published once the recorder caught up
             return
         self.publish_sample()
+
+    def started_by_answer(self, latency_ns: int) -> None:
+        """Real time: the loop answered the first sample after latency_ns; the run's clock runs."""
+        self.waiting_since = None
+        self.first_answer_ms = latency_ns / 1e6
+        self.get_logger().info(f'the loop answered the first sample after '
+                               f'{self.first_answer_ms:.2f} ms')
 
     def lockstep_watchdog(self):
         if self.held_since is not None and \
@@ -449,6 +457,8 @@ class PlantNode(FwfrNode):
                    ('command_timeout', str(self.timed_out).lower()),
                    ('last_fault', self.last_fault)]
         values += self.latencies.diagnostics()
+        if self.first_answer_ms is not None:   # not in the latencies: it waited no deadline
+            values.append(('first_answer_ms', f'{self.first_answer_ms:.3f}'))
         if self.bridge is not None:
             values += [(k, str(v)) for k, v in self.bridge.link_counters().items()]
         level = DiagnosticStatus.ERROR if self.fell or self.timed_out else DiagnosticStatus.OK
