@@ -97,6 +97,10 @@ def test_compare_orders_by_the_metric_it_prints():
     (['simulate', 'paper_sim', '--set', 'controller.omega=.nan'], 'NaN'),
     (['simulate', 'paper_sim', '--set', 'operating_point.theta1_deg=10'], 'no equilibrium'),
     (['simulate', 'paper_sim', '--set', 'novalue'], 'key=value'),
+    (['simulate', 'paper_sim', '--set', 'controller.fl_torque_gain=[1.0,1.0]'],
+     'controller.fl_torque_gain needs 1 values (joints 3..3)'),
+    (['simulate', 'paper_sim', '--set', 'controller.fl_viscous_friction=[-0.1]'],
+     'controller.fl_viscous_friction'),
     (['simulate', 'paper_sim', '-o', '/nonexistent/dir/r.mcap'], 'does not exist'),
     (['compare', 'paper_sim', '--modes', 'adrc,pid'], '--modes'),
 ])

@@ -106,6 +106,9 @@ def test_identify_finds_the_plant_and_writes_a_model_that_balances_it(draw):
                        values['model.inertia'])
     np.testing.assert_allclose(chain.base_parameters[nonzero], estimate[:base][nonzero],
                                rtol=2e-3)
+    # and the hip's actuator, for the feedback linearization to compensate
+    assert abs(values['controller.fl_torque_gain'][0] - truth[19]) < 0.02 * truth[19]
+    assert values['controller.fl_viscous_friction'][0] == pytest.approx(max(0.0, estimate[16]))
     # the model closes the loop: inverted, the nominal model lets this robot fall
     sets = [f'--set={key}={json.dumps(value)}' for key, value in overrides.items()]
     outcomes = {}

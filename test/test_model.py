@@ -91,6 +91,35 @@ def test_feedback_linearization_imposes_the_actuated_accelerations(rigid, rng):
                                           limits)[0][0], commanded[r])
 
 
+def test_feedback_linearization_nets_the_torque_through_the_actuators_it_is_told(rigid, rng):
+    """Given the hip's gain and friction, the plant that has them moves as v says."""
+    n = len(rigid['masses'])
+    gain, viscous, coulomb = rng.uniform(0.8, 1.2, n - 2), rng.uniform(1e-4, 1e-3, n - 2), \
+        rng.uniform(1e-4, 1e-3, n - 2)
+    plant = ChainModel(**rigid, torque_gain=np.concatenate(([1.0], gain)),
+                       viscous_friction=np.concatenate(([0.0], viscous)),
+                       coulomb_friction=np.concatenate(([0.0], coulomb)))
+    pfl = PartialFeedbackLinearization(ChainModel(**rigid), 15.0, torque_gain=gain,
+                                       viscous_friction=viscous, coulomb_friction=coulomb)
+    pfl.reset(5)
+    q, dq = rng.uniform(-np.pi, np.pi, (5, n)), rng.normal(size=(5, n))
+    knee, reference = rng.normal(size=5) * 0.05, rng.normal(size=(3, n - 2))
+    dq[:, 2:] = np.abs(dq[:, 2:]) * np.sign(reference[1])   # moving the way the reference does
+    commanded, limited = pfl.track(q, dq, knee, reference, np.full(n - 1, 1e3))
+    wanted = reference[2] - 30.0 * (dq[:, 2:] - reference[1]) - 225.0 * (q[:, 2:] - reference[0])
+    assert np.array_equal(commanded, limited)
+    assert np.allclose(plant.forward_dynamics(q, dq, commanded)[:, 2:], wanted, atol=1e-8)
+    # and without being told, the same plant does not (the defaults change nothing)
+    ideal = PartialFeedbackLinearization(ChainModel(**rigid), 15.0)
+    ideal.reset(5)
+    plain = ideal.track(q, dq, knee, reference, np.full(n - 1, 1e3))[0]
+    assert not np.allclose(plant.forward_dynamics(q, dq, plain)[:, 2:], wanted, atol=1e-3)
+    # the limit is the command's: a command beyond it is clipped after the compensation
+    tight = np.concatenate(([1e3], np.abs(commanded[0, 1:]) / 2))
+    pfl.reset(5)
+    assert np.allclose(np.abs(pfl.track(q, dq, knee, reference, tight)[1][0, 1:]), tight[1:])
+
+
 def test_kinematics(prototype):
     q = np.radians([90.0, 0.0, 0.0])
     assert np.allclose(prototype.tip_position(q), [0.0, 0.358], atol=1e-15)

@@ -16,9 +16,11 @@ The dynamics are M(q) q̈ + C(q, q̇) q̇ + G(q) = U with U = (0, U2, ..., Un) a
 actuated joint, U_j = g_j Γ_j - b_j q̇_j - c_j sgn q̇_j: a torque gain g_j (1 by default)
 and viscous b_j (N·m·s/rad) and Coulomb c_j (N·m) friction (0 by default: the paper's
 model). The true plant of a simulation may carry them (`plant.*`); the controllers' model
-does not (they command Γ as if U = Γ). Coulomb friction is the sign of the velocity, with
-no sticking: a documented simplification, which RK4 integrates with a chatter of the
-velocity about zero of c_j h / (the joint's inertia) at most.
+does not (the balancers command Γ as if U = Γ; the feedback linearization of joints 3..n
+compensates the gains and friction given as `controller.fl_*`, control/pfl.py). Coulomb
+friction is the sign of the velocity, with no sticking: a documented simplification, which
+RK4 integrates with a chatter of the velocity about zero of c_j h / (the joint's inertia)
+at most.
 They are written in absolute angles, where they are compact, and mapped to q by the
 constant S: M = Sᵀ M_φ S, C q̇ = Sᵀ C_φ φ̇, G = Sᵀ G_φ. With Δ_jk = φj - φk,
 

@@ -507,7 +507,7 @@ def prediction_error(identification: Optional[Identification], model: ChainModel
 
 def realize(identification: Identification, nominal: ChainModel) -> dict:
     """
-    Return model.* values of a rigid chain with these dynamics, plant.* and the clearance.
+    Return model.* of a rigid chain with these dynamics, plant.*, the clearance, controller.fl_*.
 
     Lengths l_1..l_{n-1} from A_jk = l_j s_k and B_jk = l_j t_k (least squares over k > j);
     l_n does not enter the dynamics (the nominal one is kept). The masses one by one are not
@@ -557,7 +557,12 @@ def realize(identification: Identification, nominal: ChainModel) -> dict:
             'plant.torque_gain': gains.tolist(),
             'plant.viscous_friction': np.maximum(viscous, 0.0).tolist(),
             'plant.coulomb_friction': np.maximum(coulomb, 0.0).tolist(),
-            'actuators.hip_backlash_deg': float(identification.clearance_deg)}
+            'actuators.hip_backlash_deg': float(identification.clearance_deg),
+            # what the feedback linearization of links 3..n compensates (the knee's friction
+            # is the balancer's disturbance: the ADRC's observer estimates it)
+            'controller.fl_torque_gain': gains[1:].tolist(),
+            'controller.fl_viscous_friction': np.maximum(viscous[1:], 0.0).tolist(),
+            'controller.fl_coulomb_friction': np.maximum(coulomb[1:], 0.0).tolist()}
 
 
 def model_file_text(values: dict, comments: List[str]) -> str:

@@ -9,7 +9,8 @@ torque gain within ±spread of 1, and joint friction uniform within 0.5-1.5 time
 gives them at this scale, the values are a class assumption, stated in the README). Two
 excitation runs of that plant with the profile's sensors and actuators (two noise seeds):
 the first is fitted, the second validates. Then the target scenario with the same plant,
-once with the nominal model in the controllers and once with the identified one. The
+once with the nominal model in the controllers and once with the identified one (and the
+hip's identified gain and friction compensated by the feedback linearization). The
 excitation runs are kept in memory as the /joint_states a log of them would hold (the
 identify command reads the same from MCAP). The draws of a seed depend on their count.
 """
@@ -109,7 +110,9 @@ def run_study(target: Scenario, excitation: Scenario, draws: int, spread: float,
             result, nominal, [validating[r]])[1].tolist()
         entry['validation_nominal_relative'] = ident.prediction_error(
             None, nominal, [validating[r]])[1].tolist()
-        model_values = {k: v for k, v in realized.items() if k.startswith('model.')}
+        # what the controllers take from the file: the model and the hip's compensation
+        model_values = {k: v for k, v in realized.items()
+                        if k.startswith(('model.', 'controller.fl_'))}
         identified = target.with_overrides(model_values)
         balanced = simulate_batch(identified, 1, plant_model=plant, seeds=[seed + r])[0]
         entry['identified'] = _outcome(identified, balanced, max_excursion_deg)
@@ -127,7 +130,8 @@ def _outcome(scenario: Scenario, result, max_excursion_deg: float) -> dict:
             'max_excursion_deg': metrics['max_passive_excursion_deg'],
             'within': bool(metrics['upright']
                            and metrics['max_passive_excursion_deg'] <= max_excursion_deg),
-            'tip_error_rms_mm': metrics['tip_error_rms_mm']}
+            'tip_error_rms_mm': metrics['tip_error_rms_mm'],
+            'tracking_rms_deg': metrics['tracking_rms_deg']}
 
 
 def summary(entries: list) -> dict:

@@ -168,6 +168,19 @@ SPECS = [
     ParameterSpec('controller.fl_integral', bool, False,
                   'integral action in the tracking of links 3..n (triple pole at -p instead '
                   'of the paper\'s double pole)'),
+    ParameterSpec('controller.fl_torque_gain', list, [],
+                  'the torque the actuators of joints 3..n deliver per commanded N·m, relative '
+                  'to the knee\'s (identified: `fwfr-takeoff identify`); the feedback '
+                  'linearization divides by it; empty = 1',
+                  _empty_or_all('> 0', lambda v: v > 0)),
+    ParameterSpec('controller.fl_viscous_friction', list, [],
+                  'viscous friction of joints 3..n the feedback linearization compensates '
+                  '(N·m·s/rad; identified); empty = none',
+                  _empty_or_all('>= 0', lambda v: v >= 0)),
+    ParameterSpec('controller.fl_coulomb_friction', list, [],
+                  'Coulomb friction of joints 3..n the feedback linearization compensates '
+                  '(N·m, with the sign of the reference\'s velocity; identified); empty = none',
+                  _empty_or_all('>= 0', lambda v: v >= 0)),
     ParameterSpec('controller.knee_dither_torque', float, 0.0,
                   'identification: amplitude of each sine added to the knee torque (N·m); '
                   '0 = none', _non_negative),

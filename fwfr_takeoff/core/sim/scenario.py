@@ -153,8 +153,10 @@ class Scenario:
         p = self.params
         balancer = make_balancer(mode or p['controller.mode'], self.model, self.linearization,
                                  self.leg_reference, p, self.sample_period)
-        pfl = PartialFeedbackLinearization(self.model, p['controller.fl_pole'],
-                                           p['controller.fl_integral'], self.sample_period)
+        pfl = PartialFeedbackLinearization(
+            self.model, p['controller.fl_pole'], p['controller.fl_integral'], self.sample_period,
+            **{key: _per_joint(p, f'controller.fl_{key}', self.model.n - 2, 3)
+               for key in ('torque_gain', 'viscous_friction', 'coulomb_friction')})
         return CascadeController(self.linearization, self.leg_reference, balancer, pfl,
                                  self.torque_limits,
                                  self.trajectory if trajectory is None else trajectory,
@@ -231,12 +233,12 @@ def _per_link(p: dict, key: str, n: int, fallback):
     return np.array(values)
 
 
-def _per_joint(p: dict, key: str, count: int):
-    """Return the list p[key] for the actuated joints (count values), or None when empty."""
+def _per_joint(p: dict, key: str, count: int, first: int = 2):
+    """Return the list p[key] for joints first..first+count-1, or None when empty."""
     values = p[key]
     if values and len(values) != count:
-        raise ScenarioError(f'{key} needs {count} values (joints 2..{count + 1}), '
-                            f'got {len(values)}')
+        raise ScenarioError(f'{key} needs {count} values (joints {first}..'
+                            f'{first + count - 1}), got {len(values)}')
     return np.array(values) if values else None
 
 

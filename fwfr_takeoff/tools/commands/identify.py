@@ -110,7 +110,8 @@ def cmd_identify(args) -> int:
               f'{100 * mismatch:.2g} % of the fit')
         for key in ('model.lengths', 'model.masses', 'model.com_along', 'model.com_across',
                     'model.inertia', 'plant.torque_gain', 'plant.viscous_friction',
-                    'plant.coulomb_friction'):
+                    'plant.coulomb_friction', 'controller.fl_torque_gain',
+                    'controller.fl_viscous_friction', 'controller.fl_coulomb_friction'):
             print(f'  {key}: ' + ', '.join(f'{v:.5g}' for v in realized[key]))
         print(f"  actuators.hip_backlash_deg: {realized['actuators.hip_backlash_deg']:.5g}")
     if args.output:
@@ -139,8 +140,9 @@ def _write(path: Path, realized: dict, result: ident.Identification, validation_
         'estimates (unit of torque: the knee\'s) with standard errors:'] + [
         f'  {name} = {value:.5e} ± {error:.1e} {ident.parameter_units(name)}'
         for name, value, error in zip(result.names, result.estimate, result.std_error)] + [
-        'model.* is what the controllers and the analysis use; plant.* (friction, torque',
-        'gains) and the hip\'s clearance are what a simulation of this robot gives its',
+        'model.* is what the controllers and the analysis use, controller.fl_* the hip\'s',
+        'torque gain and friction the feedback linearization compensates; plant.* (friction,',
+        'torque gains) and the hip\'s clearance are what a simulation of this robot gives its',
         'plant: laid over a scenario alone, this file makes the simulator the identified',
         'robot.']
     values = {'model.source': f'identified on {today} from {sources}', **realized}
