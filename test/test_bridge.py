@@ -20,11 +20,13 @@ import pytest
 
 from fwfr_takeoff.core import contract as ifc
 from fwfr_takeoff.core.bridge import protocol as pr
-from fwfr_takeoff.core.bridge.calibration import Calibration
+from fwfr_takeoff.core.bridge.calibration import Calibration, calibration_from_parameters
+from fwfr_takeoff.core.bridge.start import START_STILL_DEG, StartHold
 from fwfr_takeoff.core.logs import cdr
 from fwfr_takeoff.core.logs.mcap_log import LogError, read_log
 from fwfr_takeoff.core.logs.runlog import series_from_log
-from fwfr_takeoff.core.sim.scenario import load_scenario
+from fwfr_takeoff.core.sim.parameters import read_parameter_file
+from fwfr_takeoff.core.sim.scenario import hardware_config_path, load_scenario
 from fwfr_takeoff.core.sim.simulator import simulate
 from fwfr_takeoff.hardware.emulator import Faults, NucleoEmulator
 from fwfr_takeoff.hardware.link import LinkError, NucleoLink
@@ -107,6 +109,27 @@ def test_handshake_then_states_read_the_emulated_angles_through_the_calibration(
 
 
 @pytest.mark.node
+def test_the_start_holds_a_still_robot_until_the_first_answer_and_rebases_on_the_newest():
+    start, pose = StartHold(), np.radians([110.0, -35.7, -37.8])
+    assert not start.waiting and not start.holds(pose, 'before sample 0')
+    start.begin(pose)
+    still = math.radians(0.9 * START_STILL_DEG)
+    for cycle in range(1, 4):   # encoder noise, the robot held: waits
+        assert start.holds(pose + still * (-1) ** cycle, cycle)
+    assert start.waiting and start.answered() == 3   # sample 0 becomes the newest held
+    assert not start.waiting and not start.holds(pose, 4)   # then every STATE is published
+
+
+def test_the_start_lets_go_of_a_robot_that_moves_and_keeps_the_first_clock():
+    start, pose = StartHold(), np.zeros(3)
+    start.begin(pose)
+    assert start.holds(pose, 1)
+    moved = pose + np.radians([0.0, 2 * START_STILL_DEG, 0.0])
+    assert not start.holds(moved, 2) and start.moved_deg == pytest.approx(2 * START_STILL_DEG)
+    assert not start.waiting and not start.holds(pose, 3)   # for good, back or not
+    assert start.answered() is None   # the clock keeps sample 0's time
+
+
 def test_a_port_that_cannot_be_opened_is_named(tmp_path):
     link = NucleoLink(str(tmp_path / 'no-such-port'), 230400, lambda *_: None, period_us=2000,
                       answer_cycles=2)
@@ -293,6 +316,10 @@ def test_the_graph_holds_the_balance_for_10_s_through_the_bridge(tmp_path, scena
     assert len(keys) == len(set(keys)), keys   # each key once (last_fault was twice)
     values = dict(pairs)
     assert float(values['first_answer_ms']) > 0, values
+    # the log says how its angles and torques were read: the calibration of the run
+    shipped = calibration_from_parameters(read_parameter_file(hardware_config_path('prototype')))
+    assert values['calibration.offsets'] == str(list(shipped.offsets)), values
+    assert values['calibration.torque_gains'] == str(list(shipped.torque_gains)), values
     after = {int(k.rstrip('+')): int(n) for k, n in
              (item.split(':') for item in values['applied_after_samples'].split())}
     assert min(after) == ANSWER_CYCLES and values['answer_cycles'] == str(ANSWER_CYCLES)

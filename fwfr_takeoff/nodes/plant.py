@@ -460,7 +460,8 @@ class PlantNode(FwfrNode):
         if self.first_answer_ms is not None:   # not in the latencies: it waited no deadline
             values.append(('first_answer_ms', f'{self.first_answer_ms:.3f}'))
         if self.bridge is not None:
-            values += [(k, str(v)) for k, v in self.bridge.link_counters().items()]
+            values += [(k, str(v)) for k, v in {**self.bridge.link_counters(),
+                                                **self.bridge.calibration_values()}.items()]
         level = DiagnosticStatus.ERROR if self.fell or self.timed_out else DiagnosticStatus.OK
         status = DiagnosticStatus(level=level, name='fwfr_takeoff/plant', message=message,
                                   hardware_id=self.node_parameters['backend'],

@@ -15,14 +15,10 @@ the core (`CommandHold`) says when the torques must go to zero: then `enable = 0
 every cycle until commands come back. A NaN or infinite torque is never sent (counted). The
 run ends after the scenario's duration or a fall, with `enable = 0`.
 
-The start: the first STATE is published as sample 0 and the bridge waits for the loop's
-answer to it (the graph's first answer takes a few ms while its endpoints warm up, more
-than the cycles an answer may take). Meanwhile the torques are off and the robot is held
-(the claw, or the user's hand), so the cycles that pass change nothing: when the answer
-comes, sample 0 becomes the Nucleo's newest cycle and the answer acts two cycles later, as
-every answer after it. t = 0 is then the release, as in a simulated run. If the robot moved
-meanwhile (more than START_STILL_DEG on a joint), it was not held: t = 0 stays the first
-STATE and the first answers count late, as they are.
+The start (core/bridge/start.py): the first STATE is published as sample 0 and the STATEs
+after it wait for the loop's answer to it (the graph's first answer takes longer than an
+answer may, while its endpoints warm up; the robot is held, the torques off); sample 0
+then becomes the newest of them, and t = 0 is the release, as in a simulated run.
 """
 from __future__ import annotations
 
@@ -33,14 +29,13 @@ import numpy as np
 
 from ..core.bridge.calibration import Calibration, CalibrationError
 from ..core.bridge.protocol import ENABLED, MAX_ANSWER_CYCLES
+from ..core.bridge.start import StartHold
 from ..core.control.limits import saturate
 from ..core.logs.cdr_fixed import pack_clock
 from ..core.sim.metrics import has_fallen
 from ..core.sim.sensors import SensorModel
 from ..hardware.link import LinkError, NucleoLink
 from .common import STEADY, NodeStartError
-
-START_STILL_DEG = 0.5   # deg: a joint that moved more before the first answer was not held
 
 
 class SerialBridge:
@@ -97,9 +92,8 @@ class SerialBridge:
         self.answered_samples: set = set()   # samples (unwrapped) answered, not yet due
         node.counts['limited_commands'] = 0     # commands beyond the actuators' limits
         self.delays = [0] * 6           # cycles from a sample to the cycle applying its answer
-        self.start_angles = None        # sample 0's angles (rad) while its answer is awaited
+        self.start_hold = StartHold()        # the STATEs after sample 0 until its answer
         self.first_arrival_ns = 0       # steady time sample 0 was read off the port
-        self.newest_held = None         # (STATE, steady s) the newest while held at the start
 
     # --- the link's thread -----------------------------------------------------------
     def _on_state(self, state, steady_s):
@@ -143,16 +137,14 @@ class SerialBridge:
 
     def _publish(self, state, steady_s):
         node = self.node
-        if self.start_angles is not None:   # held until the loop's first answer
-            moved = np.degrees(np.abs(self.calibration.angles(state) - self.start_angles))
-            if moved.max() <= START_STILL_DEG:
-                self.newest_held = (state, steady_s)
+        if self.start_hold.waiting:
+            if self.start_hold.holds(self.calibration.angles(state), (state, steady_s)):
                 return
-            self.start_angles = None
             node.waiting_since = None   # the clock runs: the answers to come are late or not
             node.get_logger().warning(
-                f'the robot moved {moved.max():.2f} deg before the loop answered its first '
-                'sample (not held?): t = 0 stays at the first sample, the first answers late')
+                f'the robot moved {self.start_hold.moved_deg:.2f} deg before the loop '
+                'answered its first sample (not held?): t = 0 stays at the first sample, '
+                'the first answers late')
         previous_k = self.k
         if self.base is None:
             self.base, self.k = state.sample, 0
@@ -194,7 +186,7 @@ class SerialBridge:
         node.state_pub.publish(msg)   # first: the graph's answer waits for it
         node.clock_pub.publish(pack_clock(stamp))
         if self.k == 0 and previous_k < 0:
-            self.start_angles = angles   # the run starts with the answer to it
+            self.start_hold.begin(angles)   # the run starts with the answer to it
             self.first_arrival_ns = self.arrived_ns[0]
             node.waiting_since = time.monotonic()   # resent if unanswered (lockstep_timeout)
         # the sample whose answer acts from this cycle on: if none was sent for it, its
@@ -281,13 +273,12 @@ class SerialBridge:
         """Make sample 0 the newest cycle the robot was held in; its answer acts from there."""
         node = self.node
         node.started_by_answer(now_ns - self.first_arrival_ns)
-        if self.start_angles is None:   # it moved: the clock kept the first STATE's time
+        if not self.start_hold.waiting:   # it moved: the clock kept the first STATE's time
             return
         del self.arrived_ns[0]   # its time is the warm-up's, not a cycle's latency
-        self.start_angles = None
-        if self.newest_held is not None:
-            state, steady_s = self.newest_held
-            self.newest_held = None
+        newest = self.start_hold.answered()
+        if newest is not None:
+            state, steady_s = newest
             self.last_raw, self.last_time_us = state.sample, state.time_us
             node.trace('rebase', 0, round(steady_s * 1e9))
 
@@ -309,6 +300,11 @@ class SerialBridge:
                     applied_after_samples=' '.join(
                         f'{k}{"+" if k == len(self.delays) - 1 else ""}:{n}'
                         for k, n in enumerate(self.delays) if n))
+
+    def calibration_values(self) -> dict:
+        """Return the calibration the angles and torques went through (a log holds it)."""
+        return {f'calibration.{name}': str(list(getattr(self.calibration, name)))
+                for name in ('offsets', 'scales', 'directions', 'torque_gains')}
 
     def close(self):
         self.link.close()
