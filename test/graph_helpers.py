@@ -9,7 +9,10 @@ from pathlib import Path
 
 import yaml
 
+from fwfr_takeoff.core import contract as ifc
 from fwfr_takeoff.core.bridge import protocol as pr
+from fwfr_takeoff.core.logs import cdr
+from fwfr_takeoff.core.logs.mcap_log import LogError, read_log
 from fwfr_takeoff.tools.launch import DomainLock, Graph, graph_environment, nest
 
 REPO = Path(__file__).resolve().parents[1]
@@ -87,3 +90,19 @@ def nucleo_emulator(args, link, env):
     finally:
         emulator.terminate()
         emulator.output = emulator.communicate(timeout=30)
+
+
+def machine_stalled(log_path, stall_ms: float) -> bool:
+    """
+    Tell whether the plant's last /diagnostics in the log saw an answer stall_ms late or more.
+
+    On this shared machine the whole graph can stop for tens of ms; a real-time run may then
+    miss what it asserts. That is the machine's timing, which `fwfr-takeoff bench` measures
+    against the floor ring, not the loop's behaviour: such a run is repeated once.
+    """
+    try:
+        final = read_log(log_path).messages[ifc.DIAGNOSTICS][-1][1]
+    except (LogError, KeyError, IndexError):
+        return False
+    return float(dict(cdr.decode_diagnostic_array(final)[2][0][4])['latency_max_ms']) \
+        >= stall_ms

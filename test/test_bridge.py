@@ -23,7 +23,7 @@ from fwfr_takeoff.core.bridge import protocol as pr
 from fwfr_takeoff.core.bridge.calibration import Calibration, calibration_from_parameters
 from fwfr_takeoff.core.bridge.start import START_STILL_DEG, StartHold
 from fwfr_takeoff.core.logs import cdr
-from fwfr_takeoff.core.logs.mcap_log import LogError, read_log
+from fwfr_takeoff.core.logs.mcap_log import read_log
 from fwfr_takeoff.core.logs.runlog import series_from_log
 from fwfr_takeoff.core.sim.parameters import read_parameter_file
 from fwfr_takeoff.core.sim.scenario import hardware_config_path, load_scenario
@@ -31,7 +31,7 @@ from fwfr_takeoff.core.sim.simulator import simulate
 from fwfr_takeoff.hardware.emulator import Faults, NucleoEmulator
 from fwfr_takeoff.hardware.link import LinkError, NucleoLink
 from fwfr_takeoff.ros_env import localhost_by_default
-from graph_helpers import CLI, fake_nucleo, nucleo_emulator
+from graph_helpers import CLI, fake_nucleo, machine_stalled, nucleo_emulator
 
 # the prototype as it is: 500 Hz, answers two cycles after their sample (its profile);
 # paper_experiment is the hanging balance, paper_sim the inverted one
@@ -246,29 +246,18 @@ def run_on_emulator(tmp_path, scenario, emulator_args=(), duration=10.0):
 STALL_MS = 10 * PERIOD * 1e3   # an answer this late: the machine stalled, not the loop
 
 
-def _stalled(log_path) -> bool:
-    """Tell whether the plant's last /diagnostics saw an answer STALL_MS late or later."""
-    try:
-        final = read_log(log_path).messages[ifc.DIAGNOSTICS][-1][1]
-    except (LogError, KeyError, IndexError):
-        return False
-    return float(dict(cdr.decode_diagnostic_array(final)[2][0][4])['latency_max_ms']) \
-        >= STALL_MS
-
-
 def run_on_emulator_unless_stalled(tmp_path, scenario, emulator_args=(), duration=10.0):
     """
     `run_on_emulator`, once more if the run failed while the whole machine stalled.
 
-    On this shared machine the graph and the emulator can stop together for tens of ms
-    (the plant's latency_max_ms); an inverted robot may fall then. That is the machine's
-    timing, which `fwfr-takeoff bench` measures against the floor ring, not the loop's
-    behaviour, so such a run is repeated once (and says so); a second failure fails.
+    The graph and the emulator can stop together for tens of ms (graph_helpers.
+    machine_stalled); an inverted robot may fall then. Such a run is repeated once (and
+    says so); a second failure fails.
     """
     first = tmp_path / 'first'
     first.mkdir()
     result = run_on_emulator(first, scenario, emulator_args, duration)
-    if result[0].returncode != 0 and _stalled(result[2]):
+    if result[0].returncode != 0 and machine_stalled(result[2], STALL_MS):
         print(f'the machine stalled (an answer >= {STALL_MS:g} ms late): run again')
         again = tmp_path / 'again'
         again.mkdir()

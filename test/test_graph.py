@@ -13,13 +13,14 @@ import rclpy
 from sensor_msgs.msg import JointState
 
 from fwfr_takeoff.core import contract as ifc
+from fwfr_takeoff.core.logs import cdr
 from fwfr_takeoff.core.logs.mcap_log import read_log
 from fwfr_takeoff.core.logs.runlog import PER_SAMPLE_TOPICS, completeness, series_from_log
 from fwfr_takeoff.core.sim.scenario import load_scenario
 from fwfr_takeoff.core.sim.simulator import simulate
 from fwfr_takeoff.core.dynamics.verification import JacobianChain, one_step_errors
 from fwfr_takeoff.nodes.common import qos
-from graph_helpers import CLI, close_graph, graph_in_own_domain
+from graph_helpers import CLI, close_graph, graph_in_own_domain, machine_stalled
 
 pytestmark = pytest.mark.graph
 
@@ -66,15 +67,22 @@ def test_realtime_run_at_500_hz_stays_upright_inverted(tmp_path):
     that the loop holds the robot up; the timing figures (latency, late share) belong to
     `fwfr-takeoff bench`, which compares them with the machine's floor in the same call.
     """
-    result = run_cli('run', 'paper_sim', '--profile', 'prototype', '--realtime',
-                     '--set', 'timing.duration=10.0', '--no-plots', '-o', str(tmp_path))
+    def realtime_run(out):
+        result = run_cli('run', 'paper_sim', '--profile', 'prototype', '--realtime',
+                         '--set', 'timing.duration=10.0', '--no-plots', '-o', str(out))
+        status = cdr.decode_diagnostic_array(
+            read_log(out / 'paper_sim.mcap').messages['/diagnostics'][-1][1])[2][0]
+        return result, status, dict(status[4])
+
+    result, status, values = realtime_run(tmp_path / 'first')
+    # a command missing for command_timeout (50 ms) zeroes the torques: on this shared
+    # machine the graph can stall that long (graph_helpers.machine_stalled), once then
+    if int(values['zeroed_samples']) and machine_stalled(tmp_path / 'first' / 'paper_sim.mcap',
+                                                         50.0):
+        print('the machine stalled (an answer >= 50 ms late): run again')
+        result, status, values = realtime_run(tmp_path / 'again')
     assert result.returncode == 0, result.stdout + result.stderr
     assert re.search(r'stayed upright\s+yes', result.stdout), result.stdout
-    log = read_log(tmp_path / 'paper_sim.mcap')
-    final = log.messages['/diagnostics'][-1][1]
-    from fwfr_takeoff.core.logs import cdr
-    status = cdr.decode_diagnostic_array(final)[2][0]
-    values = dict(status[4])
     assert status[2] == 'completed' and values['sample'] == '5000'
     assert 0 <= int(values['late_commands']) < 5000 and int(values['zeroed_samples']) == 0
     assert float(values['first_answer_ms']) > 0   # the clock started with it
