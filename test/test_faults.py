@@ -93,8 +93,11 @@ def test_killed_recorder_is_restarted_and_the_loop_goes_on(tmp_path, realtime):
     if not realtime:
         # lockstep: once the plant's writers have matched the new recorder, every sample
         # reaches it; in its first samples Fast DDS delivers some, not all (the reader
-        # matched the writers first: a CI run lost 69 within 0.64 s; README, Faults)
-        settled = [stamp for stamp in held if stamp >= held[0] + 1_000_000_000]
+        # matched the writers first: CI runs lost 69 within 0.64 s, and 55 within 1.07 s of
+        # run time; README, Faults). The matching takes wall time, and lockstep runs at
+        # about 3.5x: 3 s of run time is about 1 s of wall
+        settled = [stamp for stamp in held if stamp >= held[0] + 3_000_000_000]
+        assert len(settled) >= 1000   # at least 2 s of the run held whole
         assert settled[-1] - settled[0] == (len(settled) - 1) * 2_000_000   # paper_sim: 500 Hz
 
 
