@@ -12,7 +12,7 @@ answer a repeated stamp idempotently); after `lockstep_retries` it gives up (exi
 
 Real time (`realtime: true`): the clock starts when the loop has answered the first sample
 (t = 0 is the claw's release: until then the robot is held, as on the bench, and the
-nodes' first call, seconds of warm-up on a busy machine, is not a missed deadline; an
+nodes' first answer, a few ms of warm-up on a busy machine, misses no deadline; an
 unanswered first sample is sent again like a lockstep one). Then a steady-clock timer at
 the sample rate; each tick applies the newest command for the previous sample, else holds
 the last one (counted as late); a command older than `command_timeout` drives the torques
