@@ -281,6 +281,7 @@ def test_the_graph_holds_the_balance_for_10_s_through_the_bridge(tmp_path, scena
     run, emulator, log_path = run_on_emulator_unless_stalled(tmp_path, scenario)
     assert run.returncode == 0, run.stdout + run.stderr
     assert 'the plant: completed upright (exit 0)' in run.stdout
+    assert f'answers on their cycle ({ANSWER_CYCLES} after their sample)' in run.stdout
     log = read_log(log_path)
     assert not log.truncated and len(log.messages[ifc.JOINT_STATES]) == SAMPLES_10S
     series = series_from_log(log, 3)

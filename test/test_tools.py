@@ -9,6 +9,7 @@ from fwfr_takeoff.core.logs.runlog import write_simulation
 from fwfr_takeoff.core.sim.scenario import load_scenario
 from fwfr_takeoff.core.sim.simulator import simulate
 from fwfr_takeoff.tools.plots import comparison_figure, load_run, run_figure
+from fwfr_takeoff.tools.summary import format_link
 from graph_helpers import CLI
 
 pytestmark = pytest.mark.unit
@@ -108,3 +109,16 @@ def test_logs_of_other_origin_or_without_topics(tmp_path):
     for command in ('report', 'plot', 'rerun'):
         out = run(command, sparse)
         assert out.returncode == 2 and 'no messages on /joint_states' in out.stderr, command
+
+
+@pytest.mark.parametrize('applied, percent, advice', [
+    ('2:4987 3:11', '99.78', None),
+    # measured: the emulator with 1 ms added each way (a USB link's class), 2 cycles asked
+    ('3:4994 4:3', '0.00', 'run with --set actuators.delay_samples=3'),
+    ('5+:4000 2:10', '0.25', 'the link is too slow for this sample rate'),
+])
+def test_the_run_says_when_answers_act_later_than_compensated(applied, percent, advice):
+    text = format_link({'applied_after_samples': applied, 'answer_cycles': '2',
+                        'on_intended_cycle_percent': percent})
+    assert f'answers on their cycle (2 after their sample): {percent} %' in text
+    assert (advice in text) if advice else len(text.splitlines()) == 1

@@ -3,6 +3,8 @@ from __future__ import annotations
 
 import math
 
+from ..core.bridge.protocol import MAX_ANSWER_CYCLES
+
 
 def _fmt_list(values, digits=4):
     return ', '.join(f'{v:.{digits}f}' for v in values)
@@ -48,6 +50,33 @@ def format_completeness(rows) -> str:
     if gaps:
         text += '\n  MISSING from the log: ' + ', '.join(
             f'{topic} {n - held} samples' for topic, held, n in gaps)
+    return text
+
+
+def format_link(values: dict) -> str:
+    """
+    Say when the answers acted on the robot, from the bridge's last /diagnostics values.
+
+    Each answer acts `answer_cycles` after its sample if it reaches the Nucleo in time, later
+    if not. Where most act later, the link (the ST-LINK's USB, the PC) is slower than the
+    delay the controllers compensate, and the line says which delay to ask for instead.
+    """
+    after = {int(k.rstrip('+')): int(n) for k, n in
+             (item.split(':') for item in values.get('applied_after_samples', '').split())}
+    if not after:
+        return '  answers on their cycle: none applied'
+    asked = int(values['answer_cycles'])
+    text = (f"  answers on their cycle ({asked} after their sample): "
+            f"{values['on_intended_cycle_percent']} % (acted after: "
+            + ', '.join(f'{k}: {n}' for k, n in sorted(after.items())) + ')')
+    usual = max(after, key=after.get)
+    if usual > MAX_ANSWER_CYCLES:
+        text += (f'\n  most answers acted {usual} or more cycles after their sample, beyond '
+                 f'the {MAX_ANSWER_CYCLES} the protocol allows: the link is too slow for '
+                 'this sample rate')
+    elif usual > asked:
+        text += (f'\n  most answers acted {usual} cycles after their sample, the controllers '
+                 f'compensate {asked}: run with --set actuators.delay_samples={usual}')
     return text
 
 

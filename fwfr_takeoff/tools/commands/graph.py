@@ -20,7 +20,7 @@ from ...core.sim import parameters as P
 from ...core.sim.scenario import hardware_config_path, scenario_path
 from ..launch import (NODES, DomainLock, Graph, exit_code, graph_environment, log_tail, nest,
                       write_parameter_file)
-from ..summary import format_completeness, format_metrics
+from ..summary import format_completeness, format_link, format_metrics
 from ..trace import format_budget, hop_budget
 from .common import Progress, add_scenario_arguments, output_folder, scenario_from_args
 
@@ -217,6 +217,9 @@ def cmd_run(args) -> int:
           f"wall ({scenario.params['timing.duration'] / wall:.2f}x real time incl. start-up)")
     print(format_metrics(metrics, ifc.joint_names(scenario.model.n)))
     print(format_completeness(completeness(log)))
+    if args.hardware and log.messages.get(ifc.DIAGNOSTICS):
+        final = cdr.decode_diagnostic_array(log.messages[ifc.DIAGNOSTICS][-1][1])
+        print(format_link(dict(final[2][0][4])))
     print(f'  log: {log_path}' + (' (truncated: `fwfr-takeoff repair` makes it whole)'
                                   if log.truncated else ''))
     for segment in watch.segments[1:]:
