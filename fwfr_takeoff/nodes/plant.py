@@ -196,7 +196,7 @@ class PlantNode(FwfrNode):
         self.startup_timer.cancel()
         self.started = True
         # real time (and the bridge) too, until the loop's first answer starts the clock
-        self.create_timer(0.25, self.lockstep_watchdog, clock=STEADY)
+        self.create_timer(0.25, self.answer_watchdog, clock=STEADY)
         if self.bridge is not None:
             self.bridge.start()
             return
@@ -378,7 +378,8 @@ class PlantNode(FwfrNode):
         self.get_logger().info(f'the loop answered the first sample after '
                                f'{self.first_answer_ms:.2f} ms')
 
-    def lockstep_watchdog(self):
+    def answer_watchdog(self):
+        """Resend an unanswered sample (lockstep; real time's first); let a mute recorder go."""
         if self.held_since is not None and \
                 time.monotonic() - self.held_since > RECORDER_SILENT_S:
             self.backpressure = False
