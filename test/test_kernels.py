@@ -1,9 +1,12 @@
 """The per-sample kernels: built ahead of time here, equal to numba's JIT bit for bit."""
+import importlib
+import re
 import subprocess
 import sys
 
 import numpy as np
 import pytest
+from numba import njit
 
 from fwfr_takeoff.core import kernels as K
 from fwfr_takeoff.core.control import compiled as control_jit
@@ -101,6 +104,43 @@ def test_ahead_of_time_equals_the_jit_bit_for_bit(aot, name):
         for mine, theirs in zip(arguments, copies):   # outputs and arrays updated in place
             if isinstance(mine, np.ndarray):
                 assert np.array_equal(mine, theirs, equal_nan=True)
+
+
+# an LLVM float instruction or call with a fast-math flag (any of them lets LLVM reorder,
+# contract or approximate), and an x86 fused multiply-add in the machine code
+FAST_MATH = re.compile(r'\b(fadd|fsub|fmul|fdiv|frem|fneg|fcmp|call)\s+'
+                       r'(fast|contract|reassoc|afn|arcp|nnan|ninf|nsz)\b')
+FUSED = re.compile(r'\bv?fn?m(add|sub)\d')
+
+
+@pytest.mark.parametrize('name', sorted(K.SIGNATURES))
+def test_the_jit_for_this_cpu_computes_what_the_generic_module_does(name):
+    """
+    Why ahead of time = JIT holds on any x86-64 machine (ARCHITECTURE.md, Floating point).
+
+    The module is compiled for a generic x86-64 (SSE2 scalar doubles), the JIT for this CPU
+    (AVX2, FMA...). They agree bit for bit because the kernels' operations are plain
+    IEEE-754 ones that no CPU may change: no fast-math flag in the IR and no fused
+    multiply-add in this CPU's code (a fused a·b + c rounds once, not twice); both call the
+    process's libm for sin, cos and sqrt.
+    """
+    module, signature = K.SIGNATURES[name]
+    kernel = njit(signature, error_model='numpy')(
+        getattr(importlib.import_module(module), name).py_func)   # fresh: not from a cache
+    assert not FAST_MATH.search(kernel.inspect_llvm(kernel.signatures[0]))
+    assert not FUSED.search(kernel.inspect_asm(kernel.signatures[0]))
+
+
+def test_the_checks_of_plain_floating_point_would_see_fast_math():
+    kernel = njit('void(f8[::1],f8[::1],f8[::1])', fastmath=True)(_multiply_add)
+    assert FAST_MATH.search(kernel.inspect_llvm(kernel.signatures[0]))
+    assert FUSED.search(kernel.inspect_asm(kernel.signatures[0])) or \
+        'fma' not in open('/proc/cpuinfo').read()   # a CPU without FMA fuses nothing
+
+
+def _multiply_add(a, b, out):
+    for i in range(a.shape[0]):
+        out[i] = a[i] * b[i] + out[i]
 
 
 def test_ahead_of_time_keeps_numpy_floating_point_rules(aot):

@@ -1,7 +1,12 @@
 """The shipped scenarios meet their outcomes; logs are physically consistent."""
+import types
+
 import numpy as np
 import pytest
 
+from fwfr_takeoff.core.dynamics import compiled as dynamics_jit
+from fwfr_takeoff.core.dynamics import model as model_module
+from fwfr_takeoff.core.kernels import kernels
 from fwfr_takeoff.core.logs.mcap_log import read_log
 from fwfr_takeoff.core.logs.runlog import series_from_log, write_simulation
 from fwfr_takeoff.core.sim.scenario import ScenarioError, load_scenario
@@ -145,25 +150,56 @@ def test_excitation_drives_the_hip_through_its_sines_and_stays_safe():
         assert spectrum[near].max() > 0.2 * spectrum.max(), frequency
 
 
-# the final true state (q, q̇) of 3 s runs of point-mass chains, recorded by the code before
-# the plant took joint friction and torque gains (commit b65a36c): with their defaults the
-# same simulation
-BEFORE_FRICTION = {
-    ('paper_sim', None): [1.9058794084112967, -0.6959371342059857, -0.3353745323018589,
-                          -0.0010213101333171807, 0.05419466383523364, -0.16149161805675],
-    ('paper_sim', 'prototype'): [1.9070413766947751, -0.6986599225777893, -0.3349122378357269,
-                                 0.024873201033797247, 0.033544220897324555,
-                                 -0.20718641587253395],
-    ('bird5', None): [1.8814235716958945, -0.2809879647368914, -0.6597505550261984,
-                      -0.5605803720061395, 1.1722194308542944, -0.01271029983962514,
-                      0.03364089603413979, 5.01381748590738e-05, -0.24185807250031935,
-                      -0.32381524647496823],
-}
+def _integrator_without_friction():
+    """
+    Return the plant's RK4 as it was before joint friction and torque gains: Γ straight into S⁻ᵀU.
+
+    Built from the compiled kernels' own Python source (their `py_func`, interpreted), with
+    the one function where friction enters replaced by its frictionless form; the rest of
+    the arithmetic is the same IEEE-754 double operations in the same order (no fused
+    multiply-add, no fast-math in the kernels: test_kernels.py), so on any machine this and
+    the compiled integrator agree bit for bit exactly when friction 0 and gain 1 are neutral.
+    """
+    def torques_without_friction(torque, friction, dq, out):
+        n = out.shape[0]
+        previous = 0.0
+        for j in range(n):
+            here = torque[j] if j < n - 1 else 0.0
+            out[j] = previous - here
+            previous = here
+
+    namespace = dict(vars(dynamics_jit))
+    namespace['_absolute_torques'] = torques_without_friction
+    for name in ('_absolute_terms', '_solve_spd'):
+        namespace[name] = getattr(dynamics_jit, name).py_func
+
+    def interpreted(kernel):
+        return types.FunctionType(kernel.py_func.__code__, namespace, kernel.__name__)
+    namespace['_row_accelerations'] = interpreted(dynamics_jit._row_accelerations)
+    return interpreted(dynamics_jit.rk4)
 
 
-@pytest.mark.parametrize('name, profile', list(BEFORE_FRICTION))
-def test_point_mass_runs_are_the_same_as_before_friction_and_gains(name, profile):
+@pytest.mark.parametrize('name, profile', [('paper_sim', None), ('paper_sim', 'prototype'),
+                                           ('bird5', None)])
+def test_friction_0_and_torque_gain_1_change_nothing(name, profile, monkeypatch):
+    """
+    With the plant's friction terms at their defaults a run is the frictionless run, bit for bit.
+
+    Both sides run here, on this machine: the prototype's quantizers turn a last-bit
+    difference into another trajectory, so no recorded trajectory can stand for either.
+    """
     scenario = load_scenario(name, {'timing.duration': 3.0}, profile=profile)
-    record = simulate(scenario).record
-    final = np.concatenate((record.q[-1], record.dq[-1]))
-    np.testing.assert_allclose(final, BEFORE_FRICTION[(name, profile)], rtol=0, atol=1e-12)
+    assert np.array_equal(scenario.plant_model.joint_friction[0],
+                          [[1.0] * (scenario.model.n - 1), [0.0] * (scenario.model.n - 1),
+                           [0.0] * (scenario.model.n - 1)])   # gain 1, no friction
+    with_terms = simulate(scenario).record
+    compiled = kernels()
+    monkeypatch.setattr(model_module, 'kernels', lambda: types.SimpleNamespace(
+        rk4=_integrator_without_friction(), accelerations=compiled.accelerations))
+    without = simulate(scenario).record
+    for field in ('q', 'dq', 'q_measured', 'commanded'):
+        assert np.array_equal(getattr(with_terms, field), getattr(without, field)), field
+    # and the terms are not idle: a torque gain of 1.01 on the knee moves the run
+    monkeypatch.undo()
+    gain = scenario.with_overrides({'plant.torque_gain': [1.01] + [1.0] * (scenario.model.n - 2)})
+    assert not np.array_equal(simulate(gain).record.q[-1], with_terms.q[-1])
