@@ -32,3 +32,24 @@ def prototype():
 @pytest.fixture
 def rng():
     return np.random.default_rng(12345)
+
+
+# tests that ran their run again, and why (the README lists which may): printed at the end
+# of every session, so that a repeat is never silent
+_REPEATS: list = []
+
+
+@pytest.fixture
+def repeated(request):
+    """Call with the reason when the test runs its run again; the session's report says so."""
+    def note(reason: str) -> None:
+        _REPEATS.append((request.node.nodeid, reason))
+        print(f'run again: {reason}')
+    return note
+
+
+def pytest_terminal_summary(terminalreporter):
+    if _REPEATS:
+        terminalreporter.section('tests that ran their run again')
+        for nodeid, reason in _REPEATS:
+            terminalreporter.line(f'{nodeid}: {reason}')

@@ -16,7 +16,8 @@ from fwfr_takeoff.core import contract as ifc
 from fwfr_takeoff.core.logs import cdr
 from fwfr_takeoff.core.logs.mcap_log import read_log
 from fwfr_takeoff.core.logs.runlog import PER_SAMPLE_TOPICS, completeness, series_from_log
-from fwfr_takeoff.core.sim.scenario import load_scenario
+from fwfr_takeoff.core.sim.rerun import reenact
+from fwfr_takeoff.core.sim.scenario import build_scenario, load_scenario
 from fwfr_takeoff.core.sim.simulator import simulate
 from fwfr_takeoff.core.dynamics.verification import JacobianChain, one_step_errors
 from fwfr_takeoff.nodes.common import qos
@@ -59,35 +60,46 @@ def test_graph_log_is_physically_consistent(lockstep_run):
     assert dq.max() < 1e-6 and dv.max() < 1e-5
 
 
-def test_realtime_run_at_500_hz_stays_upright_inverted(tmp_path):
+def test_realtime_run_at_500_hz_stays_upright_inverted(tmp_path, repeated):
     """
     Real time at the Nucleo's rate: the inverted balance of the prototype at 500 Hz, 10 s.
 
     This tests the real-time mechanism (steady deadlines, held commands, diagnostics) and
-    that the loop holds the robot up; the timing figures (latency, late share) belong to
-    `fwfr-takeoff bench`, which compares them with the machine's floor in the same call.
+    that the loop holds the robot up. Which answer acted over each period is the machine's
+    timing: the log says it (/fwfr/plant/acted), the test does not bound it (the late share
+    and the latencies belong to `fwfr-takeoff bench`, against the machine's floor in the same
+    call). Given it, the run is the offline simulation bit for bit, at any load.
     """
     def realtime_run(out):
         result = run_cli('run', 'paper_sim', '--profile', 'prototype', '--realtime',
                          '--set', 'timing.duration=10.0', '--no-plots', '-o', str(out))
-        status = cdr.decode_diagnostic_array(
-            read_log(out / 'paper_sim.mcap').messages['/diagnostics'][-1][1])[2][0]
-        return result, status, dict(status[4])
+        log = read_log(out / 'paper_sim.mcap')
+        status = cdr.decode_diagnostic_array(log.messages['/diagnostics'][-1][1])[2][0]
+        return result, status, dict(status[4]), log
 
-    result, status, values = realtime_run(tmp_path / 'first')
-    # a command missing for command_timeout (50 ms) zeroes the torques: on this shared
-    # machine the graph can stall that long (graph_helpers.machine_stalled), once then
-    if int(values['zeroed_samples']) and machine_stalled(tmp_path / 'first' / 'paper_sim.mcap',
-                                                         50.0):
-        print('the machine stalled (an answer >= 50 ms late): run again')
-        result, status, values = realtime_run(tmp_path / 'again')
+    result, status, values, log = realtime_run(tmp_path / 'first')
+    # a command missing for command_timeout (50 ms) zeroes the torques, and an inverted robot
+    # may fall then: on this shared machine the graph can stall that long, once then
+    if result.returncode != 0 and machine_stalled(tmp_path / 'first' / 'paper_sim.mcap', 50.0):
+        repeated('the machine stalled (an answer >= 50 ms late) and the run failed')
+        result, status, values, log = realtime_run(tmp_path / 'again')
     assert result.returncode == 0, result.stdout + result.stderr
     assert re.search(r'stayed upright\s+yes', result.stdout), result.stdout
     assert status[2] == 'completed' and values['sample'] == '5000'
-    assert 0 <= int(values['late_commands']) < 5000 and int(values['zeroed_samples']) == 0
     assert float(values['first_answer_ms']) > 0   # the clock started with it
     p50, p99 = float(values['latency_p50_ms']), float(values['latency_p99_ms'])
     assert 0 < p50 <= p99 <= float(values['latency_max_ms'])
+    series = series_from_log(log, 3)
+    assert series['acted_known'][:-1].all()   # every period's answer is in the log
+    # the plant's counters are what the log says acted: late = an earlier answer held over,
+    # zeroed = none (no answer yet, or command_timeout)
+    periods = slice(0, -1)
+    acted, own = series['acted_ns'][periods], series['stamps_ns'][periods]
+    assert int(values['late_commands']) == int(np.sum(acted != own))
+    assert int(values['zeroed_samples']) == int(np.sum(acted == ifc.NO_ANSWER))
+    again = reenact(build_scenario(log.parameters), series)
+    for name in ('q', 'dq', 'q_measured', 'dq_measured', 'effort_measured', 'commanded'):
+        assert np.array_equal(again[name], series[name]), name
 
 
 @contextlib.contextmanager

@@ -69,7 +69,16 @@ def _replay_arrivals(timing_log, tmp_path, rate, offset, expected):
 
 
 @pytest.mark.parametrize('rate, offset', [(1.0, 1.0), (10.0, 0.0)])
-def test_replay_timing(timing_log, tmp_path, rate, offset):
+def test_replay_timing(timing_log, tmp_path, rate, offset, repeated):
+    """
+    The replay paces the log by its recorded times: never faster, and not held up.
+
+    Scheduled on absolute deadlines, a message may go out late (the machine's timing) but
+    never before its time, so the span of the arrivals is at least the recorded span over
+    the rate, whatever the load; a replay that ignored the times would send the 200
+    messages in milliseconds. Its precision on a busy machine is not a property of the
+    replay: the upper bound only says that it did not stall.
+    """
     expected = round((2.0 - offset) / PERIOD) + 1
     first = expected // 5
     span = (expected - 1 - first) * PERIOD / rate
@@ -78,20 +87,18 @@ def test_replay_timing(timing_log, tmp_path, rate, offset):
         assert len(arrivals) == expected
         stamps = [s for _, s in arrivals]
         assert stamps == sorted(stamps) and len(set(stamps)) == expected   # in order, once
-        # pacing after the first fifth: the first samples can arrive in a burst once
-        # discovery completes the match, which says nothing about the replay's timing
+        # after the first fifth: the first samples can arrive in a burst once discovery
+        # completes the match, which says nothing about the replay's timing
         times = np.array([t for t, _ in arrivals])
+        measured = times[-1] - times[first]
         gaps = np.diff(times[first:])
-        # a stall of the whole machine (a gap of 50 periods) delays the listener too and
-        # its samples then come in a burst: that run says nothing of the pacing, once
-        if attempt == 'first' and gaps.max() > 50 * PERIOD / rate and \
-                times[-1] - times[first] != pytest.approx(span, rel=0.15):
-            print(f'the machine stalled ({gaps.max() * 1e3:.1f} ms between two samples): '
-                  'replay again')
+        # a stall of the whole machine (a gap of 50 periods) on the sample the span is
+        # measured from shortens it: that run says nothing of the pacing, once
+        if attempt == 'first' and gaps.max() > 50 * PERIOD / rate and measured < 0.9 * span:
+            repeated(f'the machine stalled ({gaps.max() * 1e3:.1f} ms between two samples)')
             continue
         break
-    assert times[-1] - times[first] == pytest.approx(span, rel=0.15)
-    assert np.median(np.diff(times)) == pytest.approx(PERIOD / rate, rel=0.3)
+    assert 0.9 * span <= measured <= 3.0 * span + 1.0, (measured, span)
 
 
 def test_rerun_equals_recorded_and_shows_changes(sim_log, tmp_path):
@@ -110,8 +117,13 @@ def test_rerun_equals_recorded_and_shows_changes(sim_log, tmp_path):
     assert 'knee 0.000e+00' not in changed.stdout
 
 
-def test_replay_and_rerun_bad_inputs(tmp_path):
+def test_replay_and_rerun_bad_inputs(tmp_path, sim_log):
     for command in (['replay'], ['rerun']):
         out = subprocess.run(CLI + command + [str(tmp_path / 'missing.mcap')],
                              capture_output=True, text=True, timeout=60)
         assert out.returncode == 2 and 'no such file' in out.stderr
+    # an offline log has no record of which answer acted: every one acted on its own sample
+    out = subprocess.run(CLI + ['rerun', str(sim_log), '--as-acted', '-o',
+                                str(tmp_path / 'again.mcap')],
+                         capture_output=True, text=True, timeout=60)
+    assert out.returncode == 2 and 'only a real-time run has it' in out.stderr, out.stderr

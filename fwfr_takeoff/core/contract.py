@@ -44,6 +44,11 @@ DIAGNOSTICS = '/diagnostics'
 # torque that acted over the previous period): what the sensors could not see, for logs,
 # metrics and the physical check; a hardware backend has no such topic
 TRUE_STATE = '/fwfr/plant/true_state'
+# real time (the simulated plant's and the serial bridge's): per sample k, which answer acted
+# over [t_k, t_k+1] (std_msgs/Float64MultiArray, ACTED_LAYOUT), so that an offline re-run
+# applies each command on the period it acted on (core/sim/rerun.py `replay_acted`). In
+# lockstep every answer acts over its own sample's period, and the topic is not offered.
+ACTED = '/fwfr/plant/acted'
 # published (latched) by the plant when its run ends: std_msgs/UInt64, the number of samples
 # it published; every node of the graph exits on it (the recorder once it holds them all)
 RUN_END = '/fwfr/plant/run_end'
@@ -69,6 +74,7 @@ TYPES = {
     REFERENCE: 'sensor_msgs/msg/JointState',
     DIAGNOSTICS: 'diagnostic_msgs/msg/DiagnosticArray',
     TRUE_STATE: 'sensor_msgs/msg/JointState',
+    ACTED: 'std_msgs/msg/Float64MultiArray',
     RUN_END: 'std_msgs/msg/UInt64',
 }
 
@@ -104,6 +110,7 @@ QOS = {
     REFERENCE: (DEPTH, True, True),
     DIAGNOSTICS: (100, True, False),
     TRUE_STATE: (DEPTH, True, False),
+    ACTED: (DEPTH, True, False),
     RUN_END: (1, True, True),
     RECORDER_PROGRESS: (1, True, False),
 }
@@ -119,6 +126,13 @@ def qos_yaml(topic: str) -> str:
 # with its sample by stamp, not by arrival order.
 OBSERVER_LAYOUT = OBSERVER_FIELDS + ('stamp_sec', 'stamp_nanosec')
 OBSERVER_LABEL = ','.join(OBSERVER_LAYOUT)
+# /fwfr/plant/acted: the sample k (its stamp), the stamp of the sample whose answer acted
+# over [t_k, t_k+1] (-1, -1: none, zero torque: no answer yet, timed out, disabled), and
+# the Nucleo's cycle counter of sample k (its STATE's `sample`, PROTOCOL.md; -1 simulated).
+# Stamps as exact float64 integers, as in /fwfr/observer.
+ACTED_LAYOUT = ('stamp_sec', 'stamp_nanosec', 'answer_sec', 'answer_nanosec', 'nucleo_cycle')
+ACTED_LABEL = ','.join(ACTED_LAYOUT)
+NO_ANSWER = -1   # acted answer stamp of a period with zero torque
 # /fwfr/trajectory: PiecewiseBezier.to_flat(); the label names the layout and the joints.
 TRAJECTORY_LABEL_PREFIX = 'piecewise_bezier:joints,segments,[start,duration,degree,points]:'
 
@@ -130,6 +144,7 @@ def trajectory_label(n: int) -> str:
 # The wire layouts of the control path (core/logs/cdr_fixed.py): what the nodes publish as
 # raw CDR and read first; a message of another layout is decoded in full (core/logs/cdr.py)
 OBSERVER_WIRE = Float64ArrayLayout(OBSERVER_LABEL, len(OBSERVER_LAYOUT))
+ACTED_WIRE = Float64ArrayLayout(ACTED_LABEL, len(ACTED_LAYOUT))
 
 
 def joint_states_layout(n: int) -> JointStateLayout:
@@ -160,6 +175,22 @@ def unpack_observer(label: str, data) -> tuple:
         raise ContractError(f'{OBSERVER}: layout "{label}" with {len(data)} values does not '
                             f'match "{OBSERVER_LABEL}"')
     return int(data[5]) * 1_000_000_000 + int(data[6]), data[:5]
+
+
+def pack_acted(stamp_ns: int, answer_ns: int, nucleo_cycle: int = -1) -> bytes:
+    """CDR of /fwfr/plant/acted: over sample stamp_ns's period acted the answer to answer_ns."""
+    answer = (NO_ANSWER, NO_ANSWER) if answer_ns == NO_ANSWER else split_stamp(answer_ns)
+    return ACTED_WIRE.pack([float(x) for x in (*split_stamp(stamp_ns), *answer, nucleo_cycle)])
+
+
+def unpack_acted(label: str, data) -> tuple:
+    """(stamp_ns, answer_ns or NO_ANSWER, nucleo_cycle) of /fwfr/plant/acted; ContractError."""
+    data = [int(x) for x in data]
+    if label != ACTED_LABEL or len(data) != len(ACTED_LAYOUT):
+        raise ContractError(f'{ACTED}: layout "{label}" with {len(data)} values does not '
+                            f'match "{ACTED_LABEL}"')
+    answer = NO_ANSWER if data[2] < 0 else data[2] * 1_000_000_000 + data[3]
+    return data[0] * 1_000_000_000 + data[1], answer, data[4]
 
 
 def pack_trajectory(trajectory: PiecewiseBezier, n: int) -> tuple:

@@ -41,8 +41,8 @@ from pathlib import Path
 import numpy as np
 
 from ..core.bridge.calibration import Calibration
-from ..core.bridge.protocol import TORQUE_UNIT
-from ..core.sim.loop import PlantStage
+from ..core.bridge.protocol import TORQUE_UNIT, State, decode_frame
+from ..core.sim.held_robot import HeldRobot
 from ..core.sim.scenario import Scenario
 from .firmware import FirmwareBuildError
 from .firmware_core import Board, FirmwareCore
@@ -81,11 +81,11 @@ class NucleoEmulator:
 
     def __init__(self, scenario: Scenario, calibration: Calibration = Calibration(),
                  faults: Faults = Faults(), link: Path | None = None, seed: int = 0,
-                 report=print, firmware: str = 'auto', baud: int = BAUD):
+                 report=print, firmware: str = 'auto', baud: int = BAUD,
+                 record_truth: bool = False):
         if scenario.model.n != 3:
             raise ValueError(f'the prototype has 3 joints; scenario {scenario.name} has '
                              f'{scenario.model.n}')
-        self.scenario = scenario.with_overrides({'actuators.delay_samples': 0})
         self.calibration = calibration
         self.faults = faults
         if baud < 0:
@@ -104,18 +104,18 @@ class NucleoEmulator:
                       watchdog_cycles=max(1, round(WATCHDOG_S / self.period)),
                       knee_limit=limits[0], hip_limit=limits[1])
         self.core = self._firmware(firmware, config)
-        self.stage = PlantStage(scenario.plant_model, self.period,
-                                scenario.params['timing.substeps'], [scenario.initial_q])
-        self.actuators = self.scenario.make_actuators()
-        self.k = 0                 # cycles since the claw opened
-        self.released = False
+        self.robot = HeldRobot(scenario)
+        # (the STATE's cycle counter, q, dq) of every cycle that sent a STATE, if recording
+        self.truth: list | None = [] if record_truth else None
         self.master = -1
         self.path = ''
         self.to_nucleo: deque = deque()    # (due time, bytes) with the added latency
         self.to_pc: deque = deque()
         self.started_at = None             # steady time of the first byte from the PC
         self.frozen_since = None
-        self.zeroed_after_freeze = None
+        self.cycles_run = 0                # cycles of the board since it started
+        self.frozen_at_cycle = 0
+        self.zeroed_after_freeze = None    # board cycles from the freeze to zero torque
         self.closed_since = None
         self.events: list = []
         self.open_port()
@@ -214,8 +214,8 @@ class NucleoEmulator:
             self.to_pc.popleft()
 
     def _sense(self) -> None:
-        q = self.stage.q[0] + (self.noise_std * self.rng.standard_normal(3)
-                               if self.noise_std else 0.0)
+        q = self.robot.q + (self.noise_std * self.rng.standard_normal(3)
+                            if self.noise_std else 0.0)
         self.board.theta1, self.board.theta2, self.board.hip = self.calibration.counts(q)
         rate = self.faults.encoder_fault_rate
         self.board.encoder_fault = bool(rate) and bool(self.rng.random() < rate)
@@ -241,11 +241,13 @@ class NucleoEmulator:
             self.event(f'port reopened at t = {t:.3f} s')
         if f.freeze_at >= 0 and t >= f.freeze_at:
             if self.frozen_since is None:
-                self.frozen_since = now
+                self.frozen_since, self.frozen_at_cycle = now, self.cycles_run
                 self.event(f'link frozen at t = {t:.3f} s for {f.freeze_ms:g} ms')
             if self.zeroed_after_freeze is None and not self.board.enabled:
-                self.zeroed_after_freeze = now - self.frozen_since
-                self.event(f'torques zero {self.zeroed_after_freeze * 1e3:.1f} ms after the '
+                # in the board's own time (its cycles), which a stalled PC does not stretch
+                self.zeroed_after_freeze = self.cycles_run - self.frozen_at_cycle
+                self.event(f'torques zero {self.zeroed_after_freeze * self.period * 1e3:.1f} '
+                           'ms of the board\'s cycles after the '
                            'freeze (watchdog)')
             if now - self.frozen_since < f.freeze_ms / 1e3:
                 return False
@@ -259,6 +261,7 @@ class NucleoEmulator:
 
     def step(self, now: float) -> None:
         """One 2 ms cycle of the board at steady time `now` (s)."""
+        self.cycles_run += 1
         self.board.time_us = int(now * 1e6)
         self.link_up = self._faults_at(now)
         self._read_pc(now)
@@ -267,10 +270,10 @@ class NucleoEmulator:
         self._deliver(now)
         self._sense()
         self.core.cycle()
-        # the claw holds the robot at its initial pose until the first torques are applied
-        self.released = self.released or self.board.enabled
         output = bytes(self.board.output)   # HELLO_ACK from receive(), STATE from cycle()
         self.board.output.clear()
+        if self.truth is not None:
+            self._record_truth(output)
         if self.link_up and output:
             # frame by frame: the PC can use a frame once its last byte is in
             for frame in self._corrupt(self._drop_frames(output)).split(b'\x00')[:-1]:
@@ -278,11 +281,20 @@ class NucleoEmulator:
         # the UART sends STATE in the cycle it was read, before the emulated physics of the
         # period (on the robot they run beside each other, not one after the other)
         self._flush(now)
-        if self.released:
-            torque = (np.array([[self.board.knee, self.board.hip_torque]]) * TORQUE_UNIT
-                      if self.board.enabled else np.zeros((1, 2)))
-            self.stage.advance(self.actuators.apply(self.k, torque))
-            self.k += 1
+        self.robot.cycle(np.array([self.board.knee, self.board.hip_torque]) * TORQUE_UNIT
+                         if self.board.enabled else None)
+
+    def _record_truth(self, output: bytes) -> None:
+        """Keep the true state the STATE of this cycle read (before the cycle's physics)."""
+        for encoded in output.split(b'\x00')[:-1]:
+            frame = decode_frame(encoded)   # the firmware's own frames, before any fault
+            if isinstance(frame, State):
+                self.truth.append((frame.sample, *self.robot.q, *self.robot.dq))
+
+    def true_states(self) -> dict:
+        """Return the recorded truth: cycle (the STATEs' counter), q, dq (rad, rad/s) per STATE."""
+        table = np.array(self.truth or [], dtype=float).reshape(-1, 7)
+        return {'cycle': table[:, 0].astype(int), 'q': table[:, 1:4], 'dq': table[:, 4:7]}
 
     def run(self, duration: float | None = None, stop=lambda: False) -> dict:
         """Serve the port at the cycle rate until `duration` (s) or stop(); return counters."""
@@ -313,8 +325,9 @@ class NucleoEmulator:
         return self.summary()
 
     def summary(self) -> dict:
-        out = dict(self.core.counters(), cycles=self.k, events=list(self.events),
-                   theta_deg=[round(math.degrees(v), 3) for v in self.stage.q[0]])
+        out = dict(self.core.counters(), cycles=self.robot.cycles, events=list(self.events),
+                   theta_deg=[round(math.degrees(v), 3) for v in self.robot.q])
         if self.zeroed_after_freeze is not None:
-            out['zeroed_after_freeze_ms'] = round(self.zeroed_after_freeze * 1e3, 1)
+            out['zeroed_after_freeze_ms'] = round(self.zeroed_after_freeze * self.period * 1e3,
+                                                  1)
         return out

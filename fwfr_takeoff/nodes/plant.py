@@ -31,7 +31,7 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
-from std_msgs.msg import UInt64
+from std_msgs.msg import Float64MultiArray, UInt64
 
 from ..core import contract as ifc
 from ..core.bridge.calibration import Calibration
@@ -144,6 +144,11 @@ class PlantNode(FwfrNode):
                                               qos(ifc.DIAGNOSTICS))
         self.run_end_pub = self.create_publisher(UInt64, ifc.RUN_END,
                                                  qos(ifc.RUN_END))
+        # real time: which answer acted over each period. Offered in lockstep too (where
+        # each answer acts over its own period and nothing is sent), so that the recorder
+        # finds a writer for every topic of the contract
+        self.acted_pub = self.create_publisher(Float64MultiArray, ifc.ACTED, qos(ifc.ACTED))
+        self.acted = None         # real time: the /fwfr/plant/acted of the last period
         self.command_sub = self.create_subscription(JointState, ifc.JOINT_COMMANDS,
                                                     self.on_command, qos(ifc.JOINT_COMMANDS),
                                                     raw=True)
@@ -177,7 +182,7 @@ class PlantNode(FwfrNode):
         recorder = 1 if self.node_parameters['wait_for_recorder'] else 0
         return missing + self.unmatched(
             writers=((self.clock_pub, wanted), (self.true_state_pub, recorder),
-                     (self.diag_pub, recorder)),
+                     (self.diag_pub, recorder), (self.acted_pub, recorder)),
             readers=((self.command_sub, 1),))
 
     def try_start(self):
@@ -244,6 +249,9 @@ class PlantNode(FwfrNode):
         self.waiting_since = time.monotonic()
         self.clock_pub.publish(pack_clock(stamp))
         self.true_state_pub.publish(self.state_layout.pack(stamp, *true_state))
+        if self.acted is not None:   # the period before this sample, after the loop's message
+            self.acted_pub.publish(self.acted)
+            self.acted = None
         k = stamp // self.period_ns
         if self.node_parameters['progress'] and k % 100 == 0:
             print(f'progress {k} {self.steps}', flush=True)
@@ -447,6 +455,8 @@ class PlantNode(FwfrNode):
                                    ' s, torques zero')
                 self.get_logger().error(self.last_fault)
             self.publish_diagnostics(self.last_fault if timed_out else 'commands again')
+        self.acted = ifc.pack_acted(self.current_stamp, ifc.NO_ANSWER if applied.answer_ns is None
+                                    else applied.answer_ns)
         self.advance(applied.effort)
         self.prepare_sample()
 

@@ -36,6 +36,7 @@ from std_msgs.msg import Float64MultiArray, UInt64
 
 from ..core import contract as ifc
 from ..core.logs import cdr
+from ..core.logs.cdr_fixed import leading_stamp
 from ..core.logs.runlog import open_run_log, segment_path
 from .common import FwfrNode, NodeStartError, qos, run
 
@@ -85,6 +86,7 @@ class RecorderNode(FwfrNode):
         # first segment waits for all
         self.later_segment = str(path) != str(self.node_parameters['output'])
         self.first_sample = None   # index of the first /joint_states of a later segment
+        self.newest = {ifc.JOINT_STATES: -1, ifc.CLOCK: -1}   # newest stamp held (ns)
         self.last_message = time.monotonic()
         self.progress_pub = self.create_publisher(UInt64, ifc.RECORDER_PROGRESS,
                                                   qos(ifc.RECORDER_PROGRESS))
@@ -110,6 +112,10 @@ class RecorderNode(FwfrNode):
                                           / self.scenario.sample_period_ns)
             except cdr.CdrError:
                 self.first_sample = 0
+        if topic in (ifc.JOINT_STATES, ifc.CLOCK):
+            stamp = leading_stamp(data)
+            if stamp is not None:
+                self.newest[topic] = max(self.newest[topic], stamp)
         self.log.write(topic, self.get_clock().now().nanoseconds, data)
         self.count += 1
         self.per_topic[topic] += 1
@@ -126,10 +132,17 @@ class RecorderNode(FwfrNode):
     def drain(self):
         # a recorder restarted during the run holds the samples from its first one on
         count, wanted = self.per_topic, self.expected_samples - (self.first_sample or 0)
-        states_in = count[ifc.JOINT_STATES] >= wanted   # /clock is shallow: it may miss some
+        # /clock is shallow (it may miss some), but its newest is delivered: the log ends with
+        # the /clock of its last sample, so that a replay with --clock runs to its end
+        states_in = count[ifc.JOINT_STATES] >= wanted and \
+            self.newest[ifc.CLOCK] >= self.newest[ifc.JOINT_STATES]
         answers_in = count[ifc.JOINT_COMMANDS] >= wanted and count[ifc.REFERENCE] >= wanted
         true_in = count[ifc.TRUE_STATE] >= wanted or self.count_publishers(ifc.TRUE_STATE) < 1
-        every_stream_in = states_in and answers_in and true_in and count[ifc.OBSERVER] >= wanted
+        # real time: one per period (the simulator never runs the last sample's); lockstep
+        # sends none
+        acted_in = count[ifc.ACTED] >= wanted - 1 or count[ifc.ACTED] == 0
+        every_stream_in = states_in and answers_in and true_in and acted_in and \
+            count[ifc.OBSERVER] >= wanted
         # a sample a starved recorder missed is repaired on the writer's next heartbeat
         # (Fast DDS: every 3 s), so an incomplete log waits longer than that for it
         closing = every_stream_in or \

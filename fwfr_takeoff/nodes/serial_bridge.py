@@ -30,6 +30,7 @@ import numpy as np
 from ..core.bridge.calibration import Calibration, CalibrationError
 from ..core.bridge.protocol import ENABLED, MAX_ANSWER_CYCLES
 from ..core.bridge.start import StartHold
+from ..core.contract import NO_ANSWER, pack_acted
 from ..core.control.limits import saturate
 from ..core.logs.cdr_fixed import pack_clock
 from ..core.sim.metrics import has_fallen
@@ -172,8 +173,8 @@ class SerialBridge:
                     if state.flags & ENABLED else np.zeros(2))
         effort = np.concatenate(([0.0], applying if self.k - previous_k > 1 else self.acting))
         self.acting = applying
-        answered = self.answered.get(state.command_seq)
-        if state.flags & ENABLED and answered is not None:   # as the Nucleo saw it
+        answered = self.answered.get(state.command_seq) if state.flags & ENABLED else None
+        if answered is not None:   # as the Nucleo saw it
             self.delays[min(self.k - answered, len(self.delays) - 1)] += 1
         node.current_stamp = stamp
         node.published += 1
@@ -185,6 +186,9 @@ class SerialBridge:
         node.trace('publish', stamp)
         node.state_pub.publish(msg)   # first: the graph's answer waits for it
         node.clock_pub.publish(pack_clock(stamp))
+        # which answer the Nucleo applies over this cycle (its command_seq), for the re-run
+        node.acted_pub.publish(pack_acted(stamp, NO_ANSWER if answered is None
+                                          else answered * node.period_ns, state.sample))
         if self.k == 0 and previous_k < 0:
             self.start_hold.begin(angles)   # the run starts with the answer to it
             self.first_arrival_ns = self.arrived_ns[0]
@@ -249,10 +253,10 @@ class SerialBridge:
         # the bridge is the robot's plant: it applies the actuators' limits itself, before
         # the Nucleo does (defence in depth)
         effort = np.asarray(effort, dtype=float)
-        limited = saturate(effort, node.scenario.torque_limits)
-        if np.any(np.isfinite(effort) & (limited != effort)):
+        limits = node.scenario.torque_limits
+        if np.any(np.isfinite(effort) & (saturate(effort, limits) != effort)):
             node.counts['limited_commands'] += 1
-        counts = self.calibration.torques_to_counts(limited)
+        counts = self.calibration.command_counts(effort, limits)
         if counts is None:
             node.counts['refused_commands'] += 1
             node.get_logger().warning(f'command {list(effort)} refused (not finite): not sent')

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..control.limits import saturate
 from .protocol import ENCODER_COUNTS, HIP_COUNTS, TORQUE_FIELD_MAX, TORQUE_UNIT, State
 
 DEFAULT_SCALES = (2 * math.pi / ENCODER_COUNTS, 2 * math.pi / ENCODER_COUNTS,
@@ -90,6 +91,15 @@ class Calibration:
             return None
         return tuple(max(-TORQUE_FIELD_MAX, min(TORQUE_FIELD_MAX, round(g * t / TORQUE_UNIT)))
                      for g, t in zip(self.torque_gains, torques_nm))
+
+    def command_counts(self, torques_nm, limits) -> tuple | None:
+        """
+        Return the COMMAND counts the bridge sends for a controller's (knee, hip) N·m.
+
+        The bridge applies the actuators' limits (N·m) itself, before the Nucleo does
+        (defence in depth); None if a torque is not finite (nothing is sent).
+        """
+        return self.torques_to_counts(saturate(np.asarray(torques_nm, dtype=float), limits))
 
     def counts_to_torques(self, knee: int, hip: int) -> np.ndarray:
         """COMMAND counts -> the torques (N·m) they ask of the actuators."""

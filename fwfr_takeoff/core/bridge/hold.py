@@ -23,6 +23,7 @@ class Applied:
     late: bool        # the held command does not answer the newest sample
     timed_out: bool   # no command for timeout_s: zero torque
     missing: bool     # no command yet: zero torque
+    answer_ns: int | None = None   # stamp of the sample whose command acts; None: zero torque
 
 
 class CommandHold:
@@ -49,5 +50,6 @@ class CommandHold:
         missing = self.received_s is None
         timed_out = self.received_s is not None and now_s - self.received_s > self.timeout_s
         late = self.stamp != newest_stamp_ns
-        effort = np.zeros(self.actuated) if missing or timed_out else self.effort.copy()
-        return Applied(effort, late, timed_out, missing)
+        if missing or timed_out:
+            return Applied(np.zeros(self.actuated), late, timed_out, missing)
+        return Applied(self.effort.copy(), late, timed_out, missing, self.stamp)

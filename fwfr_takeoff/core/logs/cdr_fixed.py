@@ -185,6 +185,19 @@ def pack_clock(stamp_ns: int) -> bytes:
     return _CLOCK.pack(ENCAPSULATION, sec, nanosec)
 
 
+def leading_stamp(data: bytes) -> Optional[int]:
+    """
+    Return the time (int ns) a message's CDR starts with, or None if it is too short.
+
+    A rosgraph_msgs/Clock, and every message that starts with a std_msgs/Header
+    (sensor_msgs/JointState, diagnostic_msgs/DiagnosticArray): their first field is a time.
+    """
+    if len(data) < _CLOCK.size:
+        return None
+    _, sec, nanosec = _CLOCK.unpack_from(data)
+    return sec * 1_000_000_000 + nanosec
+
+
 def unpack_clock(data: bytes) -> Optional[int]:
     """Return the time (int ns) of a rosgraph_msgs/Clock, or None if data is not one."""
     if len(data) != _CLOCK.size:

@@ -13,11 +13,13 @@ writes its true state on /fwfr/plant/true_state, which metrics and the physical 
 """
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
 
 from .. import contract as ifc
+from ..bridge.calibration import Calibration, CalibrationError, calibration_from_parameters
 from . import cdr
 from .mcap_log import LogError, LogWriter
 
@@ -126,6 +128,19 @@ def _states(log, topic: str, n: int) -> dict:
     return states
 
 
+def _acted(log) -> dict:
+    """{sample stamp: (stamp of the answer that acted over its period or NO_ANSWER, cycle)}."""
+    acted = {}
+    for _, data in log.messages.get(ifc.ACTED, []):
+        dims, _, values = cdr.decode_float64_array(data)
+        try:
+            stamp, answer, cycle = ifc.unpack_acted(dims[0][0] if dims else '', values)
+        except ifc.ContractError as exc:
+            raise LogError(f'{log.path}: {exc}') from None
+        acted[stamp] = (answer, cycle)
+    return acted
+
+
 def series_from_log(log, n: int) -> dict:
     """
     Per-sample arrays keyed like RunRecord.arrays(), from a log's messages.
@@ -169,12 +184,32 @@ def series_from_log(log, n: int) -> dict:
         'reference_velocity': np.array([references[s][1] for s in stamps]),
         'observer': np.array([observers.get(s, nan5) for s in stamps]),
     }
+    acted = _acted(log)
+    if acted:   # a real-time run: which answer acted over each period, where it says
+        out['acted_ns'] = np.array([acted.get(s, (ifc.NO_ANSWER, -1))[0] for s in stamps])
+        out['nucleo_cycle'] = np.array([acted.get(s, (ifc.NO_ANSWER, -1))[1] for s in stamps])
+        out['acted_known'] = np.array([s in acted for s in stamps])
     source = true if true else measured
     out['q'] = np.array([source[s][0] for s in stamps])
     out['dq'] = np.array([source[s][1] for s in stamps])
     out['effort'] = np.array([source[s][2] for s in stamps])
     out['state_source'] = 'true' if true else 'measured'
     return out
+
+
+def calibration_of_log(log) -> Calibration:
+    """Return the calibration a run through the Nucleo read angles and sent torques with."""
+    statuses = log.messages.get(ifc.DIAGNOSTICS) or []
+    values = dict(cdr.decode_diagnostic_array(statuses[-1][1])[2][0][4]) if statuses else {}
+    recorded = {key: value for key, value in values.items() if key.startswith('calibration.')}
+    if not recorded:
+        raise LogError(f'{log.path}: no calibration in its /diagnostics (not a run through '
+                       'the Nucleo, or one recorded before the bridge logged it)')
+    try:   # each value is the str() of a list of numbers, which JSON reads
+        return calibration_from_parameters({key: json.loads(value)
+                                            for key, value in recorded.items()})
+    except (ValueError, CalibrationError) as exc:
+        raise LogError(f'{log.path}: its calibration cannot be read: {exc}') from None
 
 
 def recorded_trajectory(log, scenario):

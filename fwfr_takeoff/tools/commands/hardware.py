@@ -6,6 +6,8 @@ import signal
 import sys
 from pathlib import Path
 
+import numpy as np
+
 from ...core.bridge import protocol as pr
 from ...core.bridge.calibration import CalibrationError, calibration_from_parameters
 from ...core.sim import parameters as P
@@ -48,7 +50,8 @@ def cmd_emulator(args) -> int:
         emulator = NucleoEmulator(scenario, calibration, faults,
                                   Path(args.link) if args.link else None, args.seed,
                                   report=lambda text: print(text, flush=True),
-                                  firmware=args.firmware, baud=args.baud)
+                                  firmware=args.firmware, baud=args.baud,
+                                  record_truth=bool(args.truth))
     except (CalibrationError, ValueError) as exc:
         raise ConfigError(str(exc)) from None
     except FirmwareBuildError as exc:
@@ -67,6 +70,10 @@ def cmd_emulator(args) -> int:
     print(f'nucleo-emulator: running {scenario.name} at {1 / scenario.sample_period:g} Hz '
           f'({which}); Ctrl-C stops', flush=True)
     summary = emulator.run(args.duration, stop=lambda: bool(stopping))
+    if args.truth:
+        np.savez(args.truth, **emulator.true_states())
+        print(f'nucleo-emulator: the true state of every STATE cycle in {args.truth}',
+              flush=True)
     if args.json:
         print(json.dumps(summary))
     else:
@@ -112,6 +119,10 @@ def register(sub) -> None:
                    help='the firmware logic: the C core (auto: if a C compiler builds it) or '
                         'its Python twin')
     p.add_argument('--json', action='store_true', help='print the final counters as JSON')
+    p.add_argument('--truth', metavar='FILE.npz',
+                   help='on exit, write the robot\'s true state at every cycle that sent a '
+                        'STATE (arrays cycle, q, dq), to compare a log with its re-run '
+                        '(`fwfr-takeoff rerun LOG --as-acted`)')
     p.add_argument('--rt-priority', type=int, default=50, choices=range(0, 100), metavar='P',
                    help='SCHED_FIFO priority of the emulator, which stands for the Nucleo '
                    '(0 = the ordinary scheduler; refused by the OS: a warning; default 50, '

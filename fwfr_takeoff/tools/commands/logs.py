@@ -8,9 +8,10 @@ import numpy as np
 
 from ...core import contract as ifc
 from ...core.logs.mcap_log import repair_log
-from ...core.logs.runlog import completeness, recorded_trajectory, write_rerun_log
+from ...core.logs.runlog import (calibration_of_log, completeness, recorded_trajectory,
+                                 write_rerun_log)
 from ...core.sim.metrics import run_metrics
-from ...core.sim.rerun import rerun_controller
+from ...core.sim.rerun import ReplayError, reenact, replay_robot, rerun_controller
 from ...core.sim.scenario import build_scenario
 from ...core.sim.parameters import ConfigError
 from ..summary import format_completeness, format_metrics
@@ -66,11 +67,49 @@ def cmd_rerun(args) -> int:
     names = ifc.actuated_joint_names(scenario.model.n)
     print('  max |recomputed - recorded| command (N·m): ' + ', '.join(
         f'{n} {d:.3e}' for n, d in zip(names, difference.max(axis=0))))
+    if args.as_acted:
+        _print_as_acted(log, scenario, series, result['commanded'], args.truth)
     output = Path(args.output or Path(args.log).with_name(Path(args.log).stem + '_rerun.mcap'))
     check_output(output)
     write_rerun_log(output, log, scenario, series, result, f'rerun of {Path(args.log).name}')
     print(f'  log with recorded and recomputed commands: {output}')
     return 0
+
+
+def _degrees(difference) -> str:
+    return ', '.join(f'{np.degrees(d):.3e}' for d in np.abs(difference).max(axis=0))
+
+
+def _print_as_acted(log, scenario, series, commands, truth_path) -> None:
+    """Print the run again with each answer on the period it acted over, against the log."""
+    try:
+        if series['state_source'] == 'true':   # the simulated plant, in real time
+            again = reenact(scenario, series)
+            print('  the run again, closed loop, each answer acting where the log says: max '
+                  '|re-run - recorded|')
+            print(f"    true angles (deg): {_degrees(again['q'] - series['q'])}")
+            measured = again['q_measured'] - series['q_measured']
+            print(f'    measured angles (deg): {_degrees(measured)}')
+            print('    commands (N·m): ' + ', '.join(f'{d:.3e}' for d in np.abs(
+                again['commanded'] - series['commanded']).max(axis=0)))
+            return
+        calibration = calibration_of_log(log)
+        robot = replay_robot(scenario, series, commands, calibration)
+    except ReplayError as exc:
+        raise ConfigError(f'{log.path}: {exc}') from None
+    noise = scenario.params['sensors.noise_std_deg']
+    print('  the robot behind the Nucleo again, each answer on the cycle it acted on: max '
+          f"|replayed - measured| angle (deg) {_degrees(robot['q'] - series['q_measured'])} "
+          f'(the sensors: noise {noise:g} deg, a count)')
+    if truth_path:
+        truth = np.load(truth_path)
+        cycles = {int(c): i for i, c in enumerate(truth['cycle'])}
+        rows = [cycles.get(int(c), -1) for c in series['nucleo_cycle'][1:]]
+        if min(rows, default=-1) < 0:
+            raise ConfigError(f'{truth_path}: not the truth of this run (cycles the log has are '
+                              'not in it)')
+        print(f'    against the emulator\'s true angles ({truth_path}): max |replayed - true| '
+              f"(deg) {_degrees(robot['q'][1:] - truth['q'][rows])}")
 
 
 def cmd_plot(args) -> int:
@@ -116,6 +155,14 @@ def register(sub) -> None:
     p.add_argument('--set', action='append', metavar='KEY=VALUE',
                    help='change a parameter for the re-run, e.g. controller.omega=15')
     p.add_argument('-o', '--output', metavar='FILE.mcap', help='default LOG_rerun.mcap')
+    p.add_argument('--as-acted', action='store_true',
+                   help='a real-time log: also run it again with each answer acting over the '
+                        'period the log says it did (/fwfr/plant/acted), and print how far that '
+                        'is from the log (a simulated run: 0; through the Nucleo: the '
+                        'sensors\' noise)')
+    p.add_argument('--truth', metavar='FILE.npz',
+                   help='with --as-acted on a run through `nucleo-emulator --truth FILE.npz`: '
+                        'compare the replayed robot with the emulator\'s true state too')
     p.set_defaults(func=cmd_rerun)
     text = ('paper-style PNG figures from logs: Fig. 3 (angles with references, torques, '
             'disturbance estimate, errors) per log, and Fig. 4 (angles and tip tracking error '
