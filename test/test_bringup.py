@@ -1,5 +1,6 @@
 """`fwfr-takeoff bringup` against the Nucleo emulator, its computations, and bad benches."""
 import contextlib
+import math
 import os
 import pty
 import subprocess
@@ -15,14 +16,15 @@ from fwfr_takeoff.core.sim.scenario import load_scenario
 from fwfr_takeoff.ros_env import localhost_by_default
 from graph_helpers import CLI, fake_nucleo, nucleo_emulator
 
-# how the emulator's sensors are mounted: offsets and directions a bring-up must find
-MOUNTING = """/plant:
+# how the emulator's sensors are mounted: offsets and directions a bring-up must find (the
+# scales: a turn over the AS5047's 2^14 counts and over the hip ADC's 2^12)
+MOUNTING = f"""/plant:
   ros__parameters:
     serial:
       baud: 230400
     calibration:
       offsets: [1000.0, 15000.0, 1800.0]
-      scales: [0.00038349519697141, 0.00038349519697141, 0.0015339807878856]
+      scales: [{2 * math.pi / 2 ** 14!r}, {2 * math.pi / 2 ** 14!r}, {2 * math.pi / 2 ** 12!r}]
       directions: [-1.0, 1.0, -1.0]
       torque_gains: [1.0, 1.0]
 """

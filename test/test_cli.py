@@ -70,7 +70,7 @@ def test_analyze_reports_paper_gains_unstable():
               '--set', 'observer.omega=40', '--set', 'observer.t_pole=40',
               '--set', 'controller.omega=25')
     assert out.returncode == 1 and "configured mode 'adrc': UNSTABLE" in out.stdout
-    assert 'residual -0.005035' in out.stdout
+    assert 'residual -0.005035' in out.stdout   # PAPER-NOTES.md: the passive joint's -5.0 mN·m
     ok = run('analyze', 'paper_sim')
     assert ok.returncode == 0 and "configured mode 'adrc': stable" in ok.stdout
 

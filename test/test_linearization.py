@@ -15,6 +15,10 @@ PAPER_POINT = np.radians([110.0, -32.5, -37.8])
 HANGING = np.radians([-90.0, 0.0, 0.0])
 
 
+# The expected numbers are PAPER-NOTES.md's (a point-mass calculation of its own), to the
+# digits it gives: the tolerances are half a unit of their last digit.
+
+
 def test_paper_point_numbers(prototype):
     lin = linearize_leg(prototype, PAPER_POINT)
     assert np.allclose(lin.mass, [[0.0047003, 0.0029738], [0.0029738, 0.0024369]], atol=5e-8)

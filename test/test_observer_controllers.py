@@ -11,13 +11,18 @@ from fwfr_takeoff.core.control.linear import zoh_discretize
 from fwfr_takeoff.core.control.observer import (GainError, GpiObserver, controller_gains,
                                                 integrator_chain)
 from fwfr_takeoff.core.control.pfl import PartialFeedbackLinearization
-from fwfr_takeoff.core.dynamics.linearization import linearize_leg
+from fwfr_takeoff.core.dynamics.linearization import linearize_leg, solve_knee_equilibrium
+from fwfr_takeoff.core.dynamics.model import ChainModel
+from conftest import PROTOTYPE
 
 pytestmark = pytest.mark.unit
 
 H = 0.002
 HANGING = np.radians([-90.0, 0.0, 0.0])
-PAPER_EQUILIBRIUM = np.radians([110.0, -35.67415135, -37.8])
+# the equilibrium the paper's simulation point is next to (PAPER-NOTES.md: θ2 = -35.674°),
+# solved on the model, not written down
+PAPER_EQUILIBRIUM = solve_knee_equilibrium(ChainModel(*PROTOTYPE), math.radians(110.0),
+                                           [math.radians(-37.8)], math.radians(-32.5))
 
 
 def test_discrete_error_poles_are_mapped_continuous_poles():
@@ -130,6 +135,7 @@ def test_lqr_is_stabilizing_discrete_riccati_gain(prototype):
 
 
 def test_paper_notes_stability_findings(prototype):
+    """PAPER-NOTES.md's eigenvalues (its own calculation, to the digits it gives)."""
     inverted = linearize_leg(prototype, PAPER_EQUILIBRIUM)
     paper = closed_loop_poles(inverted, AdrcBalancer(inverted, 1, 25), 0.0, (1, 40, 40))
     assert not paper.stable
@@ -144,7 +150,7 @@ def test_paper_notes_stability_findings(prototype):
 
 
 def test_lqr_with_integral_action_is_the_augmented_optimum(prototype):
-    lin = linearize_leg(prototype, np.radians([110.0, -35.67415135, -37.8]))
+    lin = linearize_leg(prototype, PAPER_EQUILIBRIUM)
     lqr = LqrBalancer(lin, 0.5, 5.0, H, integral_weight=0.5)
     ai, bi = _with_integral(*zoh_discretize(lin.a, lin.b, H), H)
     gain = np.append(lqr.gain, lqr.integral_gain)
