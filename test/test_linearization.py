@@ -4,8 +4,8 @@ import math
 import numpy as np
 import pytest
 
-from fwfr_takeoff.core.dynamics.linearization import (EquilibriumError, linearize_leg,
-                                                      passive_joint_residual,
+from fwfr_takeoff.core.dynamics.linearization import (EquilibriumError, balanced_knee_angles,
+                                                      linearize_leg, passive_joint_residual,
                                                       solve_knee_equilibrium)
 from fwfr_takeoff.core.control.observer import controller_gains, observer_gains
 
@@ -69,3 +69,24 @@ def test_flat_output_second_derivative_is_gravity_row(prototype):
 def test_paper_gains():
     assert np.allclose(observer_gains(1, 40, 40), [200, 1.6e4, 6.4e5, 1.28e7, 1.024e8])
     assert np.allclose(controller_gains(1, 25), [100, 3750, 62500, 390625])
+
+
+def test_the_exact_balance_zeroes_the_passive_joint_along_the_inverted_hip_move(prototype):
+    """The knee angle of the leg at rest under each hip posture of paper_sim's 20° move."""
+    theta1 = math.radians(110.0)
+    hips = np.radians(np.linspace(-37.8, -17.8, 21))[:, None]
+    guess = np.full(21, math.radians(-35.7))
+    theta2 = balanced_knee_angles(prototype, theta1, hips, guess)
+    postures = np.column_stack((np.full(21, theta1), theta2, hips[:, 0]))
+    assert np.abs(prototype.gravity_vector(postures)[:, 0]).max() < 1e-15
+    for hip, knee in zip(hips[::5, 0], theta2[::5]):   # the bisection of the operating point
+        exact = solve_knee_equilibrium(prototype, theta1, [hip], -0.6)
+        assert knee == pytest.approx(exact[1], abs=1e-12)
+    # the linearized balance drifts from it along the move: that is why metrics solve it
+    slope = np.diff(theta2) / np.diff(hips[:, 0])
+    assert np.ptp(slope) > 0.01 * np.abs(slope).mean()
+
+
+def test_a_balance_that_does_not_exist_is_said(prototype):
+    with pytest.raises(EquilibriumError, match='did not converge'):
+        balanced_knee_angles(prototype, math.radians(110.0), np.radians([[170.0]]), [0.0])

@@ -118,13 +118,17 @@ def test_the_fall_rule_of_one_state_is_the_batch_rule():
 
 def test_the_two_tip_errors_are_measured_from_their_own_postures():
     """Each tip error is zero at its own posture: balanced, or at the operating point."""
-    from fwfr_takeoff.core.sim.metrics import tip_error
+    from fwfr_takeoff.core.sim.metrics import balanced_posture, tip_error
     scenario = load_scenario('paper_experiment')
     reference = np.array([[scenario.q0[2] + 0.2]])   # the hip moved by 0.2 rad
     at_operating_point = np.concatenate((scenario.q0[:2], reference[0]))[None]
-    balanced = np.concatenate((scenario.leg_reference.balanced_posture(reference[0]),
-                               reference[0]))[None]
+    balanced = np.concatenate((balanced_posture(scenario, reference[0]), reference[0]))[None]
     assert tip_error(scenario, balanced, reference)[0] == pytest.approx(0.0, abs=1e-12)
+    # the leg at rest under the moved hip: the plant's passive joint feels no torque there
+    assert abs(scenario.plant_model.gravity_vector(balanced[0])[0]) < 1e-15
+    linearized = np.concatenate((scenario.leg_reference.balanced_posture(reference[0]),
+                                 reference[0]))[None]   # 0.2 rad away: off by a little
+    assert 0 < tip_error(scenario, linearized, reference)[0] < 1e-4
     assert tip_error(scenario, at_operating_point, reference,
                      balanced=False)[0] == pytest.approx(0.0, abs=1e-12)
     assert tip_error(scenario, at_operating_point, reference)[0] > 1e-4   # θ2 must move

@@ -84,6 +84,43 @@ def solve_knee_equilibrium(model: ChainModel, theta1: float, theta_rest, theta2_
     return np.concatenate(([theta1, theta2], theta_rest))
 
 
+def balanced_knee_angles(model: ChainModel, theta1: float, q3n, guess) -> np.ndarray:
+    """
+    Return θ2 (rad, shape of guess) balancing the chain at θ1 for each posture q3n (..., n-2).
+
+    The exact balance on the nonlinear model, G1(θ1, θ2, q3..qn) = 0, by Newton's method on
+    θ2 from `guess` (the linearized balance is within a fraction of a degree of it, and G1
+    is smooth there), every posture at once. EquilibriumError where it does not converge.
+    """
+    q3n = np.asarray(q3n, dtype=float)
+    guess = np.array(np.broadcast_to(guess, q3n.shape[:-1]), dtype=float)
+    theta2 = guess.copy()
+    first = np.full(theta2.shape + (1,), float(theta1))
+    for _ in range(NEWTON_ITERATIONS):
+        q = np.concatenate((first, theta2[..., None], q3n), axis=-1)
+        residual = model.gravity_vector(q)[..., 0]
+        with np.errstate(divide='ignore', invalid='ignore'):   # a flat G1: no step
+            step = residual / model.gravity_jacobian(q)[..., 0, 1]   # ∂G1/∂θ2
+        if not np.all(np.isfinite(step)):
+            break
+        theta2 = theta2 - step
+        if np.all(np.abs(step) <= 1e-14 * np.maximum(1.0, np.abs(theta2))):
+            far = np.abs(theta2 - guess) > BALANCE_RANGE
+            if np.any(far):   # another branch of the balance, not the one near the guess
+                raise EquilibriumError(
+                    f'the balance of θ2 at θ1 = {math.degrees(theta1):.2f}° is '
+                    f'{math.degrees(np.abs(theta2 - guess)[far].max()):.1f}° from where the '
+                    f'linearized one puts it (more than {math.degrees(BALANCE_RANGE):.0f}°)')
+            return theta2
+    raise EquilibriumError(f'the balance of θ2 at θ1 = {math.degrees(theta1):.2f}° did not '
+                           f'converge in {NEWTON_ITERATIONS} Newton steps (largest step '
+                           f'{np.abs(step).max():.2e} rad)')
+
+
+NEWTON_ITERATIONS = 30
+BALANCE_RANGE = math.radians(30.0)   # how far the exact balance may be from its guess
+
+
 @dataclass(frozen=True)
 class LegLinearization:
     """

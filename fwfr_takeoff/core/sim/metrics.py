@@ -3,6 +3,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..dynamics.linearization import balanced_knee_angles
+
 
 def fallen(q, q0, threshold: float) -> np.ndarray:
     """Tell where |θ1 - θ10| > threshold (rad) or the state is not finite: the robot fell."""
@@ -14,18 +16,34 @@ def has_fallen(q, q0, threshold: float) -> bool:
     return not abs(float(q[0]) - float(q0[0])) <= threshold
 
 
+def balanced_posture(scenario, reference) -> np.ndarray:
+    """
+    Return (θ1, θ2) (rad, (..., 2)) of the leg at rest under the actuated links' reference.
+
+    θ1 = θ10 and θ2 the knee angle that balances the plant on its passive joint for that
+    posture of links 3..n, solved on the nonlinear chain (`balanced_knee_angles`) from the
+    leg reference's linearized balance at q0 (for the inverted 20° hip move the two differ
+    enough to change a tip error by half).
+    """
+    reference = np.asarray(reference, dtype=float)
+    linear = scenario.leg_reference.balanced_posture(reference)
+    theta2 = balanced_knee_angles(scenario.plant_model, float(scenario.q0[0]), reference,
+                                  linear[..., 1])
+    return np.stack((linear[..., 0], theta2), axis=-1)
+
+
 def tip_error(scenario, q, reference, balanced: bool = True) -> np.ndarray:
     """
     Return the distance (m) of the true tip from where it would be at the desired posture.
 
     Per sample: the tracking error controllers are compared by. The desired posture is the
     reference q*3..n of the actuated links with the leg at rest under it: balanced, θ1 =
-    θ10 and θ2 the knee angle that balances that hip posture (`balanced_posture`: what the
-    leg controllers track); else the leg at the operating point (θ10, θ20).
+    θ10 and θ2 the knee angle that balances that hip posture on the plant
+    (`balanced_posture`); else the leg at the operating point (θ10, θ20).
     """
     plant = scenario.plant_model
     reference = np.asarray(reference, dtype=float)
-    leg = (scenario.leg_reference.balanced_posture(reference) if balanced
+    leg = (balanced_posture(scenario, reference) if balanced
            else np.broadcast_to(scenario.q0[:2], reference.shape[:-1] + (2,)))
     desired = np.concatenate((leg, reference), axis=-1)
     return np.linalg.norm(plant.tip_position(q) - plant.tip_position(desired), axis=-1)
@@ -53,7 +71,7 @@ def run_metrics(scenario, series: dict, mode: str) -> dict:
     tracking = np.degrees(np.sqrt(np.mean((q[:, 2:] - series['reference']) ** 2, axis=0)))
     commanded = series['commanded']
     excursion = float(np.degrees(np.max(np.abs(q[:, 0] - q0[0]))))
-    balanced = scenario.leg_reference.balanced_posture(series['reference'])
+    balanced = balanced_posture(scenario, series['reference'])
     leg_error = np.degrees(np.sqrt(np.mean(np.sum((q[:, :2] - balanced) ** 2, axis=1))))
     fell = bool(np.any(fallen(q, q0, scenario.fall_threshold)))
     # complete: it reaches the end of the run (over a serial link some frames may be lost
