@@ -1,6 +1,9 @@
 """
 The whole-loop analysis: against an independent linear model, and against the nonlinear loop.
 
+The nonlinear probe (core/sim/probe.py): where the clearance makes a linearly stable loop
+swing, and where it does not.
+
 `loop_analysis` differentiates the code that runs. Here the same loop is written down by
 hand from the model's M(q0) and ∂G/∂q(q0) (plant, feedback linearization, LQR, delay), and
 the slowest pole of a small perturbation in the nonlinear simulation is fitted.
@@ -13,8 +16,9 @@ import pytest
 from fwfr_takeoff.core.control.bezier import hold
 from fwfr_takeoff.core.control.linear import zoh_discretize
 from fwfr_takeoff.core.sim.loop_analysis import loop_poles
+from fwfr_takeoff.core.sim.probe import probe, probe_scenario, strongest_line
 from fwfr_takeoff.core.sim.scenario import load_scenario
-from fwfr_takeoff.core.sim.simulator import simulate
+from fwfr_takeoff.core.sim.simulator import simulate, simulate_batch
 
 pytestmark = pytest.mark.unit
 
@@ -115,3 +119,42 @@ def test_slowest_pole_matches_nonlinear_simulation(scenario_name, overrides, pro
     assert abs(slowest.imag) < 1e-9   # a real slowest pole: the decay is a straight line
     assert fitted_decay_rate(scenario, window) == pytest.approx(slowest.real, rel=0.05)
     assert math.isfinite(slowest.real)
+
+
+@pytest.fixture(scope='module')
+def papers_lqr_hanging():
+    """Return the paper's LQR on the hanging prototype: stable linearized (-0.63 ± 6.48j)."""
+    return load_scenario('paper_experiment', {'controller.mode': 'lqr'},
+                         profile='prototype,paper_controllers')
+
+
+def test_the_probe_finds_the_limit_cycle_the_linear_analysis_cannot_see(papers_lqr_hanging):
+    """
+    At the hanging point the hip's torque keeps crossing its 2° clearance: the loop swings.
+
+    Checked against the simulator apart from the probe: 12 s from the same offset with
+    three other noise seeds swing in each of their last 6 seconds as the probe's last one
+    (within a factor 2: the swing wanders), and their strongest line is the probe's.
+    """
+    assert loop_poles(papers_lqr_hanging)[0].stable
+    found = probe(papers_lqr_hanging)
+    assert found.limit_cycle and not found.holds and found.line_ratio >= 10
+    assert found.swing_deg > 10 * found.smooth_swing_deg
+    longer = probe_scenario(papers_lqr_hanging).with_overrides({'timing.duration': 12.0})
+    h = longer.sample_period
+    for result in simulate_batch(longer, 3, seeds=[100, 101, 102]):
+        deviation = np.degrees(result.record.q[:, 0] - longer.q0[0])
+        assert not result.fell
+        seconds = deviation[-round(6 / h):].reshape(6, -1)
+        assert np.all(np.abs(seconds).max(axis=1) > 0.5 * found.swing_deg)
+        assert np.all(np.abs(seconds).max(axis=1) < 2.0 * found.swing_deg)
+        frequency, _, _ = strongest_line(deviation[-round(6 / h):], h)
+        assert frequency == pytest.approx(found.frequency_hz, rel=0.05)
+
+
+def test_without_the_clearance_the_probe_agrees_with_the_linear_analysis(papers_lqr_hanging):
+    smooth = papers_lqr_hanging.with_overrides({'actuators.hip_backlash_deg': 0.0})
+    assert loop_poles(smooth)[0].stable
+    found = probe(smooth)
+    assert found.holds and not found.limit_cycle
+    assert found.swing_deg < 0.5   # the noise's own response: hundredths of a degree

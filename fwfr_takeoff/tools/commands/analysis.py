@@ -11,6 +11,7 @@ from ...core.control.momentum import MomentumObserver
 from ...core.control.observer import controller_gains, observer_gains
 from ...core.sim import loop_analysis as la
 from ...core.sim.parameters import ConfigError
+from ...core.sim.probe import PROBE_OFFSET_DEG, PROBE_S, PROBE_SEEDS, probe
 from ...core.sim.scenario import operating_point_report
 from ..summary import format_loop_poles, format_poles
 from .common import add_scenario_arguments, scenario_from_args
@@ -77,18 +78,26 @@ def _print_gains(scenario, h) -> None:
           f"(θ1, θ2 measured) = {np.round(lqg.kalman_gain, 4).tolist()}")
 
 
+def _probe_dict(found, poles) -> dict:
+    return dict(found.as_dict(), verdict=found.verdict(poles.stable))
+
+
 def cmd_analyze(args) -> int:
     scenario = scenario_from_args(args)
     h = scenario.sample_period
     mode = scenario.params['controller.mode']
     mismatch = parse_fraction(args.mismatch) if args.mismatch else None
     whole = {m: la.loop_poles(scenario, mode=m)[0] for m in MODES}
+    # does each linear verdict survive the hardware's nonlinearities (core/sim/probe.py)?
+    probes = {} if args.no_probe else {m: probe(scenario, m) for m in MODES}
     path = la.along_path(scenario, mode)
     path_worst_posture, path_worst = max(path, key=lambda item: item[1].slowest.real)
     result = la.summary(whole[mode])
     result.update({'scenario': scenario.name, 'mode': mode,
                    'profile': scenario.params['scenario.profile'],
-                   'modes': {m: la.summary(r) for m, r in whole.items()},
+                   'modes': {m: dict(la.summary(r), **({'probe': _probe_dict(probes[m], r)}
+                                                       if m in probes else {}))
+                             for m, r in whole.items()},
                    'path_stable': all(poles.stable for _, poles in path),
                    'path_worst_slowest_pole_real': path_worst.slowest.real,
                    'path_worst_slowest_pole_imag': abs(path_worst.slowest.imag),
@@ -123,6 +132,13 @@ def cmd_analyze(args) -> int:
               'linearization, actuation (delays, torque loop), sampled')
         for m, poles in whole.items():
             print(format_loop_poles(m, poles))
+            if m in probes:
+                print(f'        nonlinear probe: {probes[m].verdict(poles.stable)}')
+        if probes:
+            print(f'  (the probe: {PROBE_S:g} s from +{PROBE_OFFSET_DEG:g}° on θ1 at the '
+                  f'operating point, the hip held, with the profile\'s noise, quantizers, delays, '
+                  f'clearance and limits, {PROBE_SEEDS} noise seeds; the swing of θ1 over the '
+                  'last second, the median; again without the clearance and Coulomb friction)')
         print(f"  along the reference ({len(path)} postures of links 3..n held): "
               f"{sum(p.stable for _, p in path)} stable; the worst, at "
               f"{np.round(np.degrees(path_worst_posture), 2).tolist()} deg:")
@@ -132,12 +148,18 @@ def cmd_analyze(args) -> int:
                   f"{result['stable_variations']} of {result['variations']} plant variations "
                   f"stable; the worst:")
             print(format_loop_poles(mode, worst))
-    ok = result['stable'] and result['path_stable'] and (worst is None or worst.stable)
+    linear_ok = result['stable'] and result['path_stable'] and (worst is None or worst.stable)
+    nonlinear_ok = mode not in probes or probes[mode].holds
+    if mode in probes:
+        result['probe'] = _probe_dict(probes[mode], whole[mode])
     if not args.json:
-        print(f"configured mode '{mode}': {'stable' if ok else 'UNSTABLE'}"
-              + (' along the reference' if ok else '')
-              + (f' and within ±{100 * mismatch:g}%' if worst is not None and ok else ''))
-    return 0 if ok else 1
+        print(f"configured mode '{mode}': {'stable' if linear_ok else 'UNSTABLE'}"
+              + (' along the reference' if linear_ok else '')
+              + (f' and within ±{100 * mismatch:g}%' if worst is not None and linear_ok else '')
+              + ('' if nonlinear_ok else
+                 (' when linearized; NOT with the hardware' if linear_ok else '')
+                 + f' (nonlinear probe: {probes[mode].verdict(whole[mode].stable)})'))
+    return 0 if linear_ok and nonlinear_ok else 1
 
 
 def register(sub) -> None:
@@ -151,5 +173,8 @@ def register(sub) -> None:
     p.add_argument('--draws', type=int, default=50,
                    help='random plant draws with --mismatch, beside the corners (default 50)')
     p.add_argument('--seed', type=int, default=0, help='seed of the draws (default 0)')
+    p.add_argument('--no-probe', action='store_true',
+                   help='leave out the nonlinear probe of each loop (a few seconds: the '
+                        'clearance, quantizers and limits the linear analysis cannot see)')
     p.add_argument('--json', action='store_true', help='print a JSON object')
     p.set_defaults(func=cmd_analyze)
