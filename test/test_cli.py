@@ -75,15 +75,27 @@ def test_analyze_reports_paper_gains_unstable():
     assert ok.returncode == 0 and "configured mode 'adrc': stable" in ok.stdout
 
 
-def test_compare_orders_by_the_metric_it_prints():
-    out = run('compare', 'paper_experiment', '--modes', 'none,lqr,adrc', '--set',
-              'timing.duration=2.5')
-    assert out.returncode == 0
+def test_compare_orders_by_the_median_over_its_seeds_and_counts_falls():
+    out = run('compare', 'paper_experiment', '--profile', 'prototype,paper_controllers',
+              '--modes', 'none,lqr,adrc', '--seeds', '3', '--set', 'timing.duration=2.5',
+              '--json')
+    assert out.returncode == 0, out.stderr
+    assert 'comparison over 3 noise seeds (sensors.seed 0..2)' in out.stdout
     table = out.stdout.split('tip_error_rms_mm (mm), best first:')[1].splitlines()[1:4]
-    values = [float(line.split()[1]) for line in table]
-    assert values == sorted(values) and {line.split()[0] for line in table} == {
+    spreads = json.loads(out.stdout[out.stdout.index('{'):])['modes']
+    for line in table:   # each row: its median [min .. max] over the seeds upright
+        mode, median = line.split()[0], line.split()[1]
+        figure = spreads[mode]['tip_error_rms_mm']
+        if figure is None:
+            assert median == '-' and f"falls in {spreads[mode]['falls']} of 3" in line
+            continue
+        assert float(median) == pytest.approx(figure['median'], abs=5e-4)
+        if spreads[mode]['runs'] - spreads[mode]['falls'] > 1:
+            assert f"[{figure['min']:.3f} .. {figure['max']:.3f}]" in line
+    medians = [spreads[line.split()[0]]['tip_error_rms_mm'] for line in table]
+    known = [m['median'] for m in medians if m is not None]
+    assert known == sorted(known) and {line.split()[0] for line in table} == {
         'none', 'lqr', 'adrc'}
-    assert 'worse' in table[0] and 'worse' not in table[2]
 
 
 @pytest.mark.parametrize('args, message', [

@@ -221,22 +221,32 @@ def test_unknown_profile_in_core():
 
 def test_the_papers_experiment_on_the_prototype_and_its_readings():
     """
-    Check the README's "Which reading" on the hanging prototype.
+    Check the README's "Which reading" on the hanging prototype, over 6 noise seeds.
 
-    The paper's LQR is stable and beats none only when the knee follows each command; the
-    paper's own ADRC falls; the momentum ADRC with the experiment's gains holds it.
+    A noisy, quantized run is one draw: each claim is over the seeds. The paper's LQR is
+    stable when linearized only if the knee follows each command, and then limit-cycles in
+    the hip's clearance (its tip error spans 2x over the seeds, at best half of none's); the
+    paper's own ADRC holds none of the seeds within 12° (it falls in most); the momentum ADRC
+    with the experiment's gains holds every seed.
     """
     from fwfr_takeoff.core.sim.loop_analysis import loop_poles
     paper = load_scenario('paper_experiment', profile='prototype,paper_controllers')
-    none = simulate(paper, 'none').metrics()['tip_error_rms_mm']
-    lqr = simulate(paper, 'lqr').metrics()
-    assert lqr['upright'] and lqr['tip_error_rms_mm'] < 0.7 * none
+
+    def seeds(mode, scenario=paper):
+        return [r.metrics() for r in mc.over_noise_seeds(
+            scenario.with_overrides({'controller.mode': mode}), 6)[0]]
+    none = np.median([m['tip_error_rms_mm'] for m in seeds('none')])
+    lqr = seeds('lqr')
+    assert all(m['upright'] for m in lqr)
+    assert np.median([m['tip_error_rms_mm'] for m in lqr]) < none
     assert loop_poles(paper, mode='lqr')[0].stable
-    assert simulate(paper, 'adrc').metrics()['fell']
+    assert not any(m['upright'] and m['max_passive_excursion_deg'] <= 12.0
+                   for m in seeds('adrc'))
     held = load_scenario('paper_experiment', profile='prototype,knee200,paper_controllers')
     assert not loop_poles(held, mode='lqr')[0].stable
     ours = load_scenario('paper_experiment', {'controller.omega': 5.0, 'controller.fl_pole': 15.0,
                                               'controller.fl_integral': False},
                          profile='prototype')
-    m = simulate(ours).metrics()
-    assert m['upright'] and m['tip_error_rms_mm'] < 0.3 * none and loop_poles(ours)[0].stable
+    shipped = seeds('adrc', ours)
+    assert all(m['upright'] for m in shipped) and loop_poles(ours)[0].stable
+    assert max(m['tip_error_rms_mm'] for m in shipped) < 0.3 * none

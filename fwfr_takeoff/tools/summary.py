@@ -93,20 +93,34 @@ def format_poles(result) -> str:
     return '\n'.join(lines)
 
 
-def format_comparison(results: dict, metric: str, unit: str) -> str:
-    """Table of one metric across modes, sorted, with the margins between neighbours."""
-    ordered = sorted(results.items(), key=lambda kv: kv[1][metric])
+def format_comparison(spreads: dict, metric: str, unit: str) -> str:
+    """
+    Table of one figure across modes (`montecarlo.spread` each), best median first.
+
+    Each row: the median [min .. max] over the seeds that stayed upright, the falls as a
+    count, and the margin of the next row's median.
+    """
+    def median(item):
+        figure = item[1][metric]
+        return math.inf if figure is None else figure['median']
+    ordered = sorted(spreads.items(), key=median)
     lines = [f'  {metric} ({unit}), best first:']
-    for i, (mode, m) in enumerate(ordered):
-        value = m[metric]
+    for i, (mode, s) in enumerate(ordered):
+        figure = s[metric]
+        falls = f"  falls in {s['falls']} of {s['runs']}" if s['falls'] else ''
+        if figure is None:
+            lines.append(f'    {mode:<5} {"-":>10}{falls}')
+            continue
+        value = figure['median']
+        spread = (f" [{figure['min']:.3f} .. {figure['max']:.3f}]"
+                  if s['runs'] - s['falls'] > 1 else '')
         margin = ''
-        if i + 1 < len(ordered):
-            other = ordered[i + 1][1][metric]
+        if i + 1 < len(ordered) and ordered[i + 1][1][metric] is not None:
+            other = ordered[i + 1][1][metric]['median']
             ratio = other / value if value > 0 else math.inf
             margin = (f'   {ordered[i + 1][0]} is {other - value:+.3f} {unit} '
                       f'({ratio:.2f}x) worse')
-        upright = '' if m['upright'] else '  (fell)'
-        lines.append(f'    {mode:<5} {value:10.3f}{upright}{margin}')
+        lines.append(f'    {mode:<5} {value:10.3f}{spread}{falls}{margin}')
     return '\n'.join(lines)
 
 

@@ -160,3 +160,36 @@ def summarize(metrics: list, max_excursion_deg: float) -> dict:
             'max_excursion_deg': stats(excursion), 'tracking_rms_deg': stats(tracking, upright),
             'tip_error_rms_mm': stats(tip, upright), 'peak_knee_torque_Nm': stats(peak_knee),
             'success_threshold_deg': max_excursion_deg}
+
+
+SPREAD_FIGURES = ('tip_error_rms_mm', 'tip_error_operating_point_rms_mm', 'leg_error_rms_deg',
+                  'max_passive_excursion_deg')
+
+
+def over_noise_seeds(scenario: Scenario, seeds: int, mode: Optional[str] = None) -> tuple:
+    """
+    Run the scenario once per sensor-noise seed: (results, spread of their figures).
+
+    The seeds are sensors.seed, +1, ... (one batch: each run equals `simulate` with its
+    seed). A noisy, quantized run is one draw: a comparison states the median and the range
+    over several, and a fall as a count.
+    """
+    first = scenario.params['sensors.seed']
+    results = simulate_batch(scenario, seeds, mode, seeds=[first + i for i in range(seeds)])
+    return results, spread([result.metrics() for result in results])
+
+
+def spread(metrics: list) -> dict:
+    """
+    Return the median, min and max of each SPREAD_FIGURES over the runs that stayed upright.
+
+    {'runs': N, 'falls': k, figure: {'median', 'min', 'max'} or None if every run fell}.
+    """
+    upright = [m for m in metrics if m['upright']]
+    out: dict = {'runs': len(metrics), 'falls': len(metrics) - len(upright)}
+    for key in SPREAD_FIGURES:
+        values = np.array([m[key] for m in upright], dtype=float)
+        out[key] = None if not values.size else {
+            'median': float(np.median(values)), 'min': float(values.min()),
+            'max': float(values.max())}
+    return out

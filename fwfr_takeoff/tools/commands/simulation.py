@@ -52,30 +52,38 @@ def cmd_simulate(args) -> int:
 
 def cmd_compare(args) -> int:
     modes = parse_modes(args.modes)
+    if args.seeds < 1:
+        raise ConfigError(f'--seeds must be >= 1, got {args.seeds}')
     out_dir = output_folder(args.output) if args.output else None
-    results, paths = {}, []
+    spreads, paths = {}, []
     for mode in modes:
         scenario = scenario_from_args(args, {'controller.mode': mode})
-        result = simulate(scenario)
-        results[mode] = result.metrics()
-        print(f'--- {mode}')
-        print(format_metrics(results[mode], ifc.joint_names(scenario.model.n)))
+        results, spreads[mode] = mc.over_noise_seeds(scenario, args.seeds)
+        first = results[0]
+        print(f"--- {mode} (noise seed {scenario.params['sensors.seed']} of {args.seeds})")
+        print(format_metrics(first.metrics(), ifc.joint_names(scenario.model.n)))
         if out_dir:
             paths.append(out_dir / f'{scenario.name}_{mode}.mcap')
-            write_simulation(paths[-1], result)
+            write_simulation(paths[-1], first)
             print(f'  log: {paths[-1]}')
     if out_dir:
         from ..plots import plot_comparison
         print(f"  plot: {plot_comparison(paths, out_dir / f'{scenario.name}_fig4.png')}")
-    print('comparison')
-    print(format_comparison(results, COMPARE_METRIC, 'mm'))
-    print(format_comparison(results, 'tip_error_operating_point_rms_mm', 'mm'))
-    print(format_comparison(results, 'leg_error_rms_deg', 'deg'))
+    seed = scenario.params['sensors.seed']
+    print(f'comparison over {args.seeds} noise seed{"s" if args.seeds > 1 else ""} '
+          f'(sensors.seed {seed}..{seed + args.seeds - 1}): the median [min .. max] of the runs '
+          'that stayed upright, and the falls as a count')
+    for metric, unit in ((COMPARE_METRIC, 'mm'), ('tip_error_operating_point_rms_mm', 'mm'),
+                         ('leg_error_rms_deg', 'deg'), ('max_passive_excursion_deg', 'deg')):
+        print(format_comparison(spreads, metric, unit))
     print(f'  ({COMPARE_METRIC}: distance of the tip from where it would be at the desired '
           'posture, the hip at q* and the leg at rest under it (θ1 = θ10, θ2 balancing the '
-          'hip); tip_error_operating_point_rms_mm: the same from (θ10, θ20, q*), where the '
-          'leg is not at rest once the hip has moved; the paper\'s objective is the tip '
-          'trajectory)')
+          'plant for that hip posture, solved on the nonlinear chain); '
+          'tip_error_operating_point_rms_mm: the same from (θ10, θ20, q*), where the leg is '
+          'not at rest once the hip has moved; the paper\'s objective is the tip trajectory)')
+    if args.json:
+        print(json.dumps({'scenario': scenario.name, 'seeds': args.seeds, 'first_seed': seed,
+                          'modes': spreads}, indent=2))
     return 0
 
 
@@ -176,7 +184,12 @@ def register(sub) -> None:
                 'tracking errors', cmd_compare)
     add_scenario_arguments(p)
     p.add_argument('--modes', default='none,lqr,adrc', help='comma-separated modes')
-    p.add_argument('-o', '--output', metavar='DIR', help='write one MCAP log per mode here')
+    p.add_argument('--seeds', type=int, default=6, metavar='N',
+                   help='noise seeds per mode (sensors.seed and the next N-1; default 6): the '
+                        'figures are the median and range over them, falls a count')
+    p.add_argument('-o', '--output', metavar='DIR',
+                   help='write one MCAP log per mode here (its first seed)')
+    p.add_argument('--json', action='store_true', help='also print the spreads as JSON')
     p = command('montecarlo', 'many runs with varied plant, start and noise: success rates, '
                 'errors and torques per controller, with plots', cmd_montecarlo)
     add_scenario_arguments(p)
