@@ -153,6 +153,10 @@ void fwfr_fw_cycle(fwfr_firmware *fw)
         if (!fw->watchdog)
             ++fw->watchdog_trips;
         fw->watchdog = 1;
+        /* a command from before the trip never drives again: the torques stay zero until
+         * one received after it comes due */
+        fw->have_command = 0;
+        fw->pending_count = 0;
         flags |= FWFR_WATCHDOG;
     } else {
         fw->watchdog = 0;

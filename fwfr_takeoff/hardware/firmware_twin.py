@@ -88,6 +88,7 @@ class FirmwareTwin:
             if not self.watchdog:
                 self._count('watchdog_trips')
             self.watchdog = True
+            self.command, self.pending = None, []   # nothing from before the trip drives again
             flags |= pr.WATCHDOG
         else:
             self.watchdog = False
