@@ -6,6 +6,11 @@
 #                   build/arm/fwfr_$(BOARD).elf and .bin, with the flash and RAM they use
 #   make qemu-test  the host tests bare-metal on a Cortex-M4F under qemu-system-arm
 #                   (mps2-an386, semihosting; the fuzz at 200 000 frames)
+#   make pil        the same board's image for the emulated STM32F4 of the firmware-in-
+#                   the-loop runs (qemu-system-arm -M netduinoplus2; board.c's seams,
+#                   pil/: the sensors and drives over USART3): build/pil/fwfr_$(BOARD)_pil.elf
+#   make sanitize   the host tests and the fuzz (10⁶ frames) under AddressSanitizer and
+#                   UndefinedBehaviorSanitizer: any finding stops them (exit 1)
 #   make flash      write the .bin to the board over its ST-LINK (Debian's stlink-tools)
 # Debian: apt-get install gcc-arm-none-eabi libnewlib-arm-none-eabi qemu-system-arm stlink-tools
 CC ?= cc
@@ -38,6 +43,16 @@ $(IMAGE).elf: $(SOURCES) $(BOARD_SOURCES) boards/$(BOARD)/*.h boards/$(BOARD)/li
 	  --specs=nosys.specs -Wl,--gc-sections -Wl,-T,boards/$(BOARD)/linker.ld \
 	  $(SOURCES) $(BOARD_SOURCES) -o $@
 
+PIL_IMAGE = $(BUILD)/pil/fwfr_$(BOARD)_pil
+pil: $(PIL_IMAGE).elf
+	@arm-none-eabi-size $<
+
+$(PIL_IMAGE).elf: $(SOURCES) $(BOARD_SOURCES) pil/*.c pil/*.h boards/$(BOARD)/*.h boards/$(BOARD)/linker.ld include/*.h
+	@mkdir -p $(BUILD)/pil
+	$(ARM_CC) $(ARM_FLAGS) -DFWFR_PIL -Iboards/$(BOARD) -Ipil -nostartfiles --specs=nano.specs \
+	  --specs=nosys.specs -Wl,--gc-sections -Wl,-T,boards/$(BOARD)/linker.ld \
+	  $(SOURCES) $(BOARD_SOURCES) pil/pil_link.c -o $@
+
 $(IMAGE).bin: $(IMAGE).elf
 	arm-none-eabi-objcopy -O binary $< $@
 
@@ -59,6 +74,15 @@ $(BUILD)/test_firmware: $(SOURCES) test/test_firmware.c include/*.h
 	@mkdir -p $(BUILD)
 	$(CC) $(CFLAGS) $(SOURCES) test/test_firmware.c -o $@
 
+SANITIZE = -fsanitize=address,undefined -fno-sanitize-recover=all -fno-omit-frame-pointer -g
+sanitize: $(BUILD)/sanitize/test_firmware
+	ASAN_OPTIONS=detect_leaks=1:abort_on_error=1 UBSAN_OPTIONS=print_stacktrace=1 \
+	  $(BUILD)/sanitize/test_firmware test/vectors.txt 1000000
+
+$(BUILD)/sanitize/test_firmware: $(SOURCES) test/test_firmware.c include/*.h
+	@mkdir -p $(BUILD)/sanitize
+	$(CC) $(CFLAGS) $(SANITIZE) $(SOURCES) test/test_firmware.c -o $@
+
 $(BUILD)/libfwfr_firmware.so: $(SOURCES) include/*.h
 	@mkdir -p $(BUILD)
 	$(CC) $(CFLAGS) -shared -fPIC $(SOURCES) -o $@
@@ -66,4 +90,4 @@ $(BUILD)/libfwfr_firmware.so: $(SOURCES) include/*.h
 clean:
 	rm -rf $(BUILD)
 
-.PHONY: test lib arm qemu-test flash clean
+.PHONY: test lib arm qemu-test pil sanitize flash clean

@@ -44,3 +44,19 @@ def test_core_passes_the_shared_vectors_on_a_cortex_m4_under_qemu(toolchain, tmp
     assert out.returncode == 0, out.stdout + out.stderr
     assert re.search(r'vectors: (\d+); all passed', out.stdout), out.stdout
     assert 'fuzz: 200000 random or mutated frames fed' in out.stdout, out.stdout
+
+
+def test_the_pil_image_builds_without_warnings(toolchain, tmp_path):
+    """The same board's firmware for QEMU's STM32F4 (board.c's seams, firmware/pil/)."""
+    out = make('pil', tmp_path)
+    assert out.returncode == 0, out.stdout + out.stderr
+    assert 'warning' not in out.stderr.lower(), out.stderr
+    assert (tmp_path / 'pil' / 'fwfr_nucleo_f446re_pil.elf').is_file()
+
+
+def test_the_c_core_is_clean_under_address_and_undefined_behaviour_sanitizers(tmp_path):
+    """The host tests and 10⁶ fuzzed frames with ASan and UBSan: a finding aborts them."""
+    out = make('sanitize', tmp_path)
+    assert out.returncode == 0, out.stdout + out.stderr
+    assert 'all passed' in out.stdout and 'fuzz: 1000000' in out.stdout, out.stdout
+    assert 'runtime error' not in out.stderr and 'AddressSanitizer' not in out.stderr

@@ -27,5 +27,7 @@
  * set them to what the drives are configured for (README, "The Nucleo port") */
 #define BOARD_KNEE_FULL_SCALE 6000
 #define BOARD_HIP_FULL_SCALE 2000
+/* the PIL image (make pil): the clock of QEMU's STM32F4 timers, which ignore the RCC */
+#define BOARD_PIL_TIMER_HZ 1000000000u
 
 #endif

@@ -63,6 +63,7 @@
 /* USART1 (APB2), USART2 (APB1) */
 #define USART1_BASE 0x40011000u
 #define USART2_BASE 0x40004400u
+#define USART3_BASE 0x40004800u
 #define USART_SR(u) REG((u) + 0x00u)
 #define USART_DR(u) REG((u) + 0x04u)
 #define USART_BRR(u) REG((u) + 0x08u)
@@ -132,11 +133,17 @@
 /* Cortex-M4 system registers */
 #define SCB_CPACR REG(0xE000ED88u)
 #define NVIC_ISER(n) REG(0xE000E100u + 4u * (n))
+#define NVIC_ISPR(n) REG(0xE000E200u + 4u * (n))
 #define DEMCR REG(0xE000EDFCu)
 #define DEMCR_TRCENA (1u << 24)
 #define DWT_CTRL REG(0xE0001000u)
 #define DWT_CYCCNT REG(0xE0001004u)
 #define DWT_CTRL_CYCCNTENA (1u << 0)
+#define SYST_CSR REG(0xE000E010u)
+#define SYST_RVR REG(0xE000E014u)
+#define SYST_CVR REG(0xE000E018u)
+#define SYST_CSR_ENABLE (1u << 0)
+#define SYST_CSR_CLKSOURCE (1u << 2)   /* the processor clock */
 
 /* interrupt numbers (RM0390, vector table) */
 #define IRQ_TIM2 28u
