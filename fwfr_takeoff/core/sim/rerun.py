@@ -111,27 +111,36 @@ def reenact(scenario, series: dict) -> dict:
     return {name: np.array(values) for name, values in out.items()}
 
 
-def nucleo_torques(command, calibration: Calibration, limits) -> np.ndarray:
+def nucleo_counts(command, calibration: Calibration, limits) -> tuple:
     """
-    Return the torques (N·m) a Nucleo applies for a controller's command, as the bridge sends it.
+    Return the torque counts a Nucleo applies for a controller's command, as the bridge sends it.
 
     The bridge limits the command and turns it into counts through the calibration's torque
-    gains; the firmware clamps the counts at its limits (PROTOCOL.md) and drives the counts.
+    gains; the firmware clamps the counts at its limits (PROTOCOL.md).
     """
     counts = calibration.command_counts(command, limits)
     if counts is None:
         raise ReplayError(f'command {list(command)} is not finite: the bridge sends none')
     clamp = np.round(np.asarray(limits, dtype=float) / TORQUE_UNIT)
-    return np.clip(np.array(counts, dtype=float), -clamp, clamp) * TORQUE_UNIT
+    return tuple(int(c) for c in np.clip(np.array(counts, dtype=float), -clamp, clamp))
 
 
-def replay_robot(scenario, series: dict, commands, calibration: Calibration) -> dict:
+def counts_as_torques(knee: int, hip: int) -> np.ndarray:
+    """Return the torques (N·m) of the counts themselves, as the Nucleo emulator drives them."""
+    return np.array([knee, hip], dtype=float) * TORQUE_UNIT
+
+
+def replay_robot(scenario, series: dict, commands, calibration: Calibration,
+                 drives=None) -> dict:
     """
     Drive the robot behind a Nucleo again with the answers on the cycles they acted on.
 
     commands: (samples, n-1) the answers of the series' samples (recorded or re-run). The
-    robot is held until the first enabled cycle, as the emulator holds it. Returns its true
-    state per sample, where the sensors read it (q, dq: (samples, n)).
+    robot is held until the first enabled cycle, as the emulator holds it. drives(knee,
+    hip): the torques (N·m) the robot gets for the torque counts the Nucleo applies
+    (default: the counts themselves, as the Nucleo emulator drives its robot; the
+    firmware-in-the-loop plant reads them through the drives' PWM and frames). Returns its
+    true state per sample, where the sensors read it (q, dq: (samples, n)).
     ReplayError where the log misses STATEs: the cycles in a gap applied commands the log
     cannot know.
     """
@@ -146,10 +155,11 @@ def replay_robot(scenario, series: dict, commands, calibration: Calibration) -> 
                           'the commands applied in them are not known')
     robot = HeldRobot(scenario)
     limits = scenario.torque_limits
+    drives = drives or counts_as_torques
     q, dq = [], []
     for i in range(len(acted)):
         q.append(robot.q.copy())
         dq.append(robot.dq.copy())
-        robot.cycle(None if acted[i] < 0 else nucleo_torques(commands[acted[i]], calibration,
-                                                             limits))
+        robot.cycle(None if acted[i] < 0 else drives(*nucleo_counts(commands[acted[i]],
+                                                                    calibration, limits)))
     return {'q': np.array(q), 'dq': np.array(dq)}

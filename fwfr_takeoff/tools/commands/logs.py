@@ -68,7 +68,7 @@ def cmd_rerun(args) -> int:
     print('  max |recomputed - recorded| command (N·m): ' + ', '.join(
         f'{n} {d:.3e}' for n, d in zip(names, difference.max(axis=0))))
     if args.as_acted:
-        _print_as_acted(log, scenario, series, result['commanded'], args.truth)
+        _print_as_acted(log, scenario, series, result['commanded'], args.truth, args.pil)
     output = Path(args.output or Path(args.log).with_name(Path(args.log).stem + '_rerun.mcap'))
     check_output(output)
     write_rerun_log(output, log, scenario, series, result, f'rerun of {Path(args.log).name}')
@@ -80,7 +80,7 @@ def _degrees(difference) -> str:
     return ', '.join(f'{np.degrees(d):.3e}' for d in np.abs(difference).max(axis=0))
 
 
-def _print_as_acted(log, scenario, series, commands, truth_path) -> None:
+def _print_as_acted(log, scenario, series, commands, truth_path, pil=False) -> None:
     """Print the run again with each answer on the period it acted over, against the log."""
     try:
         if series['state_source'] == 'true':   # the simulated plant, in real time
@@ -94,7 +94,11 @@ def _print_as_acted(log, scenario, series, commands, truth_path) -> None:
                 again['commanded'] - series['commanded']).max(axis=0)))
             return
         calibration = calibration_of_log(log)
-        robot = replay_robot(scenario, series, commands, calibration)
+        drives = None
+        if pil:
+            from ...hardware.pil import Drives
+            drives = Drives().torques
+        robot = replay_robot(scenario, series, commands, calibration, drives)
     except ReplayError as exc:
         raise ConfigError(f'{log.path}: {exc}') from None
     noise = scenario.params['sensors.noise_std_deg']
@@ -108,7 +112,7 @@ def _print_as_acted(log, scenario, series, commands, truth_path) -> None:
         if min(rows, default=-1) < 0:
             raise ConfigError(f'{truth_path}: not the truth of this run (cycles the log has are '
                               'not in it)')
-        print(f'    against the emulator\'s true angles ({truth_path}): max |replayed - true| '
+        print(f'    against the true angles ({truth_path}): max |replayed - true| '
               f"(deg) {_degrees(robot['q'][1:] - truth['q'][rows])}")
 
 
@@ -161,8 +165,11 @@ def register(sub) -> None:
                         'is from the log (a simulated run: 0; through the Nucleo: the '
                         'sensors\' noise)')
     p.add_argument('--truth', metavar='FILE.npz',
-                   help='with --as-acted on a run through `nucleo-emulator --truth FILE.npz`: '
-                        'compare the replayed robot with the emulator\'s true state too')
+                   help='with --as-acted on a run through `nucleo-emulator --truth FILE.npz` '
+                        '(or `pil --truth`): compare the replayed robot with its true state too')
+    p.add_argument('--pil', action='store_true',
+                   help='with --as-acted: the run was the firmware in the loop (`fwfr-takeoff '
+                        'pil`): the robot got its torques through the drives\' PWM and frames')
     p.set_defaults(func=cmd_rerun)
     text = ('paper-style PNG figures from logs: Fig. 3 (angles with references, torques, '
             'disturbance estimate, errors) per log, and Fig. 4 (angles and tip tracking error '
