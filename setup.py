@@ -31,6 +31,7 @@ setup(
         (f'share/{PACKAGE}/firmware/src', glob('firmware/src/*.c')),
         (f'share/{PACKAGE}/firmware/test', glob('firmware/test/*')),
         (f'share/{PACKAGE}/firmware/qemu', glob('firmware/qemu/*')),
+        (f'share/{PACKAGE}/firmware/pil', glob('firmware/pil/*')),
         (f'share/{PACKAGE}/firmware/boards/nucleo_f446re',
          glob('firmware/boards/nucleo_f446re/*')),
     ],

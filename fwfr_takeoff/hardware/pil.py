@@ -59,7 +59,10 @@ AS5047_READ_ANGLE = 0xFFFF
 QEMU_CPU_HZ = 168_000_000   # netduinoplus2's system clock: SysTick's
 QEMU_TIMER_HZ = 1_000_000_000   # board.h BOARD_PIL_TIMER_HZ: QEMU's STM32 timers
 PWM_PERIOD_TICKS = QEMU_TIMER_HZ // 5000   # TIM3's period for the ESCON (BOARD_PWM_HZ)
-IMAGE = FIRMWARE / 'build' / 'pil' / 'fwfr_nucleo_f446re_pil.elf'
+# built where the user's cache is (the firmware's folder may be an installed, read-only one)
+BUILD = Path(os.environ.get('XDG_CACHE_HOME', Path.home() / '.cache')) / 'fwfr_takeoff' / \
+    'firmware-build'
+IMAGE = BUILD / 'pil' / 'fwfr_nucleo_f446re_pil.elf'
 QEMU = 'qemu-system-arm'
 # message lengths after the type byte
 _LENGTHS = {ord('S'): 3, ord('A'): 0, ord('E'): 9, ord('C'): 8}
@@ -258,13 +261,13 @@ def qemu_command(image: Path, plant_socket: Path, icount: bool = True) -> list:
 
 
 def build_image() -> Path:
-    """Build the PIL image with make (current if its sources did not change); its path."""
+    """Build the PIL image with make into BUILD (current if its sources did not change)."""
     for tool in ('make', 'arm-none-eabi-gcc', QEMU):
         if shutil.which(tool) is None:
             raise FirmwareBuildError(f'{tool} is not on PATH (scripts/arm_toolchain.sh installs '
                                      'the Cortex-M toolchain and QEMU)')
-    result = subprocess.run(['make', '-s', '-C', str(FIRMWARE), 'pil'], capture_output=True,
-                            text=True)
+    result = subprocess.run(['make', '-s', '-C', str(FIRMWARE), 'pil', f'BUILD={BUILD}'],
+                            capture_output=True, text=True)
     if result.returncode != 0 or not IMAGE.is_file():
         raise FirmwareBuildError('make -C firmware pil failed:\n' + result.stdout
                                  + result.stderr)

@@ -162,7 +162,7 @@ def register(sub) -> None:
                    help='write the robot\'s true state at every cycle (arrays cycle, q, dq)')
     p.add_argument('--no-plots', action='store_true', help='skip the PNG plots')
     p.add_argument('--image', metavar='ELF',
-                   help='run this image instead of building firmware/build/pil/ (another '
+                   help='run this image instead of building the PIL image (another '
                         'board\'s PIL build)')
     p.add_argument('--plant-stops-at', type=float, metavar='S',
                    help='fault injection: the plant stops answering the image after S s of '
