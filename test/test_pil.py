@@ -384,3 +384,28 @@ def test_a_plant_that_stops_answering_is_said_and_the_torques_go_off(image, tmp_
     assert len(flags) > 500
     values = dict(cdr.decode_diagnostic_array(log.messages[ifc.DIAGNOSTICS][-1][1])[2][0][4])
     assert values, values
+
+
+def test_qemu_gone_mid_run_is_said_and_the_log_is_kept(image, tmp_path):
+    """The image's port closes (QEMU killed): one line, the run stops, its log readable."""
+    proc = subprocess.Popen(CLI + ['pil', 'paper_experiment', '--profile', 'prototype',
+                                   '--set', 'timing.duration=20', '-o', str(tmp_path),
+                                   '--no-plots'],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env=localhost_by_default(dict(os.environ)))
+    log = tmp_path / 'paper_experiment.mcap'
+    deadline = time.monotonic() + 300
+    while time.monotonic() < deadline and proc.poll() is None:
+        time.sleep(0.2)
+        try:
+            clocks = read_log(log).messages.get(ifc.CLOCK, []) if log.is_file() else []
+        except Exception:   # the recorder has not written its head yet
+            continue
+        if clocks and cdr.decode_clock(clocks[-1][1]) > 2e9:
+            os.kill(int((tmp_path / 'qemu.pid').read_text()), 9)
+            break
+    stdout, stderr = proc.communicate(timeout=300)
+    assert proc.returncode != 0, stdout + stderr
+    said = [line for line in stderr.splitlines() if line.startswith('pil: QEMU exited')]
+    assert len(said) == 1 and 'its log kept' in said[0], stderr
+    assert len(read_log(log).messages[ifc.JOINT_STATES]) > 500

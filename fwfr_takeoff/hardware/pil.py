@@ -287,6 +287,7 @@ class Qemu:
         self.process = subprocess.Popen(qemu_command(image, self.socket_path, icount),
                                         stdout=self.log, stderr=subprocess.STDOUT,
                                         stdin=subprocess.DEVNULL)
+        (folder / 'qemu.pid').write_text(str(self.process.pid))   # as the nodes' pid files
         self.port = ''
 
     def connect_plant(self) -> socket.socket:

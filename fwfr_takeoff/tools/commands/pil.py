@@ -48,6 +48,15 @@ class _PlantThread(threading.Thread):
             self.link.close()   # QEMU drops what the image writes to a closed USART3
 
 
+def _fault(server, qemu) -> str:
+    """Say what ended the loop: QEMU gone (its USART3 closes with it), or the plant."""
+    try:
+        code = qemu.process.wait(timeout=0.5)
+    except subprocess.TimeoutExpired:
+        return server.error
+    return f'QEMU exited (code {code}): the image and its ports are gone'
+
+
 def _bridge_config(name: str, out: Path) -> Path:
     """Write the bridge's parameters for the run: the calibration's file, PIL_LINK's timing."""
     values = dict(P.read_parameter_file(hardware_config_path(name)), **PIL_LINK)
@@ -123,8 +132,7 @@ def cmd_pil(args) -> int:
         while run.poll() is None:
             time.sleep(0.1)
             if fault is None and (server.error or qemu.process.poll() is not None):
-                fault = server.error or f'QEMU exited (code {qemu.process.poll()}): the ' \
-                    'image\'s port is gone'
+                fault = _fault(server, qemu)
                 print(f'pil: {fault}; the run stops with the torques off, its log kept',
                       file=sys.stderr, flush=True)
                 run.send_signal(signal.SIGINT)
