@@ -3,6 +3,7 @@ import contextlib
 import math
 import os
 import pty
+import re
 import subprocess
 
 import numpy as np
@@ -93,6 +94,13 @@ def test_bringup_on_the_emulator_finds_the_mounting_and_the_run_holds(tmp_path):
     for step in ('1 link: handshake accepted', '2 encoders at rest', '3 pose', '4 directions',
                  '5 torque step'):
         assert step in out.stdout, out.stdout
+    # the round trip in cycles (the PC's share of it is this machine's: not bounded here),
+    # and what it asks for, in the file too
+    trip = re.search(r'1 round trip .*acted after (.*); answer_cycles (\d) keeps', out.stdout)
+    assert trip, out.stdout
+    shares = [float(v) for v in re.findall(r'\d+: ([\d.]+) %', trip.group(1))]
+    assert sum(shares) == pytest.approx(100.0, abs=0.1 * len(shares))
+    assert f'answer_cycles {trip.group(2)} keeps 99.9 %' in (tmp_path / 'cal.yaml').read_text()
     found = read_parameter_file(tmp_path / 'cal.yaml')
     np.testing.assert_allclose(found['calibration.offsets'], [1000, 15000, 1800], atol=2.0)
     assert found['calibration.directions'] == [-1.0, 1.0, -1.0]
@@ -155,3 +163,30 @@ def test_bad_benches_are_refused_with_one_line_and_no_torque(tmp_path):
         close()
     assert out.returncode == 2 and 'version' in out.stderr, out.stdout + out.stderr
     assert len(out.stderr.strip().splitlines()) == 1, out.stderr
+
+
+@pytest.mark.unit
+def test_the_round_trip_is_read_from_the_command_the_nucleo_applied():
+    """answer_lags pairs each STATE's command_seq with the sample that COMMAND answered."""
+    sent = [(k % 256, k) for k in range(300)]   # an answer to every sample, seq wrapping
+    applied = {k: k - 2 for k in range(2, 300)}  # each acts 2 cycles after its sample ...
+    applied.update({150: 147, 151: 148})         # ... but 148's came late: 147 held over
+    states = [pr.State(k % 256, k, 0, 0, 0, 0, applied[k] % 256 if k in applied else 0, 0)
+              for k in range(300)]
+    lags = bu.answer_lags(sent, states)
+    assert lags.count(3) == 1 and max(lags) == 3 and min(lags) == 2
+    assert len(lags) == 295   # 0..297 applied but 149; seq 0 (samples 0 and 256) left out
+    assert bu.answer_cycles_for(lags) == 3 and bu.answer_cycles_for(lags, share=0.99) == 2
+    with pytest.raises(bu.BringupError, match='no answer was applied'):
+        bu.answer_cycles_for([])
+
+
+@pytest.mark.graph
+def test_a_slow_link_asks_for_more_answer_cycles(tmp_path):
+    """2 ms added each way: the answers cannot act before 3 cycles after their sample."""
+    env = localhost_by_default(dict(os.environ))
+    with emulator_port(tmp_path, env, ['--latency-ms', '2']) as link:
+        out = cli(env, 'bringup', link, '--yes', '--link-s', '2', '-o', tmp_path / 'cal.yaml')
+    trip = re.search(r'answer_cycles (\d) keeps 99.9 %', out.stdout)
+    assert trip and int(trip.group(1)) >= 3, out.stdout + out.stderr
+    assert '--set actuators.delay_samples=' in out.stdout

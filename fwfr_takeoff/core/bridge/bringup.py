@@ -43,6 +43,41 @@ def link_report(states: Sequence[State], seconds: float, period_s: float) -> dic
             'missing_samples': gaps, 'rate_hz': len(states) / seconds if seconds else 0.0}
 
 
+def answer_lags(sent: Sequence[tuple], states: Sequence[State]) -> List[int]:
+    """
+    Return, per answer the Nucleo applied, how many cycles after its sample it acted.
+
+    sent: (seq, sample) of each COMMAND in the order sent; states: the STATEs in order of
+    arrival, whose `command_seq` names the COMMAND applied in their cycle (PROTOCOL.md,
+    enabling or not). With a session of answer_cycles 1 this is the link's round trip in
+    cycles: an answer acts at the first cycle after it arrived, never before its sample + 1.
+    The COMMANDs of seq 0 are left out: `command_seq` 0 also means that none was applied.
+    """
+    latest: dict = {}   # seq -> the sample of the newest COMMAND sent with it (seq wraps)
+    pending = list(sent)
+    lags, seen = [], set()
+    for state in states:
+        while pending and (pending[0][1] - state.sample) % 65536 >= 0x8000:
+            seq, sample = pending.pop(0)   # sent for a sample before this STATE's
+            latest[seq] = sample
+        sample = latest.get(state.command_seq) if state.command_seq else None
+        if sample is not None and (state.command_seq, sample) not in seen:
+            seen.add((state.command_seq, sample))
+            lags.append(int((state.sample - sample) % 65536))
+    return lags
+
+
+def answer_cycles_for(lags: Sequence[int], share: float = 0.999, most: int = 4) -> int:
+    """Return the smallest answer_cycles that keeps `share` of the answers on their cycle."""
+    if not lags:
+        raise BringupError('no answer was applied: the round trip cannot be measured')
+    lags_array = np.asarray(lags)
+    for cycles in range(1, most + 1):
+        if np.mean(lags_array <= cycles) >= share:
+            return cycles
+    return most + 1
+
+
 def encoder_report(states: Sequence[State], calibration: Calibration) -> List[dict]:
     """Per channel at rest: mean and spread of the counts, their noise in degrees, faults."""
     if not states:

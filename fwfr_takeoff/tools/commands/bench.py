@@ -175,7 +175,45 @@ ROWS = [  # (key, label, format, goal)
      '{:.2f}', '>= 99.9 %'),
     ('bridge_latency_p99_ms', 'bridge: STATE in to COMMAND out, p99 (ms)', '{:.3f}', ''),
     ('bridge_latency_p99_over_floor', 'bridge p99 / floor ring p99', '{:.1f}x', ''),
+    ('bridge_missed_percent', 'bridge: answers off their cycle (%)', '{:.2f}',
+     '<= 2x floor missed + 0.1'),
+    ('bridge_missed_goal_percent', 'bridge: the goal, 2x the floor ring\'s misses + 0.1 (%)',
+     '{:.2f}', ''),
 ]
+# the rows measured again beside a CPU-bound process (--hog): the busy PC on the bench
+HOG_ROWS = ['floor_lockstep_ms_per_sample', 'lockstep_ms_per_sample', 'lockstep_over_floor',
+            'floor_missed_percent', 'bridge_missed_percent', 'bridge_missed_goal_percent',
+            'bridge_latency_p99_ms', 'bridge_latency_p99_over_floor']
+
+
+def _graph_against_floor(folder: Path, seconds: float, offline_wall: float, step) -> dict:
+    """The floor, lockstep and the bridge in one go, each graph figure against the floor."""
+    result = {}
+    step('the floor: a ring of three processes, lockstep and 500 Hz')
+    result.update(floor(min(seconds, 20.0)))
+    step('lockstep run over the graph')
+    result.update(lockstep(folder / 'lockstep', offline_wall))
+    result['lockstep_over_floor'] = (result['lockstep_ms_per_sample']
+                                     / result['floor_lockstep_ms_per_sample'])
+    step(f'the serial bridge and the Nucleo emulator at 500 Hz, {seconds:g} s')
+    result.update(bridge(folder / 'bridge', seconds))
+    result['bridge_latency_p99_over_floor'] = (result['bridge_latency_p99_ms']
+                                               / result['floor_latency_p99_ms'])
+    result['bridge_missed_percent'] = 100.0 - result['bridge_on_intended_percent']
+    result['bridge_missed_goal_percent'] = 2.0 * result['floor_missed_percent'] + 0.1
+    return result
+
+
+class CpuHog:
+    """A CPU-bound process beside the benchmarks (stopped by its PID on leaving)."""
+
+    def __enter__(self):
+        self.process = subprocess.Popen([sys.executable, '-c', 'while True: pass'])
+        return self
+
+    def __exit__(self, *_):
+        self.process.kill()
+        self.process.wait()
 
 
 def cmd_bench(args) -> int:
@@ -191,20 +229,17 @@ def cmd_bench(args) -> int:
     result.update(batch(20 if args.quick else 100))
     if not args.offline_only:
         seconds = 10.0 if args.quick else 60.0
-        step('the floor: a ring of three processes, lockstep and 500 Hz')
-        result.update(floor(min(seconds, 20.0)))
-        step('lockstep run over the graph')
-        result.update(lockstep(folder / 'lockstep', result['offline_wall_s']))
-        result['lockstep_over_floor'] = (result['lockstep_ms_per_sample']
-                                         / result['floor_lockstep_ms_per_sample'])
+        result.update(_graph_against_floor(folder, seconds, result['offline_wall_s'], step))
         step(f'real-time run of {seconds:g} s at 500 Hz, inverted, prototype profile')
         result.update(realtime(folder / 'realtime', seconds))
         result['latency_p99_over_floor'] = (result['latency_p99_ms']
                                             / result['floor_latency_p99_ms'])
-        step(f'the same through the serial bridge and the Nucleo emulator, {seconds:g} s')
-        result.update(bridge(folder / 'bridge', seconds))
-        result['bridge_latency_p99_over_floor'] = (result['bridge_latency_p99_ms']
-                                                   / result['floor_latency_p99_ms'])
+        if args.hog:
+            with CpuHog():
+                hogged = _graph_against_floor(folder / 'hog', seconds,
+                                              result['offline_wall_s'],
+                                              lambda text: step(text + ', beside a CPU hog'))
+            result.update({f'hog_{key}': hogged[key] for key in HOG_ROWS})
         if not args.quick:
             step(f'real-time run of {seconds:g} s at 1 kHz')
             khz = realtime(folder / 'realtime_1khz', seconds, 0.001)
@@ -218,6 +253,12 @@ def cmd_bench(args) -> int:
     for key, label, fmt, goal in ROWS:
         if key in result:
             print(f'  {label:<48} {fmt.format(result[key]):>10}  {goal}')
+    labels = {key: (label, fmt, goal) for key, label, fmt, goal in ROWS}
+    if any(f'hog_{key}' in result for key in HOG_ROWS):
+        print('  beside a CPU-bound process (--hog), measured the same way:')
+        for key in HOG_ROWS:
+            label, fmt, goal = labels[key]
+            print(f'  {label:<48} {fmt.format(result[f"hog_{key}"]):>10}  {goal}')
     if 'realtime_verdict' in result:
         mode = load_scenario('paper_sim', profile='prototype').params['controller.mode']
         print(f"  (real-time run: {result['realtime_verdict']}; inverted, prototype, {mode}"
@@ -234,5 +275,8 @@ def register(sub) -> None:
                    help='fewer repeats, a 10 s real-time run (default 60 s) and no 1 kHz run')
     p.add_argument('--offline-only', action='store_true',
                    help='skip the runs over the graph')
+    p.add_argument('--hog', action='store_true',
+                   help='measure the floor, lockstep and the bridge again beside a CPU-bound '
+                        'process (a busy PC), each against the floor of that minute')
     p.add_argument('--json', action='store_true', help='print the figures as JSON')
     p.set_defaults(func=cmd_bench)

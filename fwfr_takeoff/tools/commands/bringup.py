@@ -48,6 +48,8 @@ class _Bench:
         self.states: deque = deque()
         self.lock = threading.Lock()
         self.torque = None   # (knee, hip) counts while a step runs, else None
+        self.timing = False  # answer every STATE with enable 0 (the round trip), sent here
+        self.sent: list = []   # (COMMAND seq, the sample it answered)
         self.link = NucleoLink(port, baud, self._on_state, period_us=round(period_s * 1e6),
                                answer_cycles=answer_cycles, handshake_s=2.0)
         try:
@@ -60,9 +62,14 @@ class _Bench:
         with self.lock:
             self.states.append(state)
             self.last_sample = state.sample
-            torque = self.torque
+            torque, timing = self.torque, self.timing
         if torque is not None:   # answer every STATE while the step runs
             self.link.send_command(state.sample, True, *torque)
+        elif timing:             # the torques off: only when each answer acts is measured
+            seq = self.link.send_command(state.sample, False, 0, 0)
+            if seq is not None:
+                with self.lock:
+                    self.sent.append((seq, state.sample))
 
     def collect(self, seconds: float) -> list:
         with self.lock:
@@ -115,10 +122,17 @@ def cmd_bringup(args) -> int:
     period = scenario.sample_period
     baud = int(values.get('serial.baud', 230400))
     print(f'bring-up of the Nucleo on {args.port} ({baud} bit/s), torques off')
-    bench = _Bench(args.port, baud, period, int(scenario.params['actuators.delay_samples']))
+    answer_cycles = int(scenario.params['actuators.delay_samples'])
+    # the session asks for answers one cycle after their sample: each then acts at the first
+    # cycle after it arrived, so the STATEs say the link's round trip in cycles
+    bench = _Bench(args.port, baud, period, 1)
     try:
         # 1. the link
+        bench.timing = True
         states = bench.collect(args.link_s)
+        bench.timing = False
+        lags = bu.answer_lags(bench.sent, states)
+        needed = bu.answer_cycles_for(lags)
         link = bu.link_report(states, args.link_s, period)
         counters = bench.link.counters()
         errors = {k: v for k, v in counters.items() if k.endswith('errors') or k in (
@@ -131,6 +145,16 @@ def cmd_bringup(args) -> int:
                                   f'arrived: the cable, the port or the baud rate')
         if link['missing_samples'] or any(errors.values()):
             print('  -> frames were lost or corrupt: check the USB cable and the ground')
+        histogram = np.bincount(lags)
+        round_trip = ', '.join(f'{k}: {100 * n / len(lags):.1f} %' for k, n in
+                               enumerate(histogram) if n)
+        print(f'1 round trip (answers with the torques off, {len(lags)} of them): acted after '
+              f'{round_trip}; answer_cycles {needed} keeps 99.9 % on their cycle (the profile '
+              f'asks for {answer_cycles})')
+        if needed > answer_cycles:
+            print(f'  -> run with --set actuators.delay_samples={needed} --set '
+                  f'controller.delay_samples={needed}, or make the link faster (the USB, '
+                  'the PC\'s load)')
         # 2. the encoders at rest
         states = bench.collect(2.0)
         report = bu.encoder_report(states, start)
@@ -194,7 +218,9 @@ def cmd_bringup(args) -> int:
     output.write_text(bu.calibration_text(calibration, baud, [
         f'fwfr_takeoff calibration by `fwfr-takeoff bringup {args.port}` on {today}',
         f'pose {args.pose_deg} deg, directions by {args.directions}; the torque step\'s '
-        f'response: {record.name}; scales and torque gains from {args.bridge_config}']),
+        f'response: {record.name}; scales and torque gains from {args.bridge_config}',
+        f'the round trip: answer_cycles {needed} keeps 99.9 % of the answers on their cycle '
+        f'(--set actuators.delay_samples={needed} --set controller.delay_samples={needed})']),
         encoding='utf-8')
     print(f'written: {output} (run with --bridge-config {output})')
     return 0
