@@ -294,8 +294,11 @@ HALF_COUNTS_DEG = np.array([180.0 / 2 ** 14, 180.0 / 2 ** 14, 180.0 / 2 ** 12])
 
 
 @pytest.mark.graph
-@pytest.mark.parametrize('scenario', ['paper_sim', 'paper_experiment'])
-def test_the_graph_holds_the_balance_for_10_s_through_the_bridge(tmp_path, scenario, repeated):
+@pytest.mark.parametrize('scenario, late', [('paper_sim', 0.0), ('paper_experiment', 0.0),
+                                            ('paper_sim', 1 / 3)],
+                         ids=['paper_sim', 'paper_experiment', 'paper_sim-a-third-late'])
+def test_the_graph_holds_the_balance_for_10_s_through_the_bridge(tmp_path, scenario, late,
+                                                                 repeated):
     """
     The balance through the bridge, and the same run offline: the same answers on the same cycles.
 
@@ -305,8 +308,8 @@ def test_the_graph_holds_the_balance_for_10_s_through_the_bridge(tmp_path, scena
     the robot driven by them on the cycles the Nucleo applied them is the emulator's robot
     bit for bit, at any load.
     """
-    run, emulator, log_path, truth_path = run_on_emulator_unless_stalled(tmp_path, scenario,
-                                                                         repeated)
+    run, emulator, log_path, truth_path = run_on_emulator_unless_stalled(
+        tmp_path, scenario, repeated, ['--late-share', late] if late else [])
     assert run.returncode == 0, run.stdout + run.stderr
     assert 'the plant: completed upright (exit 0)' in run.stdout
     assert f'answers on their cycle ({ANSWER_CYCLES} after their sample)' in run.stdout
@@ -346,6 +349,8 @@ def test_the_graph_holds_the_balance_for_10_s_through_the_bridge(tmp_path, scena
     acted = series['acted_ns'] >= 0
     lags = (series['stamps_ns'][acted] - series['acted_ns'][acted]) // round(PERIOD * 1e9)
     assert lags.min() == ANSWER_CYCLES and np.bincount(lags)[ANSWER_CYCLES] == after[2]
+    if late:   # a third of the cycles stalled: their answers acted later, and it held
+        assert np.mean(lags > ANSWER_CYCLES) > 0.5 * late, np.bincount(lags)
     assert emulator['cycles'] >= SAMPLES_10S - 1, emulator
     # every COMMAND the bridge sent reached the firmware whole (no fault injected)
     assert emulator['crc_errors'] == emulator['cobs_errors'] == 0, emulator

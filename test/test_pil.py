@@ -409,3 +409,29 @@ def test_qemu_gone_mid_run_is_said_and_the_log_is_kept(image, tmp_path):
     said = [line for line in stderr.splitlines() if line.startswith('pil: QEMU exited')]
     assert len(said) == 1 and 'its log kept' in said[0], stderr
     assert len(read_log(log).messages[ifc.JOINT_STATES]) > 500
+
+
+def test_qemu_does_not_outlive_a_pil_killed_outright(image, tmp_path):
+    """SIGKILL to `fwfr-takeoff pil`: its QEMU goes too (it would spin a core at 100 %)."""
+    proc = subprocess.Popen(CLI + ['pil', 'paper_experiment', '--profile', 'prototype',
+                                   '--set', 'timing.duration=30', '-o', str(tmp_path),
+                                   '--no-plots'],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            env=localhost_by_default(dict(os.environ)))
+    pid_file = tmp_path / 'qemu.pid'
+    deadline = time.monotonic() + 60
+    while not pid_file.is_file() and time.monotonic() < deadline:
+        time.sleep(0.1)
+    qemu = int(pid_file.read_text())
+    time.sleep(2.0)
+    proc.kill()
+    proc.wait()
+    deadline = time.monotonic() + 10
+    while time.monotonic() < deadline and os.path.exists(f'/proc/{qemu}') and \
+            'zombie' not in open(f'/proc/{qemu}/status').read().lower():
+        time.sleep(0.1)
+    alive = os.path.exists(f'/proc/{qemu}') and \
+        'zombie' not in open(f'/proc/{qemu}/status').read().lower()
+    if alive:
+        os.kill(qemu, 9)
+    assert not alive, 'QEMU outlived the pil command that started it'

@@ -250,3 +250,39 @@ def test_the_papers_experiment_on_the_prototype_and_its_readings():
     shipped = seeds('adrc', ours)
     assert all(m['upright'] for m in shipped) and loop_poles(ours)[0].stable
     assert max(m['tip_error_rms_mm'] for m in shipped) < 0.3 * none
+
+
+def test_the_late_answers_model_stalls_the_share_asked_and_changes_nothing_at_zero():
+    """actuators.late_share: stalls of 1-3 periods, the torques of the period before held."""
+    act = ActuatorModel([0.6, 0.2], 0.002, delay=2, late_share=1 / 3, late_cycles=3,
+                        seeds=[4])
+    commands = np.arange(1, 30001, dtype=float)[:, None] * np.array([[1e-5, -1e-5]])
+    acting = np.array([act.apply(k, commands[k:k + 1])[0] for k in range(30000)])
+    assert act.late_answers.late_periods[0] / 30000 == pytest.approx(1 / 3, abs=0.02)
+    fresh = np.isclose(acting[:, 0], np.concatenate(([0.0, 0.0], commands[:-2, 0])))
+    held = np.concatenate(([False], acting[1:, 0] == acting[:-1, 0]))
+    assert np.all(fresh | held)                  # a period gets its own answer or the last
+    assert np.mean(~fresh) == pytest.approx(1 / 3, abs=0.02)
+    stalls = np.diff(np.flatnonzero(np.diff(np.concatenate(([0], ~fresh, [0])).astype(int))))
+    assert stalls[::2].max() == 3                # runs of at most late_cycles
+    # at 0 the actuators are the ones without the option, bit for bit
+    plain = load_scenario('paper_sim', {'timing.duration': 1.0}, profile='prototype')
+    zero = plain.with_overrides({'actuators.late_share': 0.0, 'actuators.late_cycles': 2})
+    assert np.array_equal(simulate(plain).record.q, simulate(zero).record.q)
+
+
+@pytest.mark.parametrize('name', ['paper_sim', 'paper_experiment'])
+def test_the_shipped_adrc_holds_with_a_third_of_the_answers_late(name):
+    """
+    Both balances with a third of the periods stalled by 1-3 cycles, over 6 noise seeds.
+
+    The ADRC's prediction over the delay assumes every answer on its cycle; late ones act
+    later than it predicts. It holds every seed; the tip error grows, by less than half
+    again inverted (2.6 -> 3.6 mm median) and an eighth hanging (README, "What limits
+    it"); the bound here is twice, for the spread over seeds.
+    """
+    scenario = load_scenario(name, profile='prototype')
+    _, on_time = mc.over_noise_seeds(scenario, 6)
+    _, late = mc.over_noise_seeds(scenario.with_overrides({'actuators.late_share': 1 / 3}), 6)
+    assert late['falls'] == 0 and late['max_passive_excursion_deg']['max'] <= 12.0
+    assert late['tip_error_rms_mm']['median'] < 2.0 * on_time['tip_error_rms_mm']['median']

@@ -44,7 +44,8 @@ SIGNATURES = {
     'gpi_update': (CONTROL, f'void({_A2},{_A2},{_A1},{_A1},{_A1},f8,b1,{_A2},{_A1},{_A1})'),
     'measured_angles': (SIM, f'void({_A2},{_A2},f8,{_A1},{_A2})'),
     'filtered_rates': (SIM, f'void({_A2},{_A2},{_A2},f8,f8)'),
-    'actuate': (SIM, f'void({_A2},{_A3},i8,{_A1},b1,{_A1},i8[::1],f8,f8,{_A1},{_A2},{_A2})'),
+    'actuate': (SIM, f'void({_A2},{_A3},i8,{_A1},b1,{_A1},i8[::1],f8,f8,{_A1},b1[::1],{_A2},'
+                     f'{_A2})'),
     'lqg_sample': (CONTROL, f'void({_A2},{_A2},{_A1},{_A1},f8,{_A2},i8,{_A2},{_A2},{_A2},'
                             f'{_A1},{_A2},{_A1},{_A1},b1,{_A1},f8,f8,f8,f8,{_A1})'),
     'momentum_measure': (CONTROL, f'void({_A2},{_A1},{_A1},{_A1},{_A1},{_A1},{_A1})'),

@@ -42,6 +42,7 @@ import numpy as np
 
 from ..core.bridge.calibration import Calibration
 from ..core.bridge.protocol import TORQUE_UNIT, State, decode_frame
+from ..core.sim.actuators import LateAnswers
 from ..core.sim.held_robot import HeldRobot
 from ..core.sim.scenario import Scenario
 from .firmware import FirmwareBuildError
@@ -65,6 +66,7 @@ class Faults:
     freeze_ms: float = 0.0
     reopen_at: float = -1.0       # the port closes at this time and reopens 0.3 s later
     encoder_fault_rate: float = 0.0   # per cycle: the encoders answer with an error
+    late_share: float = 0.0       # share of the cycles in which the PC's bytes are held back
 
     def __post_init__(self):
         for name in ('corrupt_rate', 'drop_rate', 'encoder_fault_rate'):
@@ -72,6 +74,8 @@ class Faults:
                 raise ValueError(f'{name} must be within 0..1, got {getattr(self, name)}')
         if self.latency_ms < 0 or self.freeze_ms < 0:
             raise ValueError('latency and freeze durations must be >= 0 ms')
+        if not 0.0 <= self.late_share <= 0.9:
+            raise ValueError(f'late_share must be within 0..0.9, got {self.late_share}')
 
 
 class NucleoEmulator:
@@ -105,6 +109,8 @@ class NucleoEmulator:
                       knee_limit=limits[0], hip_limit=limits[1])
         self.core = self._firmware(firmware, config)
         self.robot = HeldRobot(scenario)
+        # stalls of 1-3 cycles of a busy PC (the actuators' model of them, on the link)
+        self.late = LateAnswers(faults.late_share, 3, [seed])
         # (the STATE's cycle counter, q, dq) of every cycle that sent a STATE, if recording
         self.truth: list | None = [] if record_truth else None
         self.master = -1
@@ -197,6 +203,8 @@ class NucleoEmulator:
                 self.to_nucleo.append((self._on_wire('down', now, len(data)), data))
 
     def _deliver(self, now: float) -> None:
+        if self.late.next()[0]:   # the PC stalls: its answers reach the firmware later
+            return
         while self.to_nucleo and self.to_nucleo[0][0] <= now:
             self.core.receive(self._corrupt(self.to_nucleo.popleft()[1]))
 

@@ -35,6 +35,7 @@ import os
 import re
 import selectors
 import shutil
+import signal
 import socket
 import struct
 import subprocess
@@ -274,6 +275,18 @@ def build_image() -> Path:
     return IMAGE
 
 
+def ends_with_parent(sig: int = signal.SIGKILL):
+    """
+    Return a preexec_fn: the child gets `sig` when its parent dies (Linux's prctl).
+
+    A `pil` run killed outright would otherwise leave QEMU spinning a core at 100 %, and
+    its graph running on.
+    """
+    def arrange() -> None:
+        ctypes.CDLL(None, use_errno=True).prctl(1, sig)   # PR_SET_PDEATHSIG
+    return arrange
+
+
 class Qemu:
     """QEMU running the image: its PC port (a pty) once the plant is connected."""
 
@@ -286,7 +299,8 @@ class Qemu:
         self.log = open(self.log_path, 'w')
         self.process = subprocess.Popen(qemu_command(image, self.socket_path, icount),
                                         stdout=self.log, stderr=subprocess.STDOUT,
-                                        stdin=subprocess.DEVNULL)
+                                        stdin=subprocess.DEVNULL,
+                                        preexec_fn=ends_with_parent())
         (folder / 'qemu.pid').write_text(str(self.process.pid))   # as the nodes' pid files
         self.port = ''
 

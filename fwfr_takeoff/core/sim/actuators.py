@@ -20,7 +20,14 @@ Per sample k and run:
    before the clearance, which no sensor on the prototype sees.
 4. the torque limits (control/limits.py's rule, compiled with the rest: sim/compiled.py
    `actuate`); a command that is not finite is refused and that run gets zero torque for
-   the period (counted in `refused`).
+   the period (counted in `refused`);
+5. late answers, as a busy PC gives them through the Nucleo (`late_share`, 0 = none): a
+   period that got its answer is followed by a stall of 1 to `late_cycles` periods
+   (uniform) with the probability that makes `late_share` of all periods stalled (at most
+   0.9); in a stalled period the torques of the
+   period before act again and the command due leaves unapplied, so when the stall ends
+   the newest due command acts (PROTOCOL.md, the Nucleo's rule). Each run draws its stalls
+   from a generator of its own seed (`seeds`), apart from the sensors' noise.
 """
 from __future__ import annotations
 
@@ -30,18 +37,50 @@ import numpy as np
 
 from ..kernels import kernel_array, kernels
 
+STALL_STREAM = 0x51A11   # the stalls' generator: seed, then this (apart from the noise's)
+
+
+class LateAnswers:
+    """
+    Which periods' answers are late, per run: stalls of a busy PC.
+
+    A period that got its answer is followed, with probability p, by a stall of
+    L ~ U{1..cycles} periods: the stalled share is s = p E[L] / (1 + p E[L]), so
+    p = s / ((1 - s) E[L]). Each run draws from a generator of its own seed.
+    """
+
+    def __init__(self, share: float, cycles: int, seeds):
+        self.cycles = int(cycles)
+        self.start = float(share) / ((1.0 - float(share)) * (1 + self.cycles) / 2)
+        self.rngs = [np.random.default_rng([int(seed), STALL_STREAM]) for seed in seeds]
+        self.left = np.zeros(len(self.rngs), dtype=np.int64)   # periods left of each stall
+        self.late_periods = np.zeros(len(self.rngs), dtype=np.int64)
+
+    def next(self) -> np.ndarray:
+        """Return which runs' answers are late this period (runs,) bool (and count them)."""
+        held = self.left > 0
+        if self.start:
+            self.left[held] -= 1
+            for r in np.flatnonzero(~held):   # this one gets its answer; a stall may follow
+                if self.rngs[r].random() < self.start:
+                    self.left[r] = int(self.rngs[r].integers(1, self.cycles + 1))
+            self.late_periods += held
+        return held
+
 
 class ActuatorModel:
     """limits (N·m, n-1), sample_period (s), delay (samples), knee_rate (Hz), backlash (rad)."""
 
     def __init__(self, limits, sample_period: float, delay: int = 0, knee_rate: float = 0.0,
-                 hip_backlash: float = 0.0, hip_backlash_speed: float = math.radians(300.0)):
+                 hip_backlash: float = 0.0, hip_backlash_speed: float = math.radians(300.0),
+                 late_share: float = 0.0, late_cycles: int = 3, seeds=(0,)):
         self.limits = np.asarray(limits, dtype=float)
         self.sample_period = float(sample_period)
         self.delay = int(delay)
         self.knee_rate = float(knee_rate)
         self.hip_backlash = float(hip_backlash)
         self.gap_step = float(hip_backlash_speed) * self.sample_period
+        self.late = (float(late_share), int(late_cycles), [int(s) for s in seeds])
         self.reset(1)
 
     def reset(self, runs: int) -> None:
@@ -55,6 +94,9 @@ class ActuatorModel:
         self.gap = np.full(runs, np.nan)
         self.refused = np.zeros(runs, dtype=np.int64)
         self.sent = np.zeros((runs, m))   # the last torques before the clearance (N·m)
+        share, cycles, seeds = self.late
+        self.late_answers = LateAnswers(share, cycles, seeds if len(seeds) == runs else
+                                        [seeds[0] + r for r in range(runs)])
 
     def tick(self, k: int) -> bool:
         """Tell whether the knee's torque loop takes a new reference at sample k."""
@@ -70,10 +112,11 @@ class ActuatorModel:
         """Return the torques (runs, n-1) acting over [t_k, t_k+1] for the command of sample k."""
         command = kernel_array(command)
         torque = np.empty_like(command)
-        self.sent = np.empty_like(command)
+        self.sent = self.sent.copy()   # a new array: the plant keeps the last one it reported
         kernels().actuate(command, self.queue, self.queue_head, self.limits, self.tick(k),
                           self.knee_held, self.refused,
-                          0.5 * self.hip_backlash, self.gap_step, self.gap, torque, self.sent)
+                          0.5 * self.hip_backlash, self.gap_step, self.gap,
+                          self.late_answers.next(), self.sent, torque)
         if self.delay:
             self.queue_head = (self.queue_head + 1) % self.delay
         return torque

@@ -83,12 +83,16 @@ def _through_clearance(torque, gap, r, half, step):
 
 @njit(cache=True, error_model='numpy')
 def actuate(command, queue, head, limits, take_knee, knee_held, refused, half_clearance,
-            clearance_step, gap, out, sent):
+            clearance_step, gap, held, sent, out):
     """
     Write the torques (N·m, runs × m) acting over this period for the command into out.
 
-    sent (runs, m) gets the same before the hip's clearance: the set values the Nucleo
-    gives its drives, all a robot can report of its torques.
+    sent (runs, m), in and out: the torques set over the last period before the hip's
+    clearance (the set values the Nucleo gives its drives, all a robot can report of its
+    torques), replaced by this period's. held (runs,): this period's answer is late, and
+    the torques set over the last period act again (the Nucleo holds the applied command;
+    the command due now leaves the ring unapplied: when answers come again, the newest due
+    one acts, as on the Nucleo).
 
     command (runs, m): this sample's Γ2..Γn; a run's command with an entry that is not
     finite is refused (refused[r] += 1) and zero takes its place. queue (delay, runs, m):
@@ -111,6 +115,8 @@ def actuate(command, queue, head, limits, take_knee, knee_held, refused, half_cl
             value = command[r, j] if finite else 0.0
             if delay:
                 value, queue[head, r, j] = queue[head, r, j], value
+            if held[r]:
+                value = sent[r, j]
             out[r, j] = clip_torque(value, limits[j])
         if take_knee:
             knee_held[r] = out[r, 0]
@@ -124,8 +130,8 @@ def actuate(command, queue, head, limits, take_knee, knee_held, refused, half_cl
 def warm() -> None:
     """Compile (first call on a machine) or load the kernels."""
     actuate(np.ones((1, 2)), np.zeros((1, 1, 2)), 0, np.ones(2), True, np.zeros(1),
-            np.zeros(1, dtype=np.int64), 0.01, 0.001, np.zeros(1), np.empty((1, 2)),
-            np.empty((1, 2)))
+            np.zeros(1, dtype=np.int64), 0.01, 0.001, np.zeros(1), np.zeros(1, dtype=np.bool_),
+            np.zeros((1, 2)), np.empty((1, 2)))
     state = np.zeros((1, 3))
     measured_angles(state, state, 0.1, np.ones(3), np.empty((1, 3)))
     filtered_rates(state, state, np.zeros((1, 3)), 0.5, 0.002)

@@ -9,9 +9,10 @@ two differences from the simulated plant of a run over the graph:
 - the claw holds the robot at the scenario's initial pose until the firmware first enables
   the actuators (the graph's first answers take tens of ms while its endpoints warm up,
   and a robot released before them would start to fall unheld);
-- the actuators' modelled delay is left out (`actuators.delay_samples` 0): the delay of a
-  run through the Nucleo is the link's and the firmware's own (PROTOCOL.md: each command
-  acts a fixed number of cycles after its sample, or later when it came late).
+- the actuators' modelled delay and late answers are left out (`actuators.delay_samples`
+  0, `actuators.late_share` 0): the delay of a run through the Nucleo is the link's and
+  the firmware's own (PROTOCOL.md: each command acts a fixed number of cycles after its
+  sample, or later when it came late).
 """
 from __future__ import annotations
 
@@ -27,7 +28,8 @@ class HeldRobot:
     """The true chain and actuators of one robot; `cycle` advances one sample period."""
 
     def __init__(self, scenario: Scenario):
-        robot = scenario.with_overrides({'actuators.delay_samples': 0})
+        robot = scenario.with_overrides({'actuators.delay_samples': 0,
+                                         'actuators.late_share': 0.0})
         self.actuators = robot.make_actuators()
         self.stage = PlantStage(robot.plant_model, robot.sample_period,
                                 robot.params['timing.substeps'], [robot.initial_q])

@@ -194,7 +194,7 @@ class ClosedLoop:
                                 start)
         self.sensors = scenario.make_sensors(seeds) if sensors is None else sensors
         self.sensors.reset(runs)
-        self.actuators = scenario.make_actuators() if actuators is None else actuators
+        self.actuators = scenario.make_actuators(seeds) if actuators is None else actuators
         self.actuators.reset(runs)
         self.observer = ObserverStage(scenario)
         self.controller = ControllerStage(scenario, mode)

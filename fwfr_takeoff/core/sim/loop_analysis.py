@@ -38,7 +38,8 @@ from .scenario import Scenario
 
 # Parameters the linear analysis sets: the smooth part of the sensing and the actuation.
 NONSMOOTH_OFF = {'sensors.encoder_bits': 0, 'sensors.hip_bits': 0, 'sensors.noise_std_deg': 0.0,
-                 'actuators.hip_backlash_deg': 0.0, 'plant.coulomb_friction': []}
+                 'actuators.hip_backlash_deg': 0.0, 'plant.coulomb_friction': [],
+                 'actuators.late_share': 0.0}
 STEP = 1e-6   # finite-difference step: STEP · max(1, |x|) (rounding and truncation balanced)
 WARM_UP = 40         # periods run with the plant held at rest before the state is read
 

@@ -262,6 +262,13 @@ SPECS = [
                   _non_negative),
     ParameterSpec('actuators.hip_backlash_speed_dps', float, 300.0,
                   'speed at which the hip motor crosses the clearance (deg/s)', _positive),
+    ParameterSpec('actuators.late_share', float, 0.0,
+                  'share of the periods whose answer is late (a busy PC through the Nucleo: '
+                  'the torques of the period before act again); 0 = none',
+                  lambda v: None if 0.0 <= v <= 0.9 else 'must be within 0 and 0.9'),
+    ParameterSpec('actuators.late_cycles', int, 3,
+                  'a stall of late answers lasts 1 to this many periods (uniform)',
+                  _int_range(1, 50)),
     ParameterSpec('metrics.fall_threshold_deg', float, 30.0,
                   'the robot counts as fallen when |θ1 - θ10| exceeds this (deg)', _positive),
 ]

@@ -171,12 +171,15 @@ class Scenario:
                            p['sensors.velocity_cutoff_hz'],
                            [p['sensors.seed']] if seeds is None else seeds)
 
-    def make_actuators(self) -> ActuatorModel:
+    def make_actuators(self, seeds=None) -> ActuatorModel:
+        """Build the actuators; seeds: one per run for their late answers (sensors.seed)."""
         p = self.params
         return ActuatorModel(self.torque_limits, self.sample_period,
                              p['actuators.delay_samples'], p['actuators.knee_rate'],
                              math.radians(p['actuators.hip_backlash_deg']),
-                             math.radians(p['actuators.hip_backlash_speed_dps']))
+                             math.radians(p['actuators.hip_backlash_speed_dps']),
+                             p['actuators.late_share'], p['actuators.late_cycles'],
+                             [p['sensors.seed']] if seeds is None else seeds)
 
     def with_overrides(self, overrides: dict) -> 'Scenario':
         return build_scenario({**self.params, **overrides})

@@ -46,7 +46,8 @@ def cmd_emulator(args) -> int:
         calibration = calibration_from_parameters(
             P.read_parameter_file(hardware_config_path(args.bridge_config)))
         faults = Faults(args.corrupt_rate, args.drop_rate, args.latency_ms, args.freeze_at,
-                        args.freeze_ms, args.reopen_at, args.encoder_fault_rate)
+                        args.freeze_ms, args.reopen_at, args.encoder_fault_rate,
+                        args.late_share)
         emulator = NucleoEmulator(scenario, calibration, faults,
                                   Path(args.link) if args.link else None, args.seed,
                                   report=lambda text: print(text, flush=True),
@@ -114,6 +115,9 @@ def register(sub) -> None:
     p.add_argument('--encoder-fault-rate', type=float, default=0.0, metavar='P',
                    help='probability per cycle that the encoders answer with their error '
                         'flag (the firmware reports it in STATE and turns the torques off)')
+    p.add_argument('--late-share', type=float, default=0.0, metavar='P',
+                   help='share of the cycles in which the PC\'s answers are held back (stalls '
+                        'of 1-3 cycles of a busy PC: the answers act later than asked)')
     p.add_argument('--seed', type=int, default=0, help='seed of the sensor noise and faults')
     p.add_argument('--firmware', choices=('auto', 'c', 'python'), default='auto',
                    help='the firmware logic: the C core (auto: if a C compiler builds it) or '

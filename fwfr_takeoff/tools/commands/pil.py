@@ -127,7 +127,8 @@ def cmd_pil(args) -> int:
               f'{qemu.port} ({port}), USART3 the plant; {qemu.log_path}', flush=True)
         run = subprocess.Popen(CLI + ['run', *_forwarded(args), '--hardware', str(port),
                                       '--bridge-config', str(bridge_config), '-o', str(out)]
-                               + (['--no-plots'] if args.no_plots else []))
+                               + (['--no-plots'] if args.no_plots else []),
+                               preexec_fn=pil.ends_with_parent(signal.SIGINT))
         fault = None
         while run.poll() is None:
             time.sleep(0.1)
