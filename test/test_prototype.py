@@ -277,9 +277,9 @@ def test_the_shipped_adrc_holds_with_a_third_of_the_answers_late(name):
     Both balances with a third of the periods stalled by 1-3 cycles, over 6 noise seeds.
 
     The ADRC's prediction over the delay assumes every answer on its cycle; late ones act
-    later than it predicts. It holds every seed; the tip error grows, by less than half
-    again inverted (2.6 -> 3.6 mm median) and an eighth hanging (README, "What limits
-    it"); the bound here is twice, for the spread over seeds.
+    later than it predicts. It holds every seed; the tip error grows (inverted 2.63 -> 2.75
+    mm median, up to 4.7 in a seed; hanging 1.92 -> 2.06: README, "Late answers"); the
+    bound here is twice the median on time, for the spread over seeds.
     """
     scenario = load_scenario(name, profile='prototype')
     _, on_time = mc.over_noise_seeds(scenario, 6)
