@@ -187,7 +187,7 @@ HOG_ROWS = ['floor_lockstep_ms_per_sample', 'lockstep_ms_per_sample', 'lockstep_
 
 
 def _graph_against_floor(folder: Path, seconds: float, offline_wall: float, step) -> dict:
-    """The floor, lockstep and the bridge in one go, each graph figure against the floor."""
+    """Measure the floor, lockstep and the bridge in one go, each graph figure against it."""
     result = {}
     step('the floor: a ring of three processes, lockstep and 500 Hz')
     result.update(floor(min(seconds, 20.0)))
