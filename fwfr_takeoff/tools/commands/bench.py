@@ -177,7 +177,7 @@ ROWS = [  # (key, label, format, goal)
     ('bridge_latency_p99_over_floor', 'bridge p99 / floor ring p99', '{:.1f}x', ''),
     ('bridge_missed_percent', 'bridge: answers off their cycle (%)', '{:.2f}',
      '<= 2x floor missed + 0.1'),
-    ('bridge_missed_goal_percent', 'bridge: the goal, 2x the floor ring\'s misses + 0.1 (%)',
+    ('bridge_missed_goal_percent', 'bridge: goal, 2x floor ring misses + 0.1 (%)',
      '{:.2f}', ''),
 ]
 # the rows measured again beside a CPU-bound process (--hog): the busy PC on the bench
