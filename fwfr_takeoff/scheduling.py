@@ -24,3 +24,56 @@ def set_fifo_priority(priority: int) -> Optional[str]:
     except (OSError, AttributeError) as exc:
         return str(getattr(exc, 'strerror', exc))
     return None
+
+
+def tty_workers() -> list:
+    """
+    Return the thread ids of the kernel's unbound workqueue threads (`kworker/u*`).
+
+    They run the tty layer's receive work (flush_to_ldisc): the bytes of a USB serial port
+    (the Nucleo's ST-LINK) or of a pseudo-terminal (the emulator) reach their reader only
+    once one of them has run, and a read or a poll that finds no input waits for it. They
+    run on the ordinary scheduler, so beside a CPU-bound process a STATE waited 0.5-4 ms
+    for a core while the graph under SCHED_FIFO was ready (README, "On a busy PC").
+    """
+    pids = []
+    for entry in os.listdir('/proc'):
+        if entry.isdigit():
+            try:
+                with open(f'/proc/{entry}/comm') as stream:
+                    if stream.read().startswith('kworker/u'):
+                        pids.append(int(entry))
+            except OSError:   # gone meanwhile
+                continue
+    return pids
+
+
+def raise_tty_workers(priority: int) -> tuple:
+    """
+    Put the tty workers under SCHED_FIFO at priority; return (what to restore, refusal).
+
+    The first is {tid: (policy, priority)} of each thread changed, for
+    `restore_threads`; the second None, or why the OS refused (the threads changed before
+    that are in the first). Workers the kernel starts later keep its defaults.
+    """
+    changed: dict = {}
+    for tid in tty_workers():
+        try:
+            before = (os.sched_getscheduler(tid), os.sched_getparam(tid).sched_priority)
+            if before != (os.SCHED_FIFO, priority):
+                os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(priority))
+                changed[tid] = before
+        except ProcessLookupError:   # the kernel retired it meanwhile
+            continue
+        except (OSError, AttributeError) as exc:
+            return changed, str(getattr(exc, 'strerror', exc))
+    return changed, None
+
+
+def restore_threads(changed: dict) -> None:
+    """Give each thread of `raise_tty_workers`'s record its policy and priority back."""
+    for tid, (policy, priority) in changed.items():
+        try:
+            os.sched_setscheduler(tid, policy, os.sched_param(priority))
+        except OSError:   # retired meanwhile, or no longer ours to change
+            continue

@@ -248,7 +248,7 @@ def test_a_port_closed_and_reopened_is_reconnected_within_a_second(bench):
     assert b.link.counters()['reconnects'] == 1
 
 
-def run_on_emulator(tmp_path, scenario, emulator_args=(), duration=10.0):
+def run_on_emulator(tmp_path, scenario, emulator_args=(), duration=10.0, run_args=()):
     """Run through `nucleo-emulator` (its truth in tmp_path/truth.npz); (run, summary, log)."""
     env = localhost_by_default(dict(os.environ))
     link = tmp_path / 'nucleo'
@@ -256,7 +256,8 @@ def run_on_emulator(tmp_path, scenario, emulator_args=(), duration=10.0):
                           tmp_path / 'truth.npz'], link, env) as emulator:
         run = subprocess.run(
             CLI + ['run', scenario, *BENCH_ARGS, '--set', f'timing.duration={duration}',
-                   '--hardware', str(link), '--no-plots', '-o', str(tmp_path / 'run')],
+                   '--hardware', str(link), '--no-plots', '-o', str(tmp_path / 'run'),
+                   *run_args],
             capture_output=True, text=True, env=env, timeout=300)
     summary = [line for line in emulator.output[0].splitlines() if line.startswith('{')]
     return run, (json.loads(summary[-1]) if summary else {}), tmp_path / 'run' / f'{scenario}.mcap'
@@ -403,3 +404,38 @@ def test_a_refused_session_stops_the_run_with_the_reason_printed(tmp_path):
         close()
     assert run.returncode == 2, run.stdout + run.stderr
     assert 'cycles every 10000 µs, the PC every 2000 µs' in run.stderr, run.stderr
+
+
+@pytest.mark.graph
+def test_the_trace_times_the_path_from_the_nucleo_back_to_it(tmp_path):
+    """
+    `run --trace` and `nucleo-emulator --trace`: every hop of every sample, end to end.
+
+    The hops from the Nucleo's cycle to its read of the answer follow one another, so per
+    sample they add up to the round trip exactly; `fwfr-takeoff trace` prints them, and the
+    misses it counts are answers read after their deadline.
+    """
+    from fwfr_takeoff.tools.trace import _spans, missed_cycles, read_traces
+    nodes = tmp_path / 'run' / 'nodes'
+    run, _, _ = run_on_emulator(tmp_path, 'paper_sim', ['--trace', nodes / 'nucleo.trace.csv'],
+                                duration=3.0, run_args=['--trace'])
+    assert run.returncode == 0, run.stdout + run.stderr
+    samples = round(3.0 / PERIOD) + 1
+    spans, chain = _spans(read_traces(nodes))
+    assert set(chain) <= set(spans), set(chain) - set(spans)
+    round_trip = spans['Nucleo cycle -> COMMAND read (round trip)']
+    whole = set(round_trip).intersection(*(spans[label] for label in chain))
+    assert len(whole) >= samples - 2   # the last answer may come after the run's end
+    for stamp in whole:
+        total = round_trip[stamp]
+        parts = [spans[label][stamp] for label in chain[1:]]   # from the cycle on
+        assert abs(sum(parts) - total) < 1e-6, (stamp, parts, total)
+        assert total > 0.87   # at least the STATE's time on the wire (20 bytes at 230400)
+    misses = missed_cycles(nodes)
+    assert misses['answers'] >= samples - 1
+    assert sum(misses['by_hop'].values()) == misses['missed']
+    shown = subprocess.run(CLI + ['trace', str(tmp_path / 'run')], capture_output=True,
+                           text=True, timeout=60)
+    assert shown.returncode == 0, shown.stderr
+    assert 'Nucleo cycle -> COMMAND read (round trip)' in shown.stdout
+    assert f"answers read after their deadline: {misses['missed']} of" in shown.stdout

@@ -285,3 +285,27 @@ def test_trace_budget_joins_the_nodes_by_stamp(tmp_path):
     assert budget == {'plant -> controller (DDS, state)': 2e-4, 'controller (compute)': 3e-4,
                       'controller -> plant (DDS)': 2e-4,
                       'whole loop: plant publish -> plant take': 7e-4}
+
+
+def test_a_missed_answer_is_put_down_to_the_hop_that_grew_most(tmp_path):
+    """Three samples on time, one whose DDS delivery to the controller took 3 ms more."""
+    offsets = {('nucleo', 'tick'): 0, ('nucleo', 'cycle'): 10, ('nucleo', 'state_out'): 900,
+               ('plant', 'arrive'): 950, ('plant', 'publish'): 1050,
+               ('controller', 'take_state'): 1200, ('controller', 'publish'): 1300,
+               ('plant', 'take'): 1400, ('plant', 'write'): 1500,
+               ('nucleo', 'command_in'): 1550, ('nucleo', 'deadline'): 3400}
+    late_from = ('controller', 'take_state')
+    rows: dict = {}
+    for sample in range(4):
+        for (node, event), at_us in offsets.items():
+            shift = 3000 if sample == 2 and at_us >= offsets[late_from] and \
+                event != 'deadline' else 0
+            rows.setdefault(node, []).append(
+                (event, sample * 2_000_000, sample * 2_000_000 + 1000 * (at_us + shift)))
+    for node, events in rows.items():
+        (tmp_path / f'{node}.trace.csv').write_text(
+            'node,event,stamp_ns,monotonic_ns\n'
+            + ''.join(f'{node},{e},{s},{t}\n' for e, s, t in events))
+    from fwfr_takeoff.tools.trace import missed_cycles
+    assert missed_cycles(tmp_path) == {'answers': 4, 'missed': 1,
+                                       'by_hop': {'plant -> controller (DDS, state)': 1}}

@@ -147,3 +147,40 @@ def test_trajectory_goal_change_is_validated_and_blended(context):
     assert len(sent) == 1
     assert math.degrees(node.trajectory.evaluate(node.trajectory.end)[0]) == pytest.approx(-20.0)
     node.destroy_node()
+
+
+def test_a_guard_triggered_while_the_executor_serves_a_timer_is_served_at_once(context):
+    """
+    A guard triggered between the spin loop's wait and the executor's is served in that turn.
+
+    The serial link's thread wakes the node by a guard condition at any time; one that
+    landed between the two waits (a timer was ready) was reset by the executor's wait and
+    served a cycle later.
+    """
+    from rclpy.node import Node
+    from fwfr_takeoff.nodes.spin import LeanSpin
+    node = Node('spin_race', context=context)
+    executor = rclpy.executors.SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    ticks, drained, waiting = [], [], []
+    node.create_timer(0.001, lambda: ticks.append(1))
+    guard = node.create_guard_condition(lambda: drained.extend(waiting) or waiting.clear())
+    spin = LeanSpin(node, executor)
+    own_wait = spin._wait
+
+    def wait_then_the_link_triggers(timeout_ns):
+        ready = own_wait(timeout_ns)
+        if spin._others and not waiting and not drained:   # the timer is ready: now
+            waiting.append('STATE')
+            guard.trigger()
+        return ready
+
+    spin._wait = wait_then_the_link_triggers
+    deadline = 100
+    while not drained and deadline:
+        spin.spin_once(0.01)
+        deadline -= 1
+        if waiting:   # triggered in this turn and not served in it: the bug
+            break
+    assert ticks and drained == ['STATE'] and not waiting
+    node.destroy_node()

@@ -13,6 +13,9 @@
       baud: 230400
       handshake_s: 2.0
       stale_s: 0.2
+      # the kernel's tty workers under SCHED_FIFO while the bridge runs (0: left alone); on
+      # a busy PC, 45 (above the graph's 40) kept the answers on their cycle (README)
+      tty_worker_priority: 0
     calibration:
       offsets: [8192.0, 8192.0, 2048.0]        # counts at θ = 0 (θ1, θ2: AS5047; θ3: ADC)
       scales: [0.00038349519697141, 0.00038349519697141, 0.0015339807878856]   # 2π/2¹⁴, 2π/2¹²

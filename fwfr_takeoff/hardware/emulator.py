@@ -28,6 +28,7 @@ pseudo-terminal; `link` always points at the current one).
 """
 from __future__ import annotations
 
+import gc
 import math
 import os
 import select
@@ -41,7 +42,8 @@ from pathlib import Path
 import numpy as np
 
 from ..core.bridge.calibration import Calibration
-from ..core.bridge.protocol import TORQUE_UNIT, State, decode_frame
+from ..core.bridge.protocol import (COMMAND, TORQUE_UNIT, Command, FrameReader, Hello, State,
+                                    decode_frame, wire_length)
 from ..core.sim.actuators import LateAnswers
 from ..core.sim.held_robot import HeldRobot
 from ..core.sim.scenario import Scenario
@@ -53,6 +55,69 @@ from .firmware_twin import FirmwareTwin
 WATCHDOG_S = 0.05   # the firmware's watchdog_ms (PROTOCOL.md), in cycles of the scenario
 BAUD = 230400       # the link's speed (PROTOCOL.md)
 BITS_PER_BYTE = 10  # 8N1: a start bit, 8 data bits, a stop bit
+
+
+class LinkTrace:
+    """
+    The board's side of `run --trace`, per sample.
+
+    When the Nucleo's cycle was due and when it ran, when the STATE's last byte was written
+    to the port, when the COMMAND answering it was read off the port, and by when that
+    COMMAND had to be read to act on its cycle.
+
+    Samples are the STATEs' 16-bit counters; `rows()` turns them into the graph's stamps:
+    the first enabled COMMAND answers the run's sample 0 (the bridge's start), so stamp =
+    ((sample - its sample) mod 2**16) * period. The first session only (a reconnect starts
+    the counter again).
+    """
+
+    def __init__(self, period_s: float, command_wire_s: float):
+        self.period_ns = round(period_s * 1e9)
+        self.command_wire_ns = round(command_wire_s * 1e9)
+        self.events: list = []   # (sample, event, monotonic ns)
+        self.start_sample = None
+        self.answer_cycles = None
+        self.reader = FrameReader()
+
+    def cycle(self, sample: int, due_s: float, ran_s: float) -> None:
+        self.events += [(sample, 'tick', round(due_s * 1e9)),
+                        (sample, 'cycle', round(ran_s * 1e9))]
+
+    def state_out(self, sample: int, at_s: float) -> None:
+        self.events.append((sample, 'state_out', round(at_s * 1e9)))
+
+    def from_pc(self, data: bytes, at_s: float) -> None:
+        """Note the PC's bytes, as read off the port at at_s (s)."""
+        for frame in self.reader.feed(data):
+            if isinstance(frame, Hello) and self.answer_cycles is None:
+                self.answer_cycles = frame.answer_cycles
+            elif isinstance(frame, Command):
+                if self.start_sample is None and frame.enable:
+                    self.start_sample = frame.sample
+                self.events.append((frame.sample, 'command_in', round(at_s * 1e9)))
+
+    def rows(self) -> list:
+        """[(event, stamp_ns, monotonic_ns)], with 'deadline': the last read on time."""
+        if self.start_sample is None or self.answer_cycles is None:
+            return []
+        rows, cycles = [], {}
+        for sample, event, at_ns in self.events:
+            k = (sample - self.start_sample) % 65536
+            if k >= 32768:   # before the run's sample 0
+                continue
+            rows.append((event, k * self.period_ns, at_ns))
+            if event == 'cycle':
+                cycles.setdefault(k, at_ns)
+        # the COMMAND's bytes must have crossed the wire before the cycle that applies it
+        rows += [('deadline', k * self.period_ns,
+                  cycles[k + self.answer_cycles] - self.command_wire_ns)
+                 for k in cycles if k + self.answer_cycles in cycles]
+        return rows
+
+    def write(self, path: Path) -> None:
+        with open(path, 'w') as out:
+            out.write('node,event,stamp_ns,monotonic_ns\n')
+            out.writelines(f'nucleo,{e},{s},{t}\n' for e, s, t in self.rows())
 
 
 @dataclass
@@ -86,7 +151,7 @@ class NucleoEmulator:
     def __init__(self, scenario: Scenario, calibration: Calibration = Calibration(),
                  faults: Faults = Faults(), link: Path | None = None, seed: int = 0,
                  report=print, firmware: str = 'auto', baud: int = BAUD,
-                 record_truth: bool = False):
+                 record_truth: bool = False, record_trace: bool = False):
         if scenario.model.n != 3:
             raise ValueError(f'the prototype has 3 joints; scenario {scenario.name} has '
                              f'{scenario.model.n}')
@@ -113,6 +178,9 @@ class NucleoEmulator:
         self.late = LateAnswers(faults.late_share, 3, [seed])
         # (the STATE's cycle counter, q, dq) of every cycle that sent a STATE, if recording
         self.truth: list | None = [] if record_truth else None
+        self.trace = (LinkTrace(self.period, wire_length(COMMAND) * self.byte_s)
+                      if record_trace else None)
+        self.due = 0.0   # steady time (s) the current cycle was due at
         self.master = -1
         self.path = ''
         self.to_nucleo: deque = deque()    # (due time, bytes) with the added latency
@@ -147,6 +215,10 @@ class NucleoEmulator:
         tty.setraw(slave, termios.TCSANOW)
         os.set_blocking(master, False)
         self.master, self.path = master, os.ttyname(slave)
+        # edge-triggered: a wait reports the PC's bytes once the tty layer has them, and
+        # never asks the port whether any came (see _pc_bytes_waiting)
+        self.poller = select.epoll()
+        self.poller.register(master, select.EPOLLIN | select.EPOLLET)
         self._slave = slave   # held open so the master never sees a hang-up between users
         if self.link:
             temporary = self.link.with_name(self.link.name + '.new')
@@ -157,6 +229,8 @@ class NucleoEmulator:
                     + (f' (link {self.link})' if self.link else ''))
 
     def close_port(self) -> None:
+        if self.master >= 0:
+            self.poller.close()
         for fd in (self.master, self._slave):
             if fd >= 0:
                 os.close(fd)
@@ -187,10 +261,32 @@ class NucleoEmulator:
         self.wire_free[direction] = start + size * self.byte_s
         return self.wire_free[direction] + self.faults.latency_ms / 1e3
 
+    def _pc_bytes_waiting(self, timeout_s: float) -> bool:
+        """
+        Wait up to timeout_s (s) for bytes from the PC; tell whether some came.
+
+        Why epoll, edge-triggered, and one read per report: a pseudo-terminal's bytes reach
+        its reader through a kernel worker on the ordinary scheduler, and both a poll that
+        finds no input (select's, on its timeout) and a read that finds none (the last of
+        a read-until-empty loop) wait for that worker to finish (the tty layer's
+        tty_buffer_flush_work). Beside a CPU-bound process the worker waits for a core, and
+        the emulator, which stands for a board whose cycle nothing delays, lost 0.5-4 ms at
+        its ticks (traced: 57 of 143 late answers in 20 s beside a hog). An edge-triggered
+        epoll reports only bytes the tty layer already has, and its timeout never polls.
+        The wait itself is select's on the epoll (epoll's own timeout counts in whole ms).
+        """
+        if self.master < 0:
+            return False
+        if timeout_s > 0:
+            select.select([self.poller], [], [], timeout_s)
+        return bool(self.poller.poll(0))
+
     def _read_pc(self, now: float) -> None:
+        """Take the PC's bytes that were reported (one read each: see _pc_bytes_waiting)."""
+        chunk = 65536
         while self.master >= 0:
             try:
-                data = os.read(self.master, 4096)
+                data = os.read(self.master, chunk)
             except (BlockingIOError, InterruptedError):
                 break
             except OSError:   # nobody has the port open: nothing to read
@@ -199,8 +295,12 @@ class NucleoEmulator:
                 break
             if self.started_at is None:
                 self.started_at = now
+            if self.trace is not None:
+                self.trace.from_pc(data, now)
             if self.link_up:   # bytes written into a frozen link are lost, not delayed
                 self.to_nucleo.append((self._on_wire('down', now, len(data)), data))
+            if len(data) < chunk:   # all the port had: a read more would wait (see above)
+                break
 
     def _deliver(self, now: float) -> None:
         if self.late.next()[0]:   # the PC stalls: its answers reach the firmware later
@@ -210,16 +310,18 @@ class NucleoEmulator:
 
     def _flush(self, now: float) -> None:
         while self.to_pc and self.to_pc[0][0] <= now and self.master >= 0:
-            data = self.to_pc[0][1]
+            due, data, sample = self.to_pc[0]
             try:
                 written = os.write(self.master, data)
             except OSError:     # the PC is not reading and its buffer is full, or the
                 self.to_pc.clear()  # port is gone: a UART's bytes are lost, not queued
                 break
             if written < len(data):
-                self.to_pc[0] = (self.to_pc[0][0], data[written:])
+                self.to_pc[0] = (due, data[written:], sample)
                 break
             self.to_pc.popleft()
+            if self.trace is not None and sample is not None:
+                self.trace.state_out(sample, time.monotonic())
 
     def _sense(self) -> None:
         q = self.robot.q + (self.noise_std * self.rng.standard_normal(3)
@@ -272,7 +374,8 @@ class NucleoEmulator:
         self.cycles_run += 1
         self.board.time_us = int(now * 1e6)
         self.link_up = self._faults_at(now)
-        self._read_pc(now)
+        if self._pc_bytes_waiting(0.0):
+            self._read_pc(now)
         if not self.link_up:
             self.to_nucleo.clear()
         self._deliver(now)
@@ -280,24 +383,37 @@ class NucleoEmulator:
         self.core.cycle()
         output = bytes(self.board.output)   # HELLO_ACK from receive(), STATE from cycle()
         self.board.output.clear()
+        states = self._states(output)
         if self.truth is not None:
-            self._record_truth(output)
+            self.truth += [(state.sample, *self.robot.q, *self.robot.dq) for state in states]
+        if self.trace is not None and states:
+            self.trace.cycle(states[0].sample, self.due, now)
         if self.link_up and output:
-            # frame by frame: the PC can use a frame once its last byte is in
+            # frame by frame: the PC can use a frame once its last byte is in; a STATE's
+            # sample goes with it for the trace (None: another frame, or one corrupted)
             for frame in self._corrupt(self._drop_frames(output)).split(b'\x00')[:-1]:
-                self.to_pc.append((self._on_wire('up', now, len(frame) + 1), frame + b'\x00'))
+                state = self._states(frame + b'\x00') if self.trace is not None else []
+                self.to_pc.append((self._on_wire('up', now, len(frame) + 1), frame + b'\x00',
+                                   state[0].sample if state else None))
         # the UART sends STATE in the cycle it was read, before the emulated physics of the
         # period (on the robot they run beside each other, not one after the other)
         self._flush(now)
         self.robot.cycle(np.array([self.board.knee, self.board.hip_torque]) * TORQUE_UNIT
                          if self.board.enabled else None)
 
-    def _record_truth(self, output: bytes) -> None:
-        """Keep the true state the STATE of this cycle read (before the cycle's physics)."""
+    def _states(self, output: bytes) -> list:
+        """Return the STATE frames of the firmware's output of a cycle (a bad frame: none)."""
+        if self.truth is None and self.trace is None:
+            return []
+        states = []
         for encoded in output.split(b'\x00')[:-1]:
-            frame = decode_frame(encoded)   # the firmware's own frames, before any fault
+            try:
+                frame = decode_frame(encoded)
+            except ValueError:   # corrupted on purpose on its way to the PC
+                continue
             if isinstance(frame, State):
-                self.truth.append((frame.sample, *self.robot.q, *self.robot.dq))
+                states.append(frame)
+        return states
 
     def true_states(self) -> dict:
         """Return the recorded truth: cycle (the STATEs' counter), q, dq (rad, rad/s) per STATE."""
@@ -306,12 +422,17 @@ class NucleoEmulator:
 
     def run(self, duration: float | None = None, stop=lambda: False) -> dict:
         """Serve the port at the cycle rate until `duration` (s) or stop(); return counters."""
+        # what start-up allocated (numpy, the firmware, the robot) is never collected
+        # again: a full collection walked it in 7-9 ms, four cycles of the board
+        gc.collect()
+        gc.freeze()
         start = time.monotonic()
         next_tick = start
         try:
             while not stop() and (duration is None or time.monotonic() - start < duration):
                 now = time.monotonic()
                 if now >= next_tick:
+                    self.due = next_tick
                     self.step(now)
                     next_tick += self.period
                     if now - next_tick > 0.1:   # far behind (a stalled machine): do not race
@@ -322,8 +443,8 @@ class NucleoEmulator:
                 self._flush(now)
                 wake = min(next_tick, self.to_pc[0][0]) if self.to_pc else next_tick
                 if self.master >= 0:
-                    select.select([self.master], [], [], max(0.0, wake - now))
-                    self._read_pc(time.monotonic())
+                    if self._pc_bytes_waiting(wake - now):
+                        self._read_pc(time.monotonic())
                 else:
                     time.sleep(max(0.0, wake - now))
         finally:

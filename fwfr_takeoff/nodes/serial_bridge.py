@@ -36,6 +36,7 @@ from ..core.logs.cdr_fixed import pack_clock
 from ..core.sim.metrics import has_fallen
 from ..core.sim.sensors import SensorModel
 from ..hardware.link import LinkError, NucleoLink
+from ..scheduling import raise_tty_workers, restore_threads
 from .common import STEADY, NodeStartError
 
 
@@ -95,6 +96,7 @@ class SerialBridge:
         self.delays = [0] * 6           # cycles from a sample to the cycle applying its answer
         self.start_hold = StartHold()        # the STATEs after sample 0 until its answer
         self.first_arrival_ns = 0       # steady time sample 0 was read off the port
+        self.tty_workers: dict = {}     # kernel threads raised, and what to put back
 
     # --- the link's thread -----------------------------------------------------------
     def _on_state(self, state, steady_s):
@@ -117,6 +119,7 @@ class SerialBridge:
             node.exit_code = 2
             node.done = True
             return
+        self._raise_tty_workers(node.node_parameters['serial.tty_worker_priority'])
         node.get_logger().info(f'starting {node.scenario.name} on the Nucleo at '
                                f"{node.node_parameters['serial.port']} (real time, "
                                f'{node.steps} steps of {node.period_ns / 1e6:g} ms)')
@@ -310,5 +313,19 @@ class SerialBridge:
         return {f'calibration.{name}': str(list(getattr(self.calibration, name)))
                 for name in ('offsets', 'scales', 'directions', 'torque_gains')}
 
+    def _raise_tty_workers(self, priority: int) -> None:
+        """serial.tty_worker_priority: the kernel's tty workers above the graph, if allowed."""
+        if not priority:
+            return
+        self.tty_workers, refused = raise_tty_workers(priority)
+        logger = self.node.get_logger()
+        if refused:
+            logger.warning(f'serial.tty_worker_priority {priority} refused by the OS '
+                           f'({refused}): the tty workers stay on the ordinary scheduler')
+        else:
+            logger.info(f'the kernel\'s tty workers under SCHED_FIFO {priority} while the '
+                        f'bridge runs ({len(self.tty_workers)} threads changed)')
+
     def close(self):
+        restore_threads(self.tty_workers)
         self.link.close()

@@ -15,7 +15,9 @@ real-time plant serve its tick before a command that was already waiting.
   deadline, so a late wake-up never shifts the next one), after taking every message that
   is waiting by then: a command that arrived in time is never counted late;
 - calls the callback of a triggered guard condition (the serial link's thread wakes the
-  node by one) directly;
+  node by one) directly, and every guard's after the executor has run (its wait may have
+  reset a trigger): a guard's callback must be a drain of its queue, harmless when called
+  with nothing waiting;
 - leaves timers, services (the parameter services `ros2 param` uses) and event handlers
   to the ordinary executor, which it calls only when one is ready; services and event
   handlers are looked for every SLOW_LANE_S only, in a wait set of their own (in the
@@ -133,6 +135,13 @@ class LeanSpin:
             gc.callback()
         if self._others or self._slow_lane_ready():
             self.executor.spin_once(timeout_sec=0)
+            # the executor's wait also holds the node's guard conditions: one triggered
+            # since ours (the serial link's reader thread, any time) was reset by it, and
+            # the executor serves one callback a call, the timer's first. Unserved, the
+            # STATE waited for the next trigger, a cycle later (every 0.25 s, when the
+            # plant's watchdog timer met a STATE): so every guard's callback runs here
+            for gc in self._entities[2]:
+                gc.callback()
         deadline = getattr(self.node, 'deadline_ns', None)
         if deadline is not None and time.monotonic_ns() >= deadline:
             self._rebuild_if_changed()

@@ -26,6 +26,7 @@ from ...core.logs import cdr
 from ...core.logs.mcap_log import read_log
 from ...core.sim.scenario import load_scenario
 from ...core.sim.simulator import simulate, simulate_batch
+from .common import bridge_config_with
 
 CLI = [sys.executable, '-m', 'fwfr_takeoff.tools.cli']
 # rcl's console lines carry the wall-clock time in seconds since the epoch
@@ -107,8 +108,12 @@ def realtime(folder: Path, seconds: float, period: float = 0.002) -> dict:
             'late_commands_percent': 100.0 * late / samples}
 
 
-def bridge(folder: Path, seconds: float) -> dict:
-    """Run the inverted prototype through graph + bridge + `nucleo-emulator` (wire charged)."""
+def bridge(folder: Path, seconds: float, bridge_changes: dict | None = None) -> dict:
+    """
+    Run the inverted prototype through graph + bridge + `nucleo-emulator` (wire charged).
+
+    bridge_changes: the bridge's parameters changed from config/hardware/prototype.yaml.
+    """
     link = folder / 'nucleo'
     folder.mkdir(parents=True, exist_ok=True)
     emulator = subprocess.Popen(CLI + ['nucleo-emulator', 'paper_sim', '--profile', 'prototype',
@@ -118,14 +123,18 @@ def bridge(folder: Path, seconds: float) -> dict:
         deadline = time.monotonic() + 60
         while not link.exists() and time.monotonic() < deadline and emulator.poll() is None:
             time.sleep(0.05)
+        config = bridge_config_with('prototype', bridge_changes or {}, folder / 'bridge.yaml')
         graph_run(folder, 'paper_sim', '--profile', 'prototype', '--set',
-                  f'timing.duration={seconds}', '--hardware', str(link))
+                  f'timing.duration={seconds}', '--hardware', str(link),
+                  '--bridge-config', str(config))
     finally:
         emulator.terminate()
         emulator.wait(timeout=30)
     _, values = final_status(folder)
+    refused = 'refused by the OS' in (folder / 'nodes' / 'plant.log').read_text()
     return {'bridge_on_intended_percent': float(values['on_intended_cycle_percent']),
-            'bridge_latency_p99_ms': float(values['latency_p99_ms'])}
+            'bridge_latency_p99_ms': float(values['latency_p99_ms']),
+            'bridge_priority_refused': refused}
 
 
 def floor(seconds: float) -> dict:
@@ -179,15 +188,26 @@ ROWS = [  # (key, label, format, goal)
      '<= 2x floor missed + 0.1'),
     ('bridge_missed_goal_percent', 'bridge: goal, 2x floor ring misses + 0.1 (%)',
      '{:.2f}', ''),
+    ('tty_bridge_missed_percent', 'bridge, tty workers at FIFO 45: off their cycle (%)',
+     '{:.2f}', '<= 2x floor missed + 0.1'),
 ]
+# the kernel's tty workers above the graph for the bridge's run beside the hog (the node's
+# serial.tty_worker_priority; README, "On a busy PC")
+TTY_WORKERS = {'serial.tty_worker_priority': 45}
 # the rows measured again beside a CPU-bound process (--hog): the busy PC on the bench
 HOG_ROWS = ['floor_lockstep_ms_per_sample', 'lockstep_ms_per_sample', 'lockstep_over_floor',
             'floor_missed_percent', 'bridge_missed_percent', 'bridge_missed_goal_percent',
-            'bridge_latency_p99_ms', 'bridge_latency_p99_over_floor']
+            'bridge_latency_p99_ms', 'bridge_latency_p99_over_floor',
+            'tty_bridge_missed_percent']
 
 
-def _graph_against_floor(folder: Path, seconds: float, offline_wall: float, step) -> dict:
-    """Measure the floor, lockstep and the bridge in one go, each graph figure against it."""
+def _graph_against_floor(folder: Path, seconds: float, offline_wall: float, step,
+                         tty_workers: bool = False) -> dict:
+    """
+    Measure the floor, lockstep and the bridge in one go, each graph figure against it.
+
+    tty_workers: the bridge once more with the kernel's tty workers at TTY_WORKERS.
+    """
     result = {}
     step('the floor: a ring of three processes, lockstep and 500 Hz')
     result.update(floor(min(seconds, 20.0)))
@@ -201,6 +221,12 @@ def _graph_against_floor(folder: Path, seconds: float, offline_wall: float, step
                                                / result['floor_latency_p99_ms'])
     result['bridge_missed_percent'] = 100.0 - result['bridge_on_intended_percent']
     result['bridge_missed_goal_percent'] = 2.0 * result['floor_missed_percent'] + 0.1
+    if tty_workers:
+        step(f'the bridge again, the kernel\'s tty workers at SCHED_FIFO '
+             f'{TTY_WORKERS["serial.tty_worker_priority"]}')
+        raised = bridge(folder / 'bridge_tty', seconds, TTY_WORKERS)
+        if not raised['bridge_priority_refused']:
+            result['tty_bridge_missed_percent'] = 100.0 - raised['bridge_on_intended_percent']
     return result
 
 
@@ -238,8 +264,9 @@ def cmd_bench(args) -> int:
             with CpuHog():
                 hogged = _graph_against_floor(folder / 'hog', seconds,
                                               result['offline_wall_s'],
-                                              lambda text: step(text + ', beside a CPU hog'))
-            result.update({f'hog_{key}': hogged[key] for key in HOG_ROWS})
+                                              lambda text: step(text + ', beside a CPU hog'),
+                                              tty_workers=True)
+            result.update({f'hog_{key}': hogged[key] for key in HOG_ROWS if key in hogged})
         if not args.quick:
             step(f'real-time run of {seconds:g} s at 1 kHz')
             khz = realtime(folder / 'realtime_1khz', seconds, 0.001)
@@ -258,7 +285,10 @@ def cmd_bench(args) -> int:
         print('  beside a CPU-bound process (--hog), measured the same way:')
         for key in HOG_ROWS:
             label, fmt, goal = labels[key]
-            print(f'  {label:<48} {fmt.format(result[f"hog_{key}"]):>10}  {goal}')
+            value = result.get(f'hog_{key}')
+            print(f'  {label:<48} '
+                  + (f'{fmt.format(value):>10}  {goal}' if value is not None
+                     else f'{"-":>10}  (the OS refused the priority)'))
     if 'realtime_verdict' in result:
         mode = load_scenario('paper_sim', profile='prototype').params['controller.mode']
         print(f"  (real-time run: {result['realtime_verdict']}; inverted, prototype, {mode}"

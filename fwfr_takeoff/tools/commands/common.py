@@ -5,8 +5,9 @@ import sys
 import time
 from pathlib import Path
 
+from ...core.sim import parameters as P
 from ...core.sim.parameters import ConfigError, parse_override
-from ...core.sim.scenario import load_scenario
+from ...core.sim.scenario import hardware_config_path, load_scenario
 from ..logfiles import load_run  # noqa: F401  (the commands' one way to open a log)
 
 
@@ -79,3 +80,12 @@ class Progress:
             self.last_tenth = int(10 * fraction)
             self.stream.write(text + '\n')
         self.stream.flush()
+
+
+def bridge_config_with(name: str, changes: dict, path: Path) -> Path:
+    """Write the bridge's parameter file `name` (config/hardware/) with `changes` to path."""
+    import yaml
+    from ..launch import nest
+    values = dict(P.read_parameter_file(hardware_config_path(name)), **changes)
+    path.write_text(yaml.safe_dump({'/plant': {'ros__parameters': nest(values)}}))
+    return path

@@ -17,11 +17,12 @@ from ...core.logs.mcap_log import read_log
 from ...core.logs.runlog import completeness, segment_path, series_from_log
 from ...core.sim.metrics import run_metrics
 from ...core.sim import parameters as P
+from ...core.sim.parameters import ConfigError
 from ...core.sim.scenario import hardware_config_path, scenario_path
 from ..launch import (NODES, DomainLock, Graph, exit_code, graph_environment, log_tail, nest,
                       write_parameter_file)
 from ..summary import format_completeness, format_link, format_metrics
-from ..trace import format_budget, hop_budget
+from ..trace import format_budget, hop_budget, missed_cycles
 from .common import Progress, add_scenario_arguments, output_folder, scenario_from_args
 
 
@@ -233,7 +234,10 @@ def cmd_run(args) -> int:
     print(f'  the plant: {verdict} (exit {plant_code})')
     if args.trace:
         print('time along the path of a sample (CLOCK_MONOTONIC stamps of each node):')
-        print(format_budget(hop_budget(out_dir / 'nodes')))
+        print(format_budget(hop_budget(out_dir / 'nodes'), missed_cycles(out_dir / 'nodes')))
+        if args.hardware:
+            print(f'  (the board\'s side: `nucleo-emulator --trace {out_dir / "nodes"}'
+                  f'/nucleo.trace.csv`, then `fwfr-takeoff trace {out_dir}`)')
     for event in watch.events:
         print(f'  fault: {event}')
     if not args.no_plots:
@@ -275,6 +279,16 @@ def cmd_replay(args) -> int:
     return 0
 
 
+def cmd_trace(args) -> int:
+    folder = Path(args.folder)
+    folder = folder / 'nodes' if (folder / 'nodes').is_dir() else folder
+    if not any(folder.glob('*.trace.csv')):
+        raise ConfigError(f'no *.trace.csv in {folder} (run with --trace)')
+    print(f'time along the path of a sample ({folder}):')
+    print(format_budget(hop_budget(folder), missed_cycles(folder)))
+    return 0
+
+
 def register(sub) -> None:
     text = ('run a scenario over the real ROS graph (nodes as separate processes, isolated DDS '
             'domain), record it to MCAP, print the summary, write plots')
@@ -301,6 +315,11 @@ def register(sub) -> None:
     p.add_argument('--bridge-config', default='prototype', metavar='NAME|FILE',
                    help='serial and calibration parameters (config/hardware/NAME.yaml)')
     p.set_defaults(func=cmd_run)
+    text = ('print the time budget per hop of a run made with --trace (and the board\'s '
+            'side, where `nucleo-emulator --trace DIR/nodes/nucleo.trace.csv` wrote it)')
+    p = sub.add_parser('trace', help=text, description=text)
+    p.add_argument('folder', metavar='DIR', help='the run\'s output folder (or its nodes/)')
+    p.set_defaults(func=cmd_trace)
     text = 'republish a log\'s topics with the recorded timing'
     p = sub.add_parser('replay', help=text, description=text + ' and QoS (DDS on loopback '
                        'unless ROS_AUTOMATIC_DISCOVERY_RANGE is set)')

@@ -52,7 +52,8 @@ def cmd_emulator(args) -> int:
                                   Path(args.link) if args.link else None, args.seed,
                                   report=lambda text: print(text, flush=True),
                                   firmware=args.firmware, baud=args.baud,
-                                  record_truth=bool(args.truth))
+                                  record_truth=bool(args.truth),
+                                  record_trace=bool(args.trace))
     except (CalibrationError, ValueError) as exc:
         raise ConfigError(str(exc)) from None
     except FirmwareBuildError as exc:
@@ -75,6 +76,10 @@ def cmd_emulator(args) -> int:
         np.savez(args.truth, **emulator.true_states())
         print(f'nucleo-emulator: the true state of every STATE cycle in {args.truth}',
               flush=True)
+    if args.trace:
+        emulator.trace.write(Path(args.trace))
+        print(f'nucleo-emulator: the board\'s side of the trace in {args.trace} '
+              '(`fwfr-takeoff trace DIR`)', flush=True)
     if args.json:
         print(json.dumps(summary))
     else:
@@ -127,6 +132,11 @@ def register(sub) -> None:
                    help='on exit, write the robot\'s true state at every cycle that sent a '
                         'STATE (arrays cycle, q, dq), to compare a log with its re-run '
                         '(`fwfr-takeoff rerun LOG --as-acted`)')
+    p.add_argument('--trace', metavar='FILE.csv',
+                   help='on exit, write the board\'s side of `run --trace` (when each cycle was '
+                        'due and ran, its STATE written, the answer read, and its deadline); '
+                        'as RUN_DIR/nodes/nucleo.trace.csv, `fwfr-takeoff trace RUN_DIR` '
+                        'joins it to the graph\'s')
     p.add_argument('--rt-priority', type=int, default=50, choices=range(0, 100), metavar='P',
                    help='SCHED_FIFO priority of the emulator, which stands for the Nucleo '
                    '(0 = the ordinary scheduler; refused by the OS: a warning; default 50, '

@@ -9,15 +9,14 @@ import time
 from pathlib import Path
 
 import numpy as np
-import yaml
 
 from ...core.bridge.calibration import CalibrationError, calibration_from_parameters
 from ...core.sim import parameters as P
 from ...core.sim.parameters import ConfigError
 from ...core.sim.scenario import hardware_config_path
 from ...hardware.firmware import FirmwareBuildError
-from ..launch import nest
-from .common import add_scenario_arguments, output_folder, scenario_from_args
+from .common import (add_scenario_arguments, bridge_config_with, output_folder,
+                     scenario_from_args)
 
 CLI = [sys.executable, '-m', 'fwfr_takeoff.tools.cli']
 F446_HZ = 84_000_000   # the port's system clock (board.h BOARD_SYSCLK_HZ)
@@ -57,14 +56,6 @@ def _fault(server, qemu) -> str:
     return f'QEMU exited (code {code}): the image and its ports are gone'
 
 
-def _bridge_config(name: str, out: Path) -> Path:
-    """Write the bridge's parameters for the run: the calibration's file, PIL_LINK's timing."""
-    values = dict(P.read_parameter_file(hardware_config_path(name)), **PIL_LINK)
-    path = out / 'bridge.yaml'
-    path.write_text(yaml.safe_dump({'/plant': {'ros__parameters': nest(values)}}))
-    return path
-
-
 def _forwarded(args) -> list:
     out = [args.scenario]
     if args.profile:
@@ -99,7 +90,7 @@ def cmd_pil(args) -> int:
     except CalibrationError as exc:
         raise ConfigError(str(exc)) from None
     out = output_folder(args.output or Path('runs') / f'pil_{scenario.name}')
-    bridge_config = _bridge_config(args.bridge_config, out)
+    bridge_config = bridge_config_with(args.bridge_config, PIL_LINK, out / 'bridge.yaml')
     try:
         image = Path(args.image) if args.image else pil.build_image()
     except FirmwareBuildError as exc:
