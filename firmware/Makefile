@@ -12,6 +12,7 @@
 #   make sanitize   the host tests and the fuzz (10⁶ frames) under AddressSanitizer and
 #                   UndefinedBehaviorSanitizer: any finding stops them (exit 1)
 #   make flash      write the .bin to the board over its ST-LINK (Debian's stlink-tools)
+#   PC_BAUD=B       (arm, flash) the PC link at B bit/s instead of 230400
 # Debian: apt-get install gcc-arm-none-eabi libnewlib-arm-none-eabi qemu-system-arm stlink-tools
 CC ?= cc
 CFLAGS = -std=c99 -O2 -Wall -Wextra -Werror -pedantic -Wconversion -Iinclude
@@ -23,7 +24,11 @@ ARM_FLAGS = -std=c99 -Os -g -Wall -Wextra -Werror -pedantic -Wconversion -Iinclu
 SOURCES = src/fwfr_protocol.c src/fwfr_firmware.c src/fwfr_drives.c
 BOARD_SOURCES = $(wildcard boards/$(BOARD)/*.c)
 BUILD = build
-IMAGE = $(BUILD)/arm/fwfr_$(BOARD)
+# the PC link's rate (bit/s): PROTOCOL.md's 230400, or another the board's clock makes
+# within 2 % (`make arm PC_BAUD=921600`; a folder of its own, so that it is rebuilt)
+PC_BAUD ?= 230400
+ARM_DIR = $(BUILD)/arm$(if $(filter-out 230400,$(PC_BAUD)),-$(PC_BAUD))
+IMAGE = $(ARM_DIR)/fwfr_$(BOARD)
 
 test: $(BUILD)/test_firmware
 	$(BUILD)/test_firmware test/vectors.txt 1000000
@@ -38,8 +43,8 @@ arm: $(IMAGE).bin
 	         flash, 100 * flash / 524288, ram, 100 * ram / 131072 }'
 
 $(IMAGE).elf: $(SOURCES) $(BOARD_SOURCES) boards/$(BOARD)/*.h boards/$(BOARD)/linker.ld include/*.h
-	@mkdir -p $(BUILD)/arm
-	$(ARM_CC) $(ARM_FLAGS) -Iboards/$(BOARD) -nostartfiles --specs=nano.specs \
+	@mkdir -p $(ARM_DIR)
+	$(ARM_CC) $(ARM_FLAGS) -DBOARD_PC_BAUD=$(PC_BAUD)u -Iboards/$(BOARD) -nostartfiles --specs=nano.specs \
 	  --specs=nosys.specs -Wl,--gc-sections -Wl,-T,boards/$(BOARD)/linker.ld \
 	  $(SOURCES) $(BOARD_SOURCES) -o $@
 

@@ -415,7 +415,8 @@ def test_the_trace_times_the_path_from_the_nucleo_back_to_it(tmp_path):
     sample they add up to the round trip exactly; `fwfr-takeoff trace` prints them, and the
     misses it counts are answers read after their deadline.
     """
-    from fwfr_takeoff.tools.trace import _spans, missed_cycles, read_traces
+    from fwfr_takeoff.tools.trace import (RATES, _spans, answers_in_time_by_rate,
+                                          missed_cycles, read_traces)
     nodes = tmp_path / 'run' / 'nodes'
     run, _, _ = run_on_emulator(tmp_path, 'paper_sim', ['--trace', nodes / 'nucleo.trace.csv'],
                                 duration=3.0, run_args=['--trace'])
@@ -434,8 +435,20 @@ def test_the_trace_times_the_path_from_the_nucleo_back_to_it(tmp_path):
     misses = missed_cycles(nodes)
     assert misses['answers'] >= samples - 1
     assert sum(misses['by_hop'].values()) == misses['missed']
+    # the rates' table: more time left (a faster wire, a cycle more) never fits fewer, and
+    # at the run's own rate and cycles it says what the board's deadlines said
+    rows, what = answers_in_time_by_rate(nodes)
+    assert what.startswith('the STATE on the port') and len(rows) == 3 * len(RATES)
+    share = {(baud, cycles): fits for baud, cycles, _, fits in rows}
+    for (baud, cycles), fits in share.items():
+        assert fits <= share.get((baud, cycles + 1), 1.0)
+        faster = [b for b in RATES if b > baud]
+        assert fits <= (share[(faster[0], cycles)] if faster else 1.0)
+    on_time = 1 - misses['missed'] / misses['answers']
+    assert abs(share[(230400, ANSWER_CYCLES)] - on_time) <= 0.01, (share, on_time)
     shown = subprocess.run(CLI + ['trace', str(tmp_path / 'run')], capture_output=True,
                            text=True, timeout=60)
     assert shown.returncode == 0, shown.stderr
     assert 'Nucleo cycle -> COMMAND read (round trip)' in shown.stdout
     assert f"answers read after their deadline: {misses['missed']} of" in shown.stdout
+    assert '921600 bit/s: answer_cycles 1:' in shown.stdout

@@ -39,6 +39,18 @@ def test_board_image_builds_without_warnings_and_fits(toolchain, tmp_path):
     assert stack == 0x20020000 and 0x08000000 < reset < 0x08080000 and reset & 1
 
 
+def test_the_pc_link_rate_is_a_build_option_the_clock_must_make_within_2_percent(toolchain,
+                                                                                tmp_path):
+    """921600 bit/s: 42 MHz / 46 = 913 043 (-0.9 %); 3 Mbit/s: a divider under 16, refused."""
+    faster = subprocess.run(['make', '-C', str(FIRMWARE), 'arm', f'BUILD={tmp_path}',
+                             'PC_BAUD=921600'], capture_output=True, text=True, timeout=900)
+    assert faster.returncode == 0, faster.stdout + faster.stderr
+    assert (tmp_path / 'arm-921600' / 'fwfr_nucleo_f446re.bin').is_file()
+    refused = subprocess.run(['make', '-C', str(FIRMWARE), 'arm', f'BUILD={tmp_path}',
+                              'PC_BAUD=3000000'], capture_output=True, text=True, timeout=900)
+    assert refused.returncode != 0 and 'pc_baud_within_2_percent' in refused.stderr
+
+
 def test_core_passes_the_shared_vectors_on_a_cortex_m4_under_qemu(toolchain, tmp_path):
     out = make('qemu-test', tmp_path)
     assert out.returncode == 0, out.stdout + out.stderr

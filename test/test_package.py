@@ -41,6 +41,7 @@ def test_colcon_layout(colcon_install):
     assert (share / 'fwfr_takeoff' / 'package.xml').is_file()
     configs = {p.name for p in (share / 'fwfr_takeoff' / 'config').glob('*.yaml')}
     assert {'paper_sim.yaml', 'paper_experiment.yaml', 'bird5.yaml'} <= configs
+    assert (share / 'fwfr_takeoff' / 'config' / 'fastdds.xml').is_file()
 
 
 def test_installed_node_starts_and_finds_its_config(colcon_install, tmp_path):

@@ -122,3 +122,20 @@ def test_the_run_says_when_answers_act_later_than_compensated(applied, percent, 
                         'on_intended_cycle_percent': percent})
     assert f'answers on their cycle (2 after their sample): {percent} %' in text
     assert (advice in text) if advice else len(text.splitlines()) == 1
+
+
+def test_the_nodes_load_the_fast_dds_profile_unless_the_user_names_one():
+    """config/fastdds.xml: a reliable writer's heartbeat every 50 ms (Fast DDS: 3 s)."""
+    import xml.etree.ElementTree as ET
+    from fwfr_takeoff.ros_env import PROFILE_VARIABLES, fastdds_profile_by_default
+    env = fastdds_profile_by_default({})
+    assert set(env) == set(PROFILE_VARIABLES)
+    root = ET.parse(env[PROFILE_VARIABLES[0]]).getroot()
+    ns = {'p': 'http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles'}
+    writer = root.find('p:data_writer', ns)
+    assert writer.get('is_default_profile') == 'true'
+    period = writer.find('p:times/p:heartbeatPeriod', ns)
+    assert (int(period.find('p:sec', ns).text), int(period.find('p:nanosec', ns).text)) == \
+        (0, 50_000_000)
+    for name in PROFILE_VARIABLES:   # the user's own file is kept, whichever they set
+        assert fastdds_profile_by_default({name: '/mine.xml'}) == {name: '/mine.xml'}

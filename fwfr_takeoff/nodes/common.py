@@ -30,10 +30,11 @@ import time
 from types import SimpleNamespace
 from typing import Optional
 
-from ..ros_env import localhost_by_default
+from ..ros_env import fastdds_profile_by_default, localhost_by_default
 from ..scheduling import set_fifo_priority
 
 localhost_by_default()
+fastdds_profile_by_default()
 
 import rclpy  # noqa: E402
 from builtin_interfaces.msg import Time  # noqa: E402

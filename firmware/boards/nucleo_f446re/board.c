@@ -245,6 +245,15 @@ static void pin_write(uint32_t port, unsigned pin, int high)
 }
 
 /* --- the peripherals --------------------------------------------------------------- */
+/* the PC link's divider (oversampling by 16) misses its rate by at most 2 %: beyond, the
+ * UARTs' clocks drift apart within a frame (a build with a PC_BAUD this clock cannot make
+ * stops here) */
+#define PC_BRR ((BOARD_APB1_HZ + BOARD_PC_BAUD / 2u) / BOARD_PC_BAUD)
+typedef char pc_baud_within_2_percent[
+    (BOARD_APB1_HZ / PC_BRR > BOARD_PC_BAUD ? BOARD_APB1_HZ / PC_BRR - BOARD_PC_BAUD
+                                             : BOARD_PC_BAUD - BOARD_APB1_HZ / PC_BRR)
+    * 50u <= BOARD_PC_BAUD && PC_BRR >= 16u ? 1 : -1];
+
 static void usart_init(uint32_t usart, uint32_t clock_hz, uint32_t baud, int interrupts)
 {
     USART_BRR(usart) = (clock_hz + baud / 2u) / baud;   /* oversampling by 16 */

@@ -20,7 +20,11 @@
 #define BOARD_SYSCLK_HZ 84000000u     /* HSI 16 MHz -> PLL: /16 x336 /4 */
 #define BOARD_APB1_HZ 42000000u       /* timers on APB1 run at twice that */
 #define BOARD_APB2_HZ 84000000u
+/* the PC link's rate: PROTOCOL.md's 230400 unless built with `make arm PC_BAUD=B` (the
+ * bridge's serial.baud and the emulator's --baud must say the same) */
+#ifndef BOARD_PC_BAUD
 #define BOARD_PC_BAUD 230400u
+#endif
 #define BOARD_HIP_BAUD 115200u
 #define BOARD_PWM_HZ 5000u
 /* the drives' full scales (1e-4 N·m): the ESCON's set value at 90 % and the Jrk's span;

@@ -188,7 +188,7 @@ ROWS = [  # (key, label, format, goal)
      '<= 2x floor missed + 0.1'),
     ('bridge_missed_goal_percent', 'bridge: goal, 2x floor ring misses + 0.1 (%)',
      '{:.2f}', ''),
-    ('tty_bridge_missed_percent', 'bridge, tty workers at FIFO 45: off their cycle (%)',
+    ('tty_bridge_missed_percent', 'bridge, tty workers at FIFO 45: off cycle (%)',
      '{:.2f}', '<= 2x floor missed + 0.1'),
 ]
 # the kernel's tty workers above the graph for the bridge's run beside the hog (the node's

@@ -22,7 +22,8 @@ from ...core.sim.scenario import hardware_config_path, scenario_path
 from ..launch import (NODES, DomainLock, Graph, exit_code, graph_environment, log_tail, nest,
                       write_parameter_file)
 from ..summary import format_completeness, format_link, format_metrics
-from ..trace import format_budget, hop_budget, missed_cycles
+from ..trace import (answers_in_time_by_rate, format_budget, format_rates, hop_budget,
+                     missed_cycles)
 from .common import Progress, add_scenario_arguments, output_folder, scenario_from_args
 
 
@@ -236,6 +237,7 @@ def cmd_run(args) -> int:
         print('time along the path of a sample (CLOCK_MONOTONIC stamps of each node):')
         print(format_budget(hop_budget(out_dir / 'nodes'), missed_cycles(out_dir / 'nodes')))
         if args.hardware:
+            print(format_rates(answers_in_time_by_rate(out_dir / 'nodes')))
             print(f'  (the board\'s side: `nucleo-emulator --trace {out_dir / "nodes"}'
                   f'/nucleo.trace.csv`, then `fwfr-takeoff trace {out_dir}`)')
     for event in watch.events:
@@ -286,6 +288,9 @@ def cmd_trace(args) -> int:
         raise ConfigError(f'no *.trace.csv in {folder} (run with --trace)')
     print(f'time along the path of a sample ({folder}):')
     print(format_budget(hop_budget(folder), missed_cycles(folder)))
+    rates = format_rates(answers_in_time_by_rate(folder))
+    if rates:
+        print(rates)
     return 0
 
 
