@@ -39,8 +39,7 @@ def test_board_image_builds_without_warnings_and_fits(toolchain, tmp_path):
     assert stack == 0x20020000 and 0x08000000 < reset < 0x08080000 and reset & 1
 
 
-def test_the_pc_link_rate_is_a_build_option_the_clock_must_make_within_2_percent(toolchain,
-                                                                                tmp_path):
+def test_the_pc_link_rate_is_a_build_option_within_2_percent(toolchain, tmp_path):
     """921600 bit/s: 42 MHz / 46 = 913 043 (-0.9 %); 3 Mbit/s: a divider under 16, refused."""
     faster = subprocess.run(['make', '-C', str(FIRMWARE), 'arm', f'BUILD={tmp_path}',
                              'PC_BAUD=921600'], capture_output=True, text=True, timeout=900)
