@@ -7,4 +7,5 @@ NODES = {
     'trajectory': 'fwfr_takeoff.nodes.trajectory',
     'recorder': 'fwfr_takeoff.nodes.recorder',
     'replay': 'fwfr_takeoff.nodes.replay',
+    'foxglove_live': 'fwfr_takeoff.nodes.foxglove_live',
 }

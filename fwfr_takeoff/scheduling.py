@@ -26,6 +26,21 @@ def set_fifo_priority(priority: int) -> Optional[str]:
     return None
 
 
+def set_idle_priority() -> Optional[str]:
+    """
+    Put every thread of this process under SCHED_IDLE: it runs only on a core nothing else wants.
+
+    For a viewer beside the graph (foxglove_live): on 2 cores, its CPU is the recorder's
+    and the graph's. Any user may lower its own priority; return None, or why not.
+    """
+    try:
+        for tid in os.listdir('/proc/self/task'):
+            os.sched_setscheduler(int(tid), os.SCHED_IDLE, os.sched_param(0))
+    except (OSError, AttributeError) as exc:
+        return str(getattr(exc, 'strerror', exc))
+    return None
+
+
 def tty_workers() -> list:
     """
     Return the thread ids of the kernel's unbound workqueue threads (`kworker/u*`).

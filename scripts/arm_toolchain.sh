@@ -14,21 +14,4 @@ command -v qemu-system-arm >/dev/null 2>&1 || missing+=(qemu-system-arm)
 if [ ${#missing[@]} -eq 0 ]; then
   exit 0
 fi
-if command -v apt-get >/dev/null 2>&1; then
-  if [ "$(id -u)" -eq 0 ]; then
-    as_root=()
-  elif sudo -n true 2>/dev/null; then
-    as_root=(sudo -n)
-  else
-    echo "arm_toolchain: missing ${missing[*]}; install them: sudo apt-get install ${missing[*]}" >&2
-    exit 1
-  fi
-  echo "arm_toolchain: installing ${missing[*]} (apt)"
-  export DEBIAN_FRONTEND=noninteractive
-  "${as_root[@]}" apt-get update -qq
-  "${as_root[@]}" apt-get install -y -qq --no-install-recommends "${missing[@]}" >/dev/null
-  exit 0
-fi
-echo "arm_toolchain: missing ${missing[*]} and no apt-get: install the Arm GNU toolchain" \
-  "(arm-none-eabi-gcc with newlib) and qemu-system-arm" >&2
-exit 1
+exec bash "$(dirname "$0")/apt_install.sh" arm_toolchain "${missing[@]}"

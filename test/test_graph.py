@@ -309,3 +309,35 @@ def test_a_missed_answer_is_put_down_to_the_hop_that_grew_most(tmp_path):
     from fwfr_takeoff.tools.trace import missed_cycles
     assert missed_cycles(tmp_path) == {'answers': 4, 'missed': 1,
                                        'by_hop': {'plant -> controller (DDS, state)': 1}}
+
+
+def test_the_graph_log_holds_the_robot_and_its_frames(lockstep_run):
+    """/robot_description (the run's URDF) and /tf of both trees, read with rosbags."""
+    from pathlib import Path
+    from rosbags.highlevel import AnyReader
+    from fwfr_takeoff.core.logs.robot_frames import TREES
+    _, out = lockstep_run
+    scenario = load_scenario('paper_sim')
+    samples = scenario.steps + 1
+    with AnyReader([Path(out / 'paper_sim.mcap')]) as reader:
+        counts = {c.topic: c.msgcount for c in reader.connections}
+        assert counts['/robot_description'] == 1 and counts['/tf_static'] == 1
+        assert counts['/tf'] == len(TREES) * samples
+        by_topic = {}
+        for connection, _, raw in reader.messages(connections=[
+                c for c in reader.connections if c.topic in ('/robot_description', '/tf')]):
+            by_topic.setdefault(connection.topic, []).append(
+                reader.deserialize(raw, connection.msgtype))
+    assert by_topic['/robot_description'][0].data == scenario.urdf()
+    true_states = {}
+    for _, data in read_log(out / 'paper_sim.mcap').messages[ifc.TRUE_STATE]:
+        stamp, _, _, position, _, _ = cdr.decode_joint_state(data)
+        true_states[stamp] = position
+    for message in by_topic['/tf']:
+        first = message.transforms[0]
+        if first.child_frame_id != 'true/link1':
+            continue
+        stamp = first.header.stamp.sec * 10**9 + first.header.stamp.nanosec
+        # the first link's turn about -y is θ1 of the true state at that stamp
+        angle = -2 * np.arctan2(first.transform.rotation.y, first.transform.rotation.w)
+        assert abs(np.angle(np.exp(1j * (angle - true_states[stamp][0])))) < 1e-12

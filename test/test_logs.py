@@ -84,8 +84,9 @@ def test_mcap_summary_and_profile(log_path):
         header = reader.get_header()
         summary = reader.get_summary()
     assert header.profile == 'ros2'
-    # six topics per sample, the trajectory and the final diagnostics
-    assert summary.statistics.message_count == 6 * 501 + 2
+    # six topics per sample and the robot's frames of its two trees, the trajectory, the
+    # final diagnostics, the robot's description and its static frames
+    assert summary.statistics.message_count == (6 + 2) * 501 + 4
     assert summary.chunk_indexes
     for channel in summary.channels.values():
         assert channel.message_encoding == 'cdr'
@@ -160,3 +161,66 @@ def test_series_roundtrip_equals_simulation():
     for key in ('q', 'dq', 'effort', 'commanded', 'observer', 'reference'):
         assert np.array_equal(series[key], rec[key] if key not in ('q', 'dq')
                               else rec[key + '_measured' if key == 'q' else 'dq_measured'])
+
+
+def test_tf_messages_are_the_bytes_rosbags_writes_and_compose_to_the_tip(tmp_path):
+    """
+    The packed /tf of an offline log: rosbags' bytes, and frames that put the tip right.
+
+    Right: where the model puts it, from the same sample's measured angles.
+    """
+    from urdf_parser_py.urdf import URDF
+    from fwfr_takeoff.core.logs.robot_frames import joint_transforms
+    frames = [('base_link', 'measured/link1'), ('measured/link1', 'measured/link2')]
+    packer = cdr.TfPacker(frames)
+    rng = np.random.default_rng(3)
+    for _ in range(50):
+        t, r = rng.normal(size=(2, 3)), rng.normal(size=(2, 4))
+        stamp = int(rng.integers(0, 2 ** 31 * 10 ** 9))
+        assert packer.pack(stamp, t, r) == cdr.encode_tf(
+            [(stamp, parent, child, t[i], r[i]) for i, (parent, child) in enumerate(frames)])
+    scenario = load_scenario('bird5')
+    result = simulate(scenario)
+    write_simulation(tmp_path / 'bird5.mcap', result)
+    with AnyReader([tmp_path / 'bird5.mcap']) as reader:
+        connections = {c.topic: c for c in reader.connections}
+        urdf = [reader.deserialize(raw, 'std_msgs/msg/String').data for _, _, raw in
+                reader.messages(connections=[connections['/robot_description']])]
+        tfs = [reader.deserialize(raw, 'tf2_msgs/msg/TFMessage') for _, _, raw in
+               reader.messages(connections=[connections['/tf']])]
+    assert URDF.from_xml_string(urdf[0]).name == 'fwfr_bird5'
+    measured = [m for m in tfs if m.transforms[0].child_frame_id == 'measured/link1']
+    assert len(measured) == len(result.record.stamps_ns)
+    k = len(measured) // 2
+    position, heading = np.zeros(2), 0.0
+    for transform in measured[k].transforms:   # planar: x-z, turns about -y
+        step = np.array([transform.transform.translation.x, transform.transform.translation.z])
+        position = position + np.array([[np.cos(heading), -np.sin(heading)],
+                                        [np.sin(heading), np.cos(heading)]]) @ step
+        heading += -2 * np.arctan2(transform.transform.rotation.y, transform.transform.rotation.w)
+    tip = position + scenario.model.lengths[-1] * np.array([np.cos(heading), np.sin(heading)])
+    assert np.allclose(tip, scenario.model.tip_position(result.record.q_measured[k]), atol=1e-12)
+    assert len(joint_transforms(scenario.model.lengths, result.record.q[:1], 'x/')) == 5
+
+
+def test_repair_gives_a_log_from_before_the_robot_its_frames(tmp_path, monkeypatch):
+    """A log without /robot_description and /tf gets them, from its own states and parameters."""
+    import subprocess
+    import sys
+    from fwfr_takeoff.core.logs import runlog
+    monkeypatch.setattr(runlog, 'write_robot', lambda *args: 0)   # as logs were written before
+    result = simulate(load_scenario('paper_experiment'))
+    write_simulation(tmp_path / 'old.mcap', result)
+    assert '/tf' not in read_log(tmp_path / 'old.mcap').messages
+    done = subprocess.run([sys.executable, '-m', 'fwfr_takeoff.tools.cli', 'repair',
+                           str(tmp_path / 'old.mcap'), '-o', str(tmp_path / 'new.mcap')],
+                          capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    samples = len(result.record.stamps_ns)
+    assert f'added the robot: /robot_description, /tf_static and {2 * samples} /tf' in \
+        done.stdout
+    repaired = read_log(tmp_path / 'new.mcap')
+    assert len(repaired.messages['/tf']) == 2 * samples
+    assert len(repaired.messages['/robot_description']) == 1
+    old = read_log(tmp_path / 'old.mcap')
+    assert all(repaired.messages[t] == old.messages[t] for t in old.messages)

@@ -13,7 +13,8 @@ from graph_helpers import REPO
 
 pytestmark = pytest.mark.graph
 
-NODES = ['plant', 'gpi_observer', 'controller', 'trajectory', 'recorder', 'replay']
+NODES = ['plant', 'gpi_observer', 'controller', 'trajectory', 'recorder', 'replay',
+         'foxglove_live']
 
 
 @pytest.fixture(scope='module')
@@ -42,6 +43,7 @@ def test_colcon_layout(colcon_install):
     configs = {p.name for p in (share / 'fwfr_takeoff' / 'config').glob('*.yaml')}
     assert {'paper_sim.yaml', 'paper_experiment.yaml', 'bird5.yaml'} <= configs
     assert (share / 'fwfr_takeoff' / 'config' / 'fastdds.xml').is_file()
+    assert (share / 'fwfr_takeoff' / 'urdf' / 'paper_sim.urdf').is_file()
 
 
 def test_installed_node_starts_and_finds_its_config(colcon_install, tmp_path):
@@ -77,8 +79,10 @@ ROSDEP_PYTHON_KEYS = {'python3-numpy', 'python3-scipy', 'python3-yaml', 'python3
 
 
 # Jazzy packages that the PyPI wheels of this venv do not register in its ament index
-# (launch and launch_ros come with ../shared/ros-tools; the linters as plain Python)
-ROS_PACKAGES_OUTSIDE_THE_INDEX = {'launch', 'launch_ros', 'ament_flake8', 'ament_pep257'}
+# (launch and launch_ros come with ../shared/ros-tools; the linters and urdfdom_py, the
+# test's URDF parser, as plain Python from PyPI)
+ROS_PACKAGES_OUTSIDE_THE_INDEX = {'launch', 'launch_ros', 'ament_flake8', 'ament_pep257',
+                                  'urdfdom_py'}
 
 
 def test_package_xml_names_only_resolvable_rosdep_keys():

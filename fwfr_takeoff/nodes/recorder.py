@@ -37,6 +37,7 @@ from std_msgs.msg import Float64MultiArray, UInt64
 from ..core import contract as ifc
 from ..core.logs import cdr
 from ..core.logs.cdr_fixed import leading_stamp
+from ..core.logs.robot_frames import TREES, write_robot_of_messages
 from ..core.logs.runlog import open_run_log, segment_path
 from .common import FwfrNode, NodeStartError, qos, run
 
@@ -88,6 +89,9 @@ class RecorderNode(FwfrNode):
         self.first_sample = None   # index of the first /joint_states of a later segment
         self.newest = {ifc.JOINT_STATES: -1, ifc.CLOCK: -1}   # newest stamp held (ns)
         self.last_message = time.monotonic()
+        # the raw /joint_states and true states, with their log times: the robot's frames
+        # (/tf) are computed from them once the run is in (shutdown_hook), not on its way
+        self.angles: dict = {topic: [] for topic in TREES.values()}
         self.progress_pub = self.create_publisher(UInt64, ifc.RECORDER_PROGRESS,
                                                   qos(ifc.RECORDER_PROGRESS))
         self.streams = [
@@ -116,7 +120,10 @@ class RecorderNode(FwfrNode):
             stamp = leading_stamp(data)
             if stamp is not None:
                 self.newest[topic] = max(self.newest[topic], stamp)
-        self.log.write(topic, self.get_clock().now().nanoseconds, data)
+        log_time = self.get_clock().now().nanoseconds
+        self.log.write(topic, log_time, data)
+        if topic in self.angles:   # for the robot's frames at the close: a reference, no work
+            self.angles[topic].append((log_time, data))
         self.count += 1
         self.per_topic[topic] += 1
         held = self.per_topic[ifc.JOINT_STATES]
@@ -160,6 +167,9 @@ class RecorderNode(FwfrNode):
             self.expected_samples - (self.first_sample or 0)
         self.log.add_metadata({'run_samples': run_samples,
                                'held': dict(self.per_topic)})
+        # the URDF and the links' frames of every sample held (core/logs/robot_frames.py)
+        write_robot_of_messages(self.log, self.scenario.urdf(), self.scenario.model.lengths,
+                                self.angles)
         self.log.close()
         print(f'[recorder] closed {self.log.path} with {self.count} messages', flush=True)
 

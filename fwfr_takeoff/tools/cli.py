@@ -16,8 +16,8 @@ from ..core.bridge.bringup import BringupError
 from ..core.ident.identification import IdentificationError
 from ..core.logs.mcap_log import LogError
 from ..core.sim.parameters import ConfigError
-from .commands import (analysis, bench, bringup, graph, hardware, identify, logs, pil,
-                       simulation)
+from .commands import (analysis, bench, bringup, description, graph, hardware, identify, logs,
+                       pil, simulation)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -26,7 +26,8 @@ def build_parser() -> argparse.ArgumentParser:
         description='Balance a flapping-wing robot on a branch before take-off: simulate, '
                     'analyse and compare the leg controllers, run the ROS graph, study logs.')
     sub = parser.add_subparsers(dest='command', required=True, metavar='COMMAND')
-    for module in (simulation, analysis, graph, hardware, pil, bringup, logs, identify, bench):
+    for module in (simulation, analysis, graph, hardware, pil, bringup, logs, identify, bench,
+                   description):
         module.register(sub)
     return parser
 

@@ -30,7 +30,9 @@ _ARRAY = 'std_msgs/msg/Float64MultiArray'
 _CLOCK = 'rosgraph_msgs/msg/Clock'
 _DIAGNOSTICS = 'diagnostic_msgs/msg/DiagnosticArray'
 _UINT64 = 'std_msgs/msg/UInt64'
-TYPES = (_JOINT_STATE, _ARRAY, _CLOCK, _DIAGNOSTICS, _UINT64)
+_STRING = 'std_msgs/msg/String'
+_TF = 'tf2_msgs/msg/TFMessage'
+TYPES = (_JOINT_STATE, _ARRAY, _CLOCK, _DIAGNOSTICS, _UINT64, _STRING, _TF)
 
 
 class CdrError(ValueError):
@@ -125,3 +127,66 @@ def decode_diagnostic_array(data: bytes):
     return (_ns(msg.header.stamp), msg.header.frame_id,
             [(s.level, s.name, s.message, s.hardware_id, [(v.key, v.value) for v in s.values])
              for s in msg.status])
+
+
+def encode_string(text: str):
+    return bytes(_store().serialize_cdr(_type(_STRING)(data=text), _STRING))
+
+
+def encode_tf(transforms):
+    """Encode [(stamp_ns, parent, child, (x, y, z) m, (qx, qy, qz, qw))] as a TFMessage."""
+    vector, quaternion = _type('geometry_msgs/msg/Vector3'), _type('geometry_msgs/msg/Quaternion')
+    stamped, transform = _type('geometry_msgs/msg/TransformStamped'), \
+        _type('geometry_msgs/msg/Transform')
+    msg = _type(_TF)(transforms=[stamped(
+        header=_header(stamp, parent), child_frame_id=child,
+        transform=transform(translation=vector(x=float(t[0]), y=float(t[1]), z=float(t[2])),
+                            rotation=quaternion(x=float(r[0]), y=float(r[1]), z=float(r[2]),
+                                                w=float(r[3]))))
+        for stamp, parent, child, t, r in transforms])
+    return bytes(_store().serialize_cdr(msg, _TF))
+
+
+class TfPacker:
+    """
+    TFMessages of fixed frames, packed into a template rosbags serialized once.
+
+    A log's /tf holds one message per sample and tree; rosbags took 0.11 ms to serialize
+    each (7 s for a minute's two trees at 500 Hz). The bytes of a TFMessage whose frame
+    names stay the same differ only in the stamps and the numbers, so the template is made
+    with a distinct sentinel in every such field, each found once in its bytes, and every
+    message is the template with the fields packed in (the same bytes: tested).
+    """
+
+    def __init__(self, frames):
+        import struct
+        self._double, self._uint = struct.Struct('<d'), struct.Struct('<I')
+        sentinel = [(1000.0 + 7 * j) for j in range(7 * len(frames))]
+        stamps = [(0x7A000000 + j, 0x3B000000 + j) for j in range(len(frames))]
+        template = encode_tf([
+            (stamps[i][0] * 1_000_000_000 + stamps[i][1], parent, child,
+             sentinel[7 * i:7 * i + 3], sentinel[7 * i + 3:7 * i + 7])
+            for i, (parent, child) in enumerate(frames)])
+        self._template = template
+
+        def offset(packed: bytes) -> int:
+            at = template.find(packed)
+            if at < 0 or template.find(packed, at + 1) >= 0:
+                raise AssertionError('a TFMessage field not found exactly once')
+            return at
+        self._numbers = [offset(self._double.pack(v)) for v in sentinel]
+        self._stamps = [(offset(self._uint.pack(sec)), offset(self._uint.pack(nsec)))
+                        for sec, nsec in stamps]
+
+    def pack(self, stamp_ns: int, translations, rotations) -> bytes:
+        """Pack translations (frames, 3) m and rotations (frames, 4) at one stamp (ns)."""
+        out = bytearray(self._template)
+        sec, nanosec = divmod(int(stamp_ns), 1_000_000_000)
+        for sec_at, nsec_at in self._stamps:
+            self._uint.pack_into(out, sec_at, sec)
+            self._uint.pack_into(out, nsec_at, nanosec)
+        values = np.concatenate((np.asarray(translations, float),
+                                 np.asarray(rotations, float)), axis=1).ravel().tolist()
+        for at, value in zip(self._numbers, values):
+            self._double.pack_into(out, at, value)
+        return bytes(out)

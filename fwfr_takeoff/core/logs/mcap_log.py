@@ -90,6 +90,15 @@ class LogWriter:
         if metadata:
             self.add_metadata(metadata)
 
+    @classmethod
+    def around(cls, writer, path) -> 'LogWriter':
+        """Return a LogWriter adding to a started mcap Writer of path (its owner closes it)."""
+        self = cls.__new__(cls)
+        self.path, self._writer = Path(path), writer
+        self._schemas, self._channels, self._sequence = {}, {}, {}
+        self.closed = True   # the writer's owner finishes it
+        return self
+
     def add_metadata(self, values: dict) -> None:
         """Write a `fwfr_takeoff` metadata record; a reader merges them in file order."""
         self._writer.add_metadata(METADATA_NAME,
@@ -233,9 +242,14 @@ class RepairReport:
     reason: str
 
 
-def repair_log(source, output) -> RepairReport:
+def repair_log(source, output, extend=None) -> RepairReport:
     """
     Rewrite a log, complete or cut short, as a complete MCAP file.
+
+    extend(log, held, metadata): called before the summary with a LogWriter onto the
+    output, held = {topic: [(log_time_ns, data)]} the messages kept and metadata the log's
+    own (merged, decoded), to add topics (the robot's frames of a log written before they
+    were recorded).
 
     Keeps every schema, channel (with its metadata), metadata record and complete message
     (log and publish times, sequence numbers) in the order the file holds them, and writes
@@ -252,6 +266,9 @@ def repair_log(source, output) -> RepairReport:
     schema_ids: dict = {}
     channel_ids: dict = {}
     kept = 0
+    held: dict = {}
+    topics: dict = {}
+    metadata: dict = {}
     with open(output, 'wb') as stream:
         writer = Writer(stream, chunk_size=64 * 1024, compression=CompressionType.NONE)
         started = False
@@ -270,15 +287,23 @@ def repair_log(source, output) -> RepairReport:
                 channel_ids[record.id] = writer.register_channel(
                     topic=record.topic, message_encoding=record.message_encoding,
                     schema_id=schema_ids.get(record.schema_id, 0), metadata=record.metadata)
+                topics[record.id] = record.topic
             elif isinstance(record, Message) and record.channel_id in channel_ids:
                 writer.add_message(channel_ids[record.channel_id], log_time=record.log_time,
                                    data=record.data, publish_time=record.publish_time,
                                    sequence=record.sequence)
                 kept += 1
+                if extend is not None:
+                    held.setdefault(topics[record.channel_id], []).append(
+                        (record.log_time, record.data))
             elif isinstance(record, Metadata):
                 writer.add_metadata(record.name, dict(record.metadata))
+                if record.name == METADATA_NAME:
+                    metadata.update({k: json.loads(v) for k, v in record.metadata.items()})
         if not started:
             writer.start(profile='ros2', library='fwfr_takeoff')
+        if extend is not None:
+            extend(LogWriter.around(writer, output), held, metadata)
         writer.finish()
     return RepairReport(messages=kept, bytes_read=scan.complete_bytes,
                         bytes_lost=scan.size - scan.complete_bytes,

@@ -22,6 +22,7 @@ from .. import contract as ifc
 from ..bridge.calibration import Calibration, CalibrationError, calibration_from_parameters
 from . import cdr
 from .mcap_log import LogError, LogWriter
+from .robot_frames import write_robot
 
 
 def segment_path(path, run_started: float) -> Path:
@@ -111,6 +112,10 @@ def write_simulation(path, result) -> None:
                 stamp, actuated, effort=rec.commanded[k]))
             log.write(ifc.REFERENCE, stamp, cdr.encode_joint_state(
                 stamp, referenced, rec.reference[k], rec.reference_velocity[k]))
+        stamps = np.asarray(rec.stamps_ns, dtype=np.int64)
+        write_robot(log, scenario.urdf(), scenario.model.lengths,
+                    {'measured/': (stamps, stamps, rec.q_measured),
+                     'true/': (stamps, stamps, rec.q)}, int(stamps[0]))
         last = int(rec.stamps_ns[-1])
         log.write(ifc.DIAGNOSTICS, last, cdr.encode_diagnostic_array(last, [(
             0, 'fwfr_takeoff/plant', 'offline run finished', 'sim',

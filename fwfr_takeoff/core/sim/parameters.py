@@ -283,6 +283,8 @@ STAGE_GROUPS = {
     'observer': SHARED_GROUPS + ('observer', 'flat_output'),
     'controller': SHARED_GROUPS + ('controller', 'flat_output'),
     'trajectory': SHARED_GROUPS + ('trajectory',),
+    # the live view draws the controllers' model about the operating point
+    'foxglove_live': SHARED_GROUPS,
     'recorder': tuple(sorted({spec.name.split('.')[0] for spec in SPECS})),
 }
 

@@ -130,6 +130,19 @@ class Scenario:
     def torque_limits(self) -> np.ndarray:
         return np.array(self.params['limits.torque'])
 
+    def urdf(self, plant: bool = False) -> str:
+        """Return the URDF of the controllers' model, or of the simulated plant's (plant)."""
+        from ..contract import joint_names
+        from ..dynamics.urdf import urdf_text
+        model = self.plant_model if plant else self.model
+        profile = self.params.get('scenario.profile') or ''
+        source = (f'scenario {self.name}' + (f', profile {profile}' if profile else '')
+                  + (', the simulated plant' if plant else ', the controllers\' model')
+                  + (f", model from {self.params['model.source']}"
+                     if self.params.get('model.source') else ''))
+        return urdf_text(model, f'fwfr_{self.name}', joint_names(model.n),
+                         list(self.torque_limits), source)
+
     @property
     def fall_threshold(self) -> float:
         """|θ1 - θ10| beyond which the robot counts as fallen (rad)."""

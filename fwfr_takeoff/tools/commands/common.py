@@ -1,7 +1,9 @@
 """What the commands share: scenario loading with profiles and overrides, outputs, progress."""
 from __future__ import annotations
 
+import os
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -89,3 +91,29 @@ def bridge_config_with(name: str, changes: dict, path: Path) -> Path:
     values = dict(P.read_parameter_file(hardware_config_path(name)), **changes)
     path.write_text(yaml.safe_dump({'/plant': {'ros__parameters': nest(values)}}))
     return path
+
+
+def check_folder_of(path) -> Path:
+    """Check that a file to come can be written in its folder (ConfigError if not); no file yet."""
+    path = Path(path)
+    parent = path.parent if str(path.parent) else Path('.')
+    if not parent.is_dir():
+        raise ConfigError(f'output folder {parent} does not exist')
+    if not os.access(parent, os.W_OK):
+        raise ConfigError(f'cannot write in {parent}')
+    return path
+
+
+def write_whole(path: Path, text: str) -> None:
+    """Write text to path through a temporary file beside it: never a file written half."""
+    handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f'.{path.name}.')
+    try:
+        with os.fdopen(handle, 'w', encoding='utf-8') as stream:
+            stream.write(text)
+        mask = os.umask(0)   # the permissions an ordinary open() gives (mkstemp's are 0600)
+        os.umask(mask)
+        os.chmod(temporary, 0o666 & ~mask)
+        os.replace(temporary, path)
+    except BaseException:
+        os.unlink(temporary)
+        raise

@@ -38,6 +38,7 @@ DEATH_POLICY = {
     'gpi_observer': ('stop', 'go on'),       # real time: the plant's command timeout zeroes
     'controller': ('stop', 'go on'),         # the torques and reports it on /diagnostics
     'trajectory': ('go on', 'go on'),        # the controller keeps the trajectory it holds
+    'foxglove_live': ('go on', 'go on'),     # a viewer: the run does not need it
 }
 RECORDER_RESTARTS = 3
 
@@ -132,6 +133,9 @@ def cmd_run(args) -> int:
         for name in ('plant', 'gpi_observer', 'controller'):
             graph_parameters[name]['trace_file'] = str(
                 (out_dir / 'nodes' / f'{name}.trace.csv').resolve())
+    if args.foxglove is not None:   # a viewer: one more reader of /joint_states to wait for
+        graph_parameters['foxglove_live'] = {'port': args.foxglove}
+        graph_parameters['plant']['wait_for_subscribers'] += 1
     if args.hardware:   # the same graph with the Nucleo (or its emulator) as the plant
         bridge = P.read_parameter_file(hardware_config_path(args.bridge_config))
         graph_parameters['plant'].update(nest(bridge), backend='serial', realtime=True)
@@ -154,6 +158,10 @@ def cmd_run(args) -> int:
     try:
         for name in ('recorder', 'gpi_observer', 'controller', 'trajectory'):
             graph.start(name)
+        if args.foxglove is not None:
+            graph.start('foxglove_live')
+            print(f'  Foxglove: ws://127.0.0.1:{args.foxglove} (the layout: '
+                  'config/foxglove_layout.json)')
         plant = graph.start('plant', capture_stdout=True)
         lines: queue.Queue = queue.Queue()
         threading.Thread(target=_plant_lines, args=(plant.process.stdout, lines),
@@ -314,6 +322,10 @@ def register(sub) -> None:
     p.add_argument('--trace', action='store_true',
                    help='time each sample along its path (take and publish in each node) '
                    'and print the budget per hop; traces in DIR/nodes/*.trace.csv')
+    p.add_argument('--foxglove', type=int, nargs='?', const=8765, metavar='PORT',
+                   help='serve the running graph to Foxglove on ws://127.0.0.1:PORT (default '
+                        '8765): its topics, the robot\'s URDF and frames, the signals to '
+                        'watch (node foxglove_live, its own process, best effort)')
     p.add_argument('--hardware', metavar='PORT',
                    help='the plant is the Nucleo on this serial port (or the port '
                         '`fwfr-takeoff nucleo-emulator` printed): real time, backend serial')

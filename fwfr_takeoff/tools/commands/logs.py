@@ -8,6 +8,7 @@ import numpy as np
 
 from ...core import contract as ifc
 from ...core.logs.mcap_log import repair_log
+from ...core.logs.robot_frames import ROBOT_DESCRIPTION, TF, write_robot_of_messages
 from ...core.logs.runlog import (calibration_of_log, completeness, recorded_trajectory,
                                  write_rerun_log)
 from ...core.sim.metrics import run_metrics
@@ -15,22 +16,26 @@ from ...core.sim.rerun import ReplayError, reenact, replay_robot, rerun_controll
 from ...core.sim.scenario import build_scenario
 from ...core.sim.parameters import ConfigError
 from ..summary import format_completeness, format_metrics
-from .common import check_output, load_run, output_folder, overrides
+from .common import (check_folder_of, check_output, load_run, output_folder, overrides,
+                     write_whole)
 
 
 def log_metrics(path):
+    """Return (log, scenario, series, metrics) of a log: what report and its page show."""
     log, scenario, series = load_run(path)
     metrics = run_metrics(scenario, series, log.metadata.get('mode', '?'))
     metrics['source'] = log.metadata.get('source', '?')
     metrics['truncated'] = log.truncated
     metrics['completeness'] = completeness(log)   # [(topic, held, published)]
-    return log, scenario, metrics
+    return log, scenario, series, metrics
 
 
 def cmd_report(args) -> int:
+    if args.html:
+        return _write_page(args)
     reports = []
     for path in args.logs:
-        log, scenario, metrics = log_metrics(path)
+        log, scenario, _, metrics = log_metrics(path)
         reports.append((str(path), log.parameters, scenario, metrics))
     keys = sorted({k for _, params, _, _ in reports for k in params})
     differing = {k: [params.get(k) for _, params, _, _ in reports] for k in keys
@@ -50,6 +55,16 @@ def cmd_report(args) -> int:
               'all logs have the same parameters')
         for key, values in differing.items():
             print(f'  {key}: ' + ' | '.join(json.dumps(v, ensure_ascii=False) for v in values))
+    return 0
+
+
+def _write_page(args) -> int:
+    if len(args.logs) != 1:
+        raise ConfigError(f'--html writes the page of one log; {len(args.logs)} were given')
+    from ..page import run_page
+    page = check_folder_of(args.html)   # before the work; the page only once it is whole
+    write_whole(page, run_page(*log_metrics(args.logs[0])))
+    print(f'page: {page} (one file; the chain animated, the run\'s figure, the summary)')
     return 0
 
 
@@ -136,11 +151,25 @@ def cmd_repair(args) -> int:
     if output.exists() and output.resolve() == source.resolve():
         raise ConfigError(f'{output}: the repaired log must go to another file than its source')
     check_output(output)
-    report = repair_log(source, output)
+    added = []
+
+    def add_robot(log, held, metadata):
+        """Give a log from before the robot was recorded its URDF and frames."""
+        if TF in held or ROBOT_DESCRIPTION in held or ifc.JOINT_STATES not in held or \
+                'parameters' not in metadata:
+            return
+        scenario = build_scenario(metadata['parameters'])
+        added.append(write_robot_of_messages(log, scenario.urdf(), scenario.model.lengths,
+                                             held))
+
+    report = repair_log(source, output, extend=add_robot)
     state = (f'truncated ({report.reason})' if report.was_truncated else 'complete already')
     print(f'{source}: {state}')
     print(f'  kept {report.messages} messages ({report.bytes_read} bytes read); '
           f'lost {report.bytes_lost} bytes after the last complete record')
+    if added and added[0]:
+        print(f'  added the robot: /robot_description, /tf_static and {added[0]} /tf '
+              '(from the log\'s /joint_states and true states)')
     print(f'  repaired log: {output}')
     return 0
 
@@ -150,6 +179,10 @@ def register(sub) -> None:
     p = sub.add_parser('report', help=text, description=text)
     p.add_argument('logs', nargs='+', metavar='LOG', help='MCAP logs of this package')
     p.add_argument('--json', action='store_true', help='print JSON instead of tables')
+    p.add_argument('--html', metavar='PAGE.html',
+                   help='write the page of the (one) log instead: one self-contained HTML '
+                        'file with the chain animated over the run, measured and true, the '
+                        'run\'s figure, the summary and the plant\'s diagnostics')
     p.set_defaults(func=cmd_report)
     text = ('feed a log\'s /joint_states through a fresh observer and controller (open loop) '
             'and write a log with the recorded and the recomputed commands (/fwfr/rerun/...)')
@@ -182,7 +215,9 @@ def register(sub) -> None:
     p.set_defaults(func=cmd_plot)
     text = ('rewrite a log cut short (a killed recorder, a full disk) as a complete MCAP file '
             'with summary, indexes and footer, keeping every complete message, so that '
-            'rosbags and the mcap tools read it; prints what was kept and lost')
+            'rosbags and the mcap tools read it; prints what was kept and lost. A log from '
+            'before the robot was recorded gets its URDF (/robot_description) and the '
+            'links\' frames (/tf) from its own states')
     p = sub.add_parser('repair', help='rewrite a truncated log as a complete MCAP file',
                        description=text)
     p.add_argument('log', metavar='LOG')

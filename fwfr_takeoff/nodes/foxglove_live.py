@@ -1,0 +1,163 @@
+"""
+foxglove_live: the running graph on Foxglove's WebSocket protocol (127.0.0.1 by default).
+
+Its own process beside the graph, a best-effort reader of the graph's topics (a slow
+viewer drops samples; it never holds a writer back): each topic goes out as the CDR bytes
+DDS delivered, with the ros2msg schema rosbag2 writes, so Foxglove decodes them as it
+decodes a log. Beside them, computed here from the angles:
+- /robot_description (std_msgs/String: the run's URDF), sent again every second so that a
+  viewer that connects later has it;
+- /tf (tf2_msgs/TFMessage): the links' frames of the measured (`measured/...`) and the
+  true (`true/...`) chain, per sample, the bytes the log holds (core/logs/robot_frames),
+  and /tf_static with each tree's tip frame, sent again with the description;
+- /fwfr/view/signals (JSON, per command): θ1 − θ10 (deg), the knee's and the hip's
+  torques with their limits, and the plant's late commands from /diagnostics.
+Open Foxglove on ws://127.0.0.1:PORT, or load config/foxglove_layout.json.
+"""
+from __future__ import annotations
+
+import json
+import math
+import sys
+
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.clock import Clock, ClockType
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+
+from ..core import contract as ifc
+from ..core.logs import cdr
+from ..core.logs.cdr_fixed import JointStateLayout
+from ..core.logs.robot_frames import (ROBOT_DESCRIPTION, TF, TF_STATIC, TREES,
+                                      joint_transforms, tip_transform)
+from ..scheduling import set_idle_priority
+from .common import FwfrNode, NodeStartError, run
+
+SIGNALS = '/fwfr/view/signals'
+VIEWED = {ifc.JOINT_STATES: JointState, ifc.TRUE_STATE: JointState,
+          ifc.JOINT_COMMANDS: JointState, ifc.REFERENCE: JointState,
+          ifc.OBSERVER: Float64MultiArray, ifc.DIAGNOSTICS: DiagnosticArray}
+BEST_EFFORT = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                         reliability=ReliabilityPolicy.BEST_EFFORT,
+                         durability=DurabilityPolicy.VOLATILE)
+
+
+def _port(value):
+    return None if isinstance(value, int) and 0 <= value <= 65535 else \
+        'must be a TCP port 0..65535 (0: any free one)'
+
+
+PARAMETERS = [
+    ('host', '127.0.0.1', 'address the WebSocket server listens on (127.0.0.1: this machine '
+     'only)', lambda v: None if isinstance(v, str) and v else 'must be a host name or address'),
+    ('port', 8765, 'TCP port of the WebSocket server (Foxglove\'s default 8765)', _port),
+]
+
+
+class FoxgloveLiveNode(FwfrNode):
+    def __init__(self, **node_options):
+        super().__init__('foxglove_live', 'foxglove_live', extra_parameters=PARAMETERS,
+                         **node_options)
+        import foxglove   # only this node needs the SDK
+        self.foxglove = foxglove
+        try:
+            self.server = foxglove.start_server(name='fwfr_takeoff',
+                                                host=self.node_parameters['host'],
+                                                port=self.node_parameters['port'])
+        except Exception as exc:   # the SDK raises its own kinds (a port in use)
+            raise NodeStartError(f"foxglove_live: cannot serve on "
+                                 f"{self.node_parameters['host']}:{self.node_parameters['port']}"
+                                 f': {exc}') from None
+        self.channels = {topic: self._cdr_channel(topic, ifc.TYPES[topic]) for topic in VIEWED}
+        self.description = self._cdr_channel(ROBOT_DESCRIPTION, 'std_msgs/msg/String')
+        self.transforms = self._cdr_channel(TF, 'tf2_msgs/msg/TFMessage')
+        self.static_transforms = self._cdr_channel(TF_STATIC, 'tf2_msgs/msg/TFMessage')
+        self.signals = foxglove.Channel(SIGNALS, message_encoding='json')
+        model = self.scenario.model
+        self.lengths, self.q0 = model.lengths, self.scenario.q0
+        self.limits = [float(v) for v in self.scenario.torque_limits]
+        self.urdf = cdr.encode_string(self.scenario.urdf())
+        self.packers = {prefix: cdr.TfPacker([(parent, child) for parent, child, _, _ in
+                                              joint_transforms(self.lengths, [self.q0], prefix)])
+                        for prefix in TREES}
+        self.states = JointStateLayout(ifc.joint_names(self.n), ('position', 'velocity',
+                                                                 'effort'))
+        self.commands = JointStateLayout(ifc.actuated_joint_names(self.n), ('effort',))
+        self.late = 0
+        self.theta1_offset = 0.0   # θ1 - θ10 of the newest /joint_states (deg)
+        self.subscriptions_ = [
+            self.create_subscription(message, topic,
+                                     lambda data, topic=topic: self.on_message(topic, data),
+                                     BEST_EFFORT, raw=True)
+            for topic, message in VIEWED.items()]
+        self.create_timer(1.0, self.send_description,
+                          clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self.send_description()
+        refused = set_idle_priority()   # never the graph's or the recorder's CPU
+        if refused:
+            self.get_logger().warning(f'SCHED_IDLE refused by the OS ({refused}): the '
+                                      'ordinary scheduler')
+        self.get_logger().info(f'serving the graph to Foxglove on ws://'
+                               f"{self.node_parameters['host']}:{self.server.port}")
+
+    def _cdr_channel(self, topic: str, msgtype: str):
+        schema = self.foxglove.Schema(name=msgtype, encoding='ros2msg',
+                                      data=cdr.schema(msgtype).encode())
+        return self.foxglove.Channel(topic, schema=schema, message_encoding='cdr')
+
+    def send_description(self):
+        self.description.log(self.urdf)
+        self.static_transforms.log(cdr.encode_tf(
+            [(0, *tip_transform(self.lengths, prefix)) for prefix in TREES]))
+
+    def on_message(self, topic: str, data: bytes):
+        # the work of a topic only while a viewer takes it (on 2 cores every sample's
+        # work here is CPU the graph does not get)
+        if self.channels[topic].has_sinks():
+            self.channels[topic].log(bytes(data))
+        if topic in (ifc.JOINT_STATES, ifc.TRUE_STATE):
+            drawn = self.transforms.has_sinks()
+            if not (drawn or (topic == ifc.JOINT_STATES and self.signals.has_sinks())):
+                return
+            unpacked = self.states.unpack(data)
+            if unpacked is None:
+                return
+            stamp, (position, _, _) = unpacked
+            prefix = 'measured/' if topic == ifc.JOINT_STATES else 'true/'
+            if drawn:
+                frames = joint_transforms(self.lengths, [position], prefix)
+                self.transforms.log(self.packers[prefix].pack(
+                    stamp, [t[0] for _, _, t, _ in frames], [r[0] for _, _, _, r in frames]))
+            if topic == ifc.JOINT_STATES:
+                self.theta1_offset = math.degrees(position[0] - self.q0[0])
+        elif topic == ifc.JOINT_COMMANDS and self.signals.has_sinks():
+            unpacked = self.commands.unpack(data)
+            if unpacked is not None:
+                stamp, (effort,) = unpacked
+                self.signals.log(json.dumps({
+                    'stamp_s': stamp / 1e9,
+                    'theta1_minus_theta10_deg': self.theta1_offset,
+                    'knee_torque': effort[0], 'knee_limit': self.limits[0],
+                    'hip_torque': effort[1] if len(effort) > 1 else 0.0,
+                    'hip_limit': self.limits[1] if len(self.limits) > 1 else 0.0,
+                    'late_commands': self.late}))
+        elif topic == ifc.DIAGNOSTICS:
+            try:
+                statuses = cdr.decode_diagnostic_array(data)[2]
+            except cdr.CdrError:
+                return
+            for _, name, _, _, values in statuses:
+                if name.endswith('plant'):
+                    self.late = int(dict(values).get('late_commands', self.late))
+
+    def shutdown_hook(self):
+        self.server.stop()
+
+
+def main(args=None):
+    sys.exit(run(FoxgloveLiveNode, args))
+
+
+if __name__ == '__main__':
+    main()
