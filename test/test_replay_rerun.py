@@ -1,4 +1,5 @@
 """Replay timing over DDS and the offline re-run of a controller on a log."""
+import os
 import subprocess
 import time
 
@@ -15,6 +16,7 @@ from fwfr_takeoff.core.logs.runlog import write_simulation
 from fwfr_takeoff.core.sim.scenario import load_scenario
 from fwfr_takeoff.core.sim.simulator import simulate
 from fwfr_takeoff.nodes.replay import recorded_qos
+from fwfr_takeoff.ros_env import localhost_by_default
 from graph_helpers import CLI, close_graph, graph_in_own_domain
 
 pytestmark = pytest.mark.graph
@@ -127,3 +129,17 @@ def test_replay_and_rerun_bad_inputs(tmp_path, sim_log):
                                 str(tmp_path / 'again.mcap')],
                          capture_output=True, text=True, timeout=60)
     assert out.returncode == 2 and 'only a real-time run has it' in out.stderr, out.stderr
+
+
+def test_replay_of_a_whole_log_plays_what_this_ros_install_has_classes_for(sim_log):
+    """/tf needs tf2_msgs, which common_interfaces alone lacks: then it is named and skipped."""
+    import importlib.util
+    env = localhost_by_default(dict(os.environ))
+    out = subprocess.run(CLI + ['replay', str(sim_log), '--rate', '20'], capture_output=True,
+                         text=True, timeout=120, env=env)
+    assert out.returncode == 0, out.stdout + out.stderr
+    said = out.stdout + out.stderr
+    skipped = 'not replayed (no message class in this ROS install):' in said and \
+        '/tf (tf2_msgs/msg/TFMessage)' in said
+    assert skipped == (importlib.util.find_spec('tf2_msgs') is None), said
+    assert 'on 11 topics' in said or 'on 13 topics' in said, said   # /robot_description too

@@ -32,7 +32,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.clock import Clock, ClockType
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray, UInt64
+from std_msgs.msg import Float64MultiArray, String, UInt64
 
 from ..core import contract as ifc
 from ..core.logs import cdr
@@ -44,7 +44,12 @@ from .common import FwfrNode, NodeStartError, qos, run
 MESSAGE_CLASSES = {'rosgraph_msgs/msg/Clock': ClockMsg, 'sensor_msgs/msg/JointState': JointState,
                    'std_msgs/msg/Float64MultiArray': Float64MultiArray,
                    'diagnostic_msgs/msg/DiagnosticArray': DiagnosticArray,
-                   'std_msgs/msg/UInt64': UInt64}
+                   'std_msgs/msg/UInt64': UInt64, 'std_msgs/msg/String': String}
+try:   # the robot's frames (/tf) a log holds: tf2_msgs where the ROS install has it
+    from tf2_msgs.msg import TFMessage
+    MESSAGE_CLASSES['tf2_msgs/msg/TFMessage'] = TFMessage
+except ImportError:   # common_interfaces alone (the PyPI wheels) has no tf2_msgs
+    pass
 
 
 PARAMETERS = [

@@ -70,16 +70,24 @@ class ReplayNode(Node):
             log = read_log(path)
         except LogError as exc:
             raise NodeStartError(f'replay: {exc}') from None
-        selected = [t for t in (topics or []) if t] or list(log.messages)
+        chosen = [t for t in (topics or []) if t]
+        selected = chosen or list(log.messages)
         unknown = [t for t in selected if t not in log.messages]
         if unknown:
             raise NodeStartError(f"replay: {path} has no topic {', '.join(unknown)} "
                                  f"(it has {', '.join(log.messages)})")
+        without_class = [t for t in selected if log.types[t] not in MESSAGE_CLASSES]
+        if chosen and without_class:
+            raise NodeStartError(f'replay: no message class for {log.types[without_class[0]]} '
+                                 f'({without_class[0]}) in this ROS install')
+        if without_class:   # /tf: tf2_msgs is not in common_interfaces
+            self.get_logger().warning(
+                'not replayed (no message class in this ROS install): ' + ', '.join(
+                    f'{t} ({log.types[t]})' for t in without_class))
+            selected = [t for t in selected if t not in without_class]
         self.publishers_ = {}
         for topic in selected:
-            cls = MESSAGE_CLASSES.get(log.types[topic])
-            if cls is None:
-                raise NodeStartError(f'replay: no message class for {log.types[topic]}')
+            cls = MESSAGE_CLASSES[log.types[topic]]
             self.publishers_[topic] = self.create_publisher(cls, topic,
                                                             recorded_qos(log.qos.get(topic)))
         self.clock_pub = None
