@@ -52,6 +52,11 @@ except ImportError:   # common_interfaces alone (the PyPI wheels) has no tf2_msg
     pass
 
 
+# the robot's frames are written every ROBOT_BATCH samples of a tree (2 s at 500 Hz, about
+# 25 ms of the recorder's time), and the rest at the close: what it holds stays bounded
+ROBOT_BATCH = 1000
+
+
 PARAMETERS = [
     ('output', '', 'MCAP file to write (its folder must exist)',
      lambda v: None if isinstance(v, str) and v else 'must be a file path'),
@@ -95,8 +100,9 @@ class RecorderNode(FwfrNode):
         self.newest = {ifc.JOINT_STATES: -1, ifc.CLOCK: -1}   # newest stamp held (ns)
         self.last_message = time.monotonic()
         # the raw /joint_states and true states, with their log times: the robot's frames
-        # (/tf) are computed from them once the run is in (shutdown_hook), not on its way
+        # (/tf) are computed from them in batches and at the close, not on their way
         self.angles: dict = {topic: [] for topic in TREES.values()}
+        self.urdf = self.scenario.urdf()
         self.progress_pub = self.create_publisher(UInt64, ifc.RECORDER_PROGRESS,
                                                   qos(ifc.RECORDER_PROGRESS))
         self.streams = [
@@ -127,8 +133,10 @@ class RecorderNode(FwfrNode):
                 self.newest[topic] = max(self.newest[topic], stamp)
         log_time = self.get_clock().now().nanoseconds
         self.log.write(topic, log_time, data)
-        if topic in self.angles:   # for the robot's frames at the close: a reference, no work
+        if topic in self.angles:   # for the robot's frames: a reference, no work now
             self.angles[topic].append((log_time, data))
+            if len(self.angles[topic]) >= ROBOT_BATCH:
+                self._write_robot()
         self.count += 1
         self.per_topic[topic] += 1
         held = self.per_topic[ifc.JOINT_STATES]
@@ -172,11 +180,16 @@ class RecorderNode(FwfrNode):
             self.expected_samples - (self.first_sample or 0)
         self.log.add_metadata({'run_samples': run_samples,
                                'held': dict(self.per_topic)})
-        # the URDF and the links' frames of every sample held (core/logs/robot_frames.py)
-        write_robot_of_messages(self.log, self.scenario.urdf(), self.scenario.model.lengths,
-                                self.angles)
+        self._write_robot()
         self.log.close()
         print(f'[recorder] closed {self.log.path} with {self.count} messages', flush=True)
+
+
+    def _write_robot(self) -> None:
+        """Write the URDF and the links' frames of the samples held (core/logs/robot_frames)."""
+        write_robot_of_messages(self.log, self.urdf, self.scenario.model.lengths, self.angles)
+        for held in self.angles.values():
+            held.clear()
 
 
 def main(args=None):

@@ -119,6 +119,10 @@ class LogWriter:
         self._sequence[topic] = 0
         return channel
 
+    def has_topic(self, topic: str) -> bool:
+        """Tell whether add_topic has registered topic."""
+        return topic in self._channels
+
     def write(self, topic: str, log_time_ns: int, data: bytes,
               publish_time_ns: Optional[int] = None):
         """Write one serialized message to a topic registered with add_topic."""

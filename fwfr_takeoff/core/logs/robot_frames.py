@@ -60,16 +60,19 @@ def write_robot(log, urdf: str, lengths, trees: dict, first_ns: int) -> int:
 
     trees: {prefix: (stamps_ns (samples,), log_times_ns (samples,), q (samples, n))}; each
     sample's transforms go at its log time, the description and the static frames at
-    first_ns (latched: a viewer that opens the log anywhere has them).
+    first_ns (latched: a viewer that opens the log anywhere has them) by the first call
+    only: a long run is written in batches.
     """
-    log.add_topic(ROBOT_DESCRIPTION, 'std_msgs/msg/String',
-                  qos_profile_yaml(depth=1, transient_local=True))
-    log.add_topic(TF_STATIC, 'tf2_msgs/msg/TFMessage',
-                  qos_profile_yaml(depth=1, transient_local=True))
-    log.add_topic(TF, 'tf2_msgs/msg/TFMessage', qos_profile_yaml(depth=100))
-    log.write(ROBOT_DESCRIPTION, first_ns, cdr.encode_string(urdf))
-    statics = [tip_transform(lengths, prefix) for prefix in trees]
-    log.write(TF_STATIC, first_ns, cdr.encode_tf([(first_ns, *static) for static in statics]))
+    if not log.has_topic(ROBOT_DESCRIPTION):
+        log.add_topic(ROBOT_DESCRIPTION, 'std_msgs/msg/String',
+                      qos_profile_yaml(depth=1, transient_local=True))
+        log.add_topic(TF_STATIC, 'tf2_msgs/msg/TFMessage',
+                      qos_profile_yaml(depth=1, transient_local=True))
+        log.add_topic(TF, 'tf2_msgs/msg/TFMessage', qos_profile_yaml(depth=100))
+        log.write(ROBOT_DESCRIPTION, first_ns, cdr.encode_string(urdf))
+        statics = [tip_transform(lengths, prefix) for prefix in trees]
+        log.write(TF_STATIC, first_ns,
+                  cdr.encode_tf([(first_ns, *static) for static in statics]))
     written = 0
     for prefix, (stamps, log_times, q) in trees.items():
         frames = joint_transforms(lengths, q, prefix)
