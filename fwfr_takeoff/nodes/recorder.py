@@ -184,7 +184,6 @@ class RecorderNode(FwfrNode):
         self.log.close()
         print(f'[recorder] closed {self.log.path} with {self.count} messages', flush=True)
 
-
     def _write_robot(self) -> None:
         """Write the URDF and the links' frames of the samples held (core/logs/robot_frames)."""
         write_robot_of_messages(self.log, self.urdf, self.scenario.model.lengths, self.angles)
