@@ -13,6 +13,7 @@ import subprocess
 import threading
 import time
 import tty
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -329,15 +330,18 @@ def _pil(tmp_path, *args, scenario='paper_experiment', duration=6.0):
                           env=localhost_by_default(dict(os.environ)))
 
 
-def test_the_bridge_stopped_mid_run_leaves_the_image_to_zero_the_drives(image, tmp_path):
-    """The plant node (the bridge) killed mid-run: within the watchdog, the drives are off."""
-    out = tmp_path / 'run'
+def _pil_killing(out: Path, pid_file: Path, after_s: float, *args: str) -> tuple:
+    """
+    Run a 20 s pil into out; SIGKILL the process of pid_file once its log passes after_s.
+
+    Return (exit code, stdout, stderr) of the pil command.
+    """
     proc = subprocess.Popen(CLI + ['pil', 'paper_experiment', '--profile', 'prototype',
-                                   '--set', 'timing.duration=20', '-o', str(out), '--truth',
-                                   str(tmp_path / 'truth.npz'), '--no-plots'],
+                                   '--set', 'timing.duration=20', '-o', str(out), *args,
+                                   '--no-plots'],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             env=localhost_by_default(dict(os.environ)))
-    log, pid_file = out / 'paper_experiment.mcap', out / 'nodes' / 'plant.pid'
+    log = out / 'paper_experiment.mcap'
     deadline = time.monotonic() + 300
     while time.monotonic() < deadline and proc.poll() is None:
         time.sleep(0.2)
@@ -345,10 +349,19 @@ def test_the_bridge_stopped_mid_run_leaves_the_image_to_zero_the_drives(image, t
             clocks = read_log(log).messages.get(ifc.CLOCK, []) if log.is_file() else []
         except Exception:   # the recorder has not written its head yet
             continue
-        if pid_file.is_file() and clocks and cdr.decode_clock(clocks[-1][1]) > 3e9:
+        if pid_file.is_file() and clocks and cdr.decode_clock(clocks[-1][1]) > after_s * 1e9:
             os.kill(int(pid_file.read_text()), 9)
             break
     stdout, stderr = proc.communicate(timeout=300)
+    return proc.returncode, stdout, stderr
+
+
+def test_the_bridge_stopped_mid_run_leaves_the_image_to_zero_the_drives(image, tmp_path):
+    """The plant node (the bridge) killed mid-run: within the watchdog, the drives are off."""
+    out = tmp_path / 'run'
+    log = out / 'paper_experiment.mcap'
+    _, stdout, stderr = _pil_killing(out, out / 'nodes' / 'plant.pid', 3.0,
+                                     '--truth', str(tmp_path / 'truth.npz'))
     assert 'the plant: did not finish (exit -9)' in stdout, stdout + stderr
     truth = np.load(tmp_path / 'truth.npz')
     enabled = truth['enabled']
@@ -388,24 +401,9 @@ def test_a_plant_that_stops_answering_is_said_and_the_torques_go_off(image, tmp_
 
 def test_qemu_gone_mid_run_is_said_and_the_log_is_kept(image, tmp_path):
     """The image's port closes (QEMU killed): one line, the run stops, its log readable."""
-    proc = subprocess.Popen(CLI + ['pil', 'paper_experiment', '--profile', 'prototype',
-                                   '--set', 'timing.duration=20', '-o', str(tmp_path),
-                                   '--no-plots'],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            env=localhost_by_default(dict(os.environ)))
     log = tmp_path / 'paper_experiment.mcap'
-    deadline = time.monotonic() + 300
-    while time.monotonic() < deadline and proc.poll() is None:
-        time.sleep(0.2)
-        try:
-            clocks = read_log(log).messages.get(ifc.CLOCK, []) if log.is_file() else []
-        except Exception:   # the recorder has not written its head yet
-            continue
-        if clocks and cdr.decode_clock(clocks[-1][1]) > 2e9:
-            os.kill(int((tmp_path / 'qemu.pid').read_text()), 9)
-            break
-    stdout, stderr = proc.communicate(timeout=300)
-    assert proc.returncode != 0, stdout + stderr
+    returncode, stdout, stderr = _pil_killing(tmp_path, tmp_path / 'qemu.pid', 2.0)
+    assert returncode != 0, stdout + stderr
     said = [line for line in stderr.splitlines() if line.startswith('pil: QEMU exited')]
     assert len(said) == 1 and 'its log kept' in said[0], stderr
     assert len(read_log(log).messages[ifc.JOINT_STATES]) > 500
