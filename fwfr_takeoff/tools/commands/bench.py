@@ -131,7 +131,8 @@ def bridge(folder: Path, seconds: float, bridge_changes: dict | None = None) -> 
         emulator.terminate()
         emulator.wait(timeout=30)
     _, values = final_status(folder)
-    refused = 'refused by the OS' in (folder / 'nodes' / 'plant.log').read_text()
+    refused = any('serial.tty_worker_priority' in line and 'refused' in line   # its warning
+                  for line in (folder / 'nodes' / 'plant.log').read_text().splitlines())
     return {'bridge_on_intended_percent': float(values['on_intended_cycle_percent']),
             'bridge_latency_p99_ms': float(values['latency_p99_ms']),
             'bridge_priority_refused': refused}
