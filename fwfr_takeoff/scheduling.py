@@ -26,18 +26,19 @@ def set_fifo_priority(priority: int) -> Optional[str]:
     return None
 
 
-def set_idle_priority() -> Optional[str]:
+def set_nice(value: int) -> Optional[str]:
     """
-    Put every thread of this process under SCHED_IDLE: it runs only on a core nothing else wants.
+    Give every thread of this process the niceness value (19: the least CPU beside others).
 
-    For a viewer beside the graph (foxglove_live): on 2 cores, its CPU is the recorder's
-    and the graph's. Any user may lower its own priority; return None, or why not.
+    For a viewer beside the graph (foxglove_live): on 2 cores its CPU is the recorder's and
+    the graph's, yet it must get some (under SCHED_IDLE a 4 s run's viewer was sometimes
+    given none and sent nothing). Any user may lower its own priority; None, or why not.
     """
     try:
         for tid in os.listdir('/proc/self/task'):
-            os.sched_setscheduler(int(tid), os.SCHED_IDLE, os.sched_param(0))
-    except (OSError, AttributeError) as exc:
-        return str(getattr(exc, 'strerror', exc))
+            os.setpriority(os.PRIO_PROCESS, int(tid), value)
+    except OSError as exc:
+        return str(exc.strerror)
     return None
 
 

@@ -35,6 +35,7 @@ class FoxgloveClient(threading.Thread):
         self.port = port
         self.received: dict = {}    # topic -> [(log_time_ns, payload)]
         self.connected = threading.Event()
+        self.advertised: list = []
 
     def run(self):
         deadline = time.monotonic() + 120
@@ -48,7 +49,7 @@ class FoxgloveClient(threading.Thread):
                     return
                 time.sleep(0.1)
         self.connected.set()
-        subscriptions = {}
+        subscriptions, subscribed = {}, set()
         with ws:
             while True:
                 try:
@@ -58,8 +59,12 @@ class FoxgloveClient(threading.Thread):
                 if isinstance(message, str):
                     op = json.loads(message)
                     if op['op'] == 'advertise':
+                        self.advertised += [(c['id'], c['topic']) for c in op['channels']]
                         new = []
                         for channel in op['channels']:
+                            if channel['id'] in subscribed:   # advertised again
+                                continue
+                            subscribed.add(channel['id'])
                             subscriptions[len(subscriptions) + 1] = channel['topic']
                             new.append({'id': len(subscriptions), 'channelId': channel['id']})
                         ws.send(json.dumps({'op': 'subscribe', 'subscriptions': new}))
@@ -87,7 +92,8 @@ def test_a_client_gets_the_joint_states_the_frames_and_the_robot_of_a_live_run(t
     got = client.received
     samples = round(seconds / load_scenario('paper_sim').sample_period) + 1
     # best effort on a shared machine: most samples, at the run's pace (not a backlog)
-    states = got[ifc.JOINT_STATES]
+    states = got.get(ifc.JOINT_STATES, [])
+    assert states, (sorted(got), client.advertised)
     assert len(states) >= 0.5 * samples, {topic: len(v) for topic, v in got.items()}
     span_s = (states[-1][0] - states[0][0]) / 1e9
     assert len(states) / span_s > 0.5 * 500, span_s

@@ -31,10 +31,11 @@ from ..core.logs import cdr
 from ..core.logs.cdr_fixed import JointStateLayout
 from ..core.logs.robot_frames import (ROBOT_DESCRIPTION, TF, TF_STATIC, TREES,
                                       joint_transforms, tip_transform)
-from ..scheduling import set_idle_priority
+from ..scheduling import set_nice
 from .common import FwfrNode, NodeStartError, run
 
 SIGNALS = '/fwfr/view/signals'
+VIEWER_NICE = 10   # below the graph and the recorder, still given a share of a busy core
 VIEWED = {ifc.JOINT_STATES: JointState, ifc.TRUE_STATE: JointState,
           ifc.JOINT_COMMANDS: JointState, ifc.REFERENCE: JointState,
           ifc.OBSERVER: Float64MultiArray, ifc.DIAGNOSTICS: DiagnosticArray}
@@ -94,10 +95,9 @@ class FoxgloveLiveNode(FwfrNode):
         self.create_timer(1.0, self.send_description,
                           clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.send_description()
-        refused = set_idle_priority()   # never the graph's or the recorder's CPU
+        refused = set_nice(VIEWER_NICE)   # the graph's and the recorder's CPU first
         if refused:
-            self.get_logger().warning(f'SCHED_IDLE refused by the OS ({refused}): the '
-                                      'ordinary scheduler')
+            self.get_logger().warning(f'niceness {VIEWER_NICE} refused by the OS ({refused})')
         self.get_logger().info(f'serving the graph to Foxglove on ws://'
                                f"{self.node_parameters['host']}:{self.server.port}")
 
@@ -112,10 +112,11 @@ class FoxgloveLiveNode(FwfrNode):
             [(0, *tip_transform(self.lengths, prefix)) for prefix in TREES]))
 
     def on_message(self, topic: str, data: bytes):
-        # the work of a topic only while a viewer takes it (on 2 cores every sample's
-        # work here is CPU the graph does not get)
-        if self.channels[topic].has_sinks():
-            self.channels[topic].log(bytes(data))
+        # the bytes as they came, always (the SDK drops them where no viewer takes them):
+        # sent only while has_sinks(), the whole /joint_states channel never reached a
+        # subscribed client in 2 of 9 runs (not explained); the frames and the signals,
+        # which cost work here, are computed only while a viewer takes them
+        self.channels[topic].log(bytes(data))
         if topic in (ifc.JOINT_STATES, ifc.TRUE_STATE):
             drawn = self.transforms.has_sinks()
             if not (drawn or (topic == ifc.JOINT_STATES and self.signals.has_sinks())):
