@@ -31,8 +31,8 @@ def set_nice(value: int) -> Optional[str]:
     Give every thread of this process the niceness value (19: the least CPU beside others).
 
     For a viewer beside the graph (foxglove_live): on 2 cores its CPU is the recorder's and
-    the graph's, yet it must get some (under SCHED_IDLE a 4 s run's viewer was sometimes
-    given none and sent nothing). Any user may lower its own priority; None, or why not.
+    the graph's, yet it must get some (SCHED_IDLE may give it none while a core is busy).
+    Any user may lower its own priority; None, or why not.
     """
     try:
         for tid in os.listdir('/proc/self/task'):
