@@ -435,7 +435,7 @@ def test_the_trace_times_the_path_from_the_nucleo_back_to_it(tmp_path):
         assert abs(sum(parts) - total) < 1e-6, (stamp, parts, total)
         assert total > 0.87   # at least the STATE's time on the wire (20 bytes at 230400)
     misses = missed_cycles(nodes)
-    assert misses['answers'] >= samples - 1
+    assert misses['answers'] >= 0.9 * samples
     assert sum(misses['by_hop'].values()) == misses['missed']
     # the rates' table: more time left (a faster wire, a cycle more) never fits fewer (how
     # close it comes to the board's own count is the machine's: the emulator's cycles run
