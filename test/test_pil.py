@@ -137,6 +137,25 @@ class PilBoard:
             self.frames += [f for f in self.reader.feed(data)
                             if not isinstance(f, pr.ProtocolError)]
 
+    def read_states(self, states: int) -> None:
+        """Take the image's frames until `states` more STATEs have come (60 s at most).
+
+        Counted in the image's cycles, not in host time: under a loaded host QEMU's
+        instruction-counted clock runs behind the wall's, and a wait of 0.3 s host time
+        was 25 cycles here and fewer in CI.
+        """
+        wanted = len(self.of(pr.State)) + states
+        self.read(60.0, until=lambda: len(self.of(pr.State)) >= wanted)
+        assert len(self.of(pr.State)) >= wanted, 'the image stopped sending STATEs'
+
+    def next_status(self) -> pr.Status:
+        """Take the image's frames until a STATUS newer than every frame so far; return it."""
+        taken = len(self.frames)
+        self.read(60.0, until=lambda: any(isinstance(f, pr.Status) for f in self.frames[taken:]))
+        newer = [f for f in self.frames[taken:] if isinstance(f, pr.Status)]
+        assert newer, 'the image sent no STATUS in 60 s'
+        return newer[0]
+
     def of(self, kind) -> list:
         return [f for f in self.frames if isinstance(f, kind)]
 
@@ -191,7 +210,7 @@ def test_a_silent_pc_trips_the_images_watchdog_and_the_drives_go_off(board):
     b.answer(200, knee=500)                     # the knee driven: enabled, on its cycle
     assert b.of(pr.State)[-1].flags & pr.ENABLED
     last = b.of(pr.State)[-1].sample            # its COMMAND is the last one sent
-    b.read(0.5)                                 # the PC goes silent
+    b.read_states(2 * WATCHDOG_CYCLES)          # the PC goes silent
     states = [s for s in b.of(pr.State) if s.sample > last]
     tripped = next(s for s in states if s.flags & pr.WATCHDOG)
     assert not tripped.flags & pr.ENABLED
@@ -202,7 +221,7 @@ def test_a_silent_pc_trips_the_images_watchdog_and_the_drives_go_off(board):
     # and the drives: the ESCON's enable low, no torque on the robot from that cycle on
     drives = {cycle: enabled for cycle, enabled, _, _ in b.plant.drives}
     assert drives[tripped.sample] is False and drives[tripped.sample - 1] is True
-    assert b.of(pr.Status)[-1].watchdog_trips == 1
+    assert b.next_status().watchdog_trips == 1
 
 
 def _v1_hello() -> bytes:
@@ -226,17 +245,17 @@ def test_the_session_starts_at_cycle_0_and_a_status_follows_every_50th_state(boa
 def test_a_refused_hello_ends_the_session_and_counts_as_a_frame_taken(board):
     b = board()
     assert b.hello().accepted
-    b.read(0.2)
+    b.read_states(50)
     refused = b.hello(version=3)                 # another version: refused ...
     assert not refused.accepted and refused.version == 2
-    b.read(0.1)
-    streaming = len(b.of(pr.State))
     b.read(0.3)
-    assert len(b.of(pr.State)) == streaming      # ... and the session it ran in is over
+    # ... and the session it ran in is over: no STATE after the refusal on the wire (the
+    # image takes a frame and runs a cycle in one loop, so the order is the image's)
+    at = next(i for i, f in enumerate(b.frames) if f is refused)
+    assert not any(isinstance(f, pr.State) for f in b.frames[at:])
     assert not b.hello(raw=_v1_hello()).accepted   # version 1 (3 bytes): refused too
     assert b.hello().accepted                    # a new session
-    b.read(0.2, until=lambda: b.of(pr.Status) and b.of(pr.Status)[-1].frames_ok >= 4)
-    status = b.of(pr.Status)[-1]
+    status = b.next_status()
     # every HELLO was a valid frame it took, the refused ones too; no error counted
     assert status.frames_ok >= 4 and status.other_errors == status.crc_errors == 0
 
@@ -253,7 +272,7 @@ def test_disabled_commands_keep_the_watchdog_off_and_name_themselves(board):
     # an enable byte other than 0 and 1 enables, as a nonzero byte does
     last = b.of(pr.State)[-1].sample
     os.write(b.fd, _command_with_enable(200, last, 2, 300))
-    b.read(0.1, until=lambda: any(s.command_seq == 200 for s in b.of(pr.State)))
+    b.read(10.0, until=lambda: any(s.command_seq == 200 for s in b.of(pr.State)))
     applied = next(s for s in b.of(pr.State) if s.command_seq == 200)
     assert applied.flags & pr.ENABLED and applied.sample == last + 2
 
@@ -269,18 +288,18 @@ def test_after_a_trip_no_command_from_before_it_drives_again(board):
     b = board()
     assert b.hello().accepted
     b.answer(100, knee=500)
-    b.read(0.3)                                   # silent: the watchdog trips
+    b.read_states(2 * WATCHDOG_CYCLES)            # silent: the watchdog trips
     tripped = [s for s in b.of(pr.State) if s.flags & pr.WATCHDOG]
     assert tripped and tripped[-1].command_seq == 0 and not tripped[-1].flags & pr.ENABLED
     newest = b.of(pr.State)[-1].sample
     seq = b.command(newest, knee=700)              # one COMMAND after the trip
-    b.read(0.2, until=lambda: any(s.command_seq == seq and s.flags & pr.ENABLED
+    b.read(10.0, until=lambda: any(s.command_seq == seq and s.flags & pr.ENABLED
                                   for s in b.of(pr.State)))
     after = [s for s in b.of(pr.State) if s.sample > newest]
     first = next(s for s in after if s.flags & pr.ENABLED)
     assert first.command_seq == seq and first.sample == newest + 2   # its own cycle
     assert not any(s.flags & pr.ENABLED for s in after if s.sample < first.sample)
-    assert b.of(pr.Status)[-1].watchdog_trips >= 1
+    assert b.next_status().watchdog_trips >= 1
 
 
 def test_of_the_due_commands_the_last_to_arrive_applies(board):
@@ -291,7 +310,7 @@ def test_of_the_due_commands_the_last_to_arrive_applies(board):
     newest = b.of(pr.State)[-1].sample
     first = b.command(newest, knee=200)          # for the newest sample
     second = b.command(newest - 1, knee=300)     # then one for the sample before it
-    b.read(0.1, until=lambda: b.of(pr.State)[-1].sample >= newest + 3)
+    b.read(10.0, until=lambda: b.of(pr.State)[-1].sample >= newest + 3)
     applied = {s.sample: s.command_seq for s in b.of(pr.State)}
     assert applied[newest + 2] == second and first not in applied.values()
 

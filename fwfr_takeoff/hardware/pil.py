@@ -228,6 +228,8 @@ class PilPlant:
                 reply = self.take(buffer)
                 if reply:
                     link.sendall(reply)
+        except (BrokenPipeError, ConnectionResetError):
+            return   # QEMU went away mid-answer: the link closed, as recv's b'' says
         finally:
             selector.close()
 
