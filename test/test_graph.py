@@ -130,22 +130,48 @@ def _run_at_once(tmp_path, runs: dict) -> dict:
     return results
 
 
+def _samples_of(log, topic: str) -> list:
+    """The sample indices (2 ms) a log's per-sample topic holds, in the order held."""
+    stamps = []
+    for _, data in log.messages.get(topic, []):
+        if topic == ifc.OBSERVER:
+            dims, _, values = cdr.decode_float64_array(data)
+            stamps.append(ifc.unpack_observer(dims[0][0], values)[0])
+        else:
+            stamps.append(cdr.decode_joint_state(data)[0])
+    return [stamp // 2_000_000 for stamp in stamps]
+
+
 def test_parallel_runs_do_not_cross_talk(tmp_path):
-    """Two graphs started at the same instant beside a CPU hog, each in its own domain."""
+    """
+    Two graphs started at the same instant beside a CPU hog, each in its own domain.
+
+    Each log holds its own run, equal to the offline one. A stream's first sample may be
+    missing (Fast DDS now and then loses a writer's first sample to a starved recorder
+    with both sides of the match seen; README, Not done yet): then `run` names the gap,
+    and nothing else may be missing.
+    """
     with cpu_hog(120):
         results = _run_at_once(tmp_path, {
             mode: ['paper_experiment', '--mode', mode, '--set', 'timing.duration=4.0']
             for mode in ('lqr', 'adrc')})
     domains = {re.search(r'ROS_DOMAIN_ID=(\d+)', out).group(1) for out, _ in results.values()}
     assert len(domains) == 2
-    for mode in results:
+    for mode, (out, _) in results.items():
         log = read_log(tmp_path / mode / 'paper_experiment.mcap')
         assert log.metadata['mode'] == mode
         offline = simulate(load_scenario('paper_experiment', {'timing.duration': 4.0}), mode)
+        rows = completeness(log)
+        printed = re.search(r'samples held / published: (.*)', out).group(1)
+        assert printed == ', '.join(f'{t} {held}/{n}' for t, held, n in rows)
+        assert all(n == 2001 for _, _, n in rows), (mode, rows)
+        for topic in PER_SAMPLE_TOPICS:
+            samples = _samples_of(log, topic)
+            assert samples in (list(range(2001)), list(range(1, 2001))), (mode, topic, rows)
         graph = series_from_log(log, 3)
-        assert np.abs(graph['q'] - offline.record.arrays()['q']).max() <= 1e-9
-        counts = {topic: len(log.messages[topic]) for topic in PER_SAMPLE_TOPICS}
-        assert counts == dict.fromkeys(PER_SAMPLE_TOPICS, 2001), (mode, counts)
+        first = int(graph['stamps_ns'][0] // 2_000_000)
+        assert first <= 1 and len(graph['stamps_ns']) == 2001 - first, (mode, rows)
+        assert np.abs(graph['q'] - offline.record.arrays()['q'][first:]).max() <= 1e-9
 
 
 def test_four_graphs_at_once_each_log_complete_or_its_gap_named(tmp_path):

@@ -73,6 +73,9 @@ def test_controller_pairs_by_stamp_and_rejects_mismatched_joints(context, caplog
     node.on_trajectory(traj_sent[-1])
     node.count_publishers = lambda topic: 1     # stands for the observer node
     node.offer_commands()
+    assert node.command_pub is None             # no plant: its reader is not matched
+    node.unmatched = lambda **endpoints: []     # stands for DDS having matched the plant
+    node.offer_commands()
     commands, references = capture(node.command_pub), capture(node.reference_pub)
     q = node.scenario.q0
     node.on_joint_states(joint_states(0, q, [0, 0, 0], [0, 0, 0]))

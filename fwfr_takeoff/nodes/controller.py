@@ -41,8 +41,9 @@ class ControllerNode(FwfrNode):
         self.state_layout = ifc.joint_states_layout(self.n)
         self.command_layout = ifc.commands_layout(self.n)
         self.reference_layout = ifc.reference_layout(self.n)
-        self.create_subscription(JointState, ifc.JOINT_STATES, self.on_joint_states,
-                                 qos(ifc.JOINT_STATES), raw=True)
+        self.state_sub = self.create_subscription(JointState, ifc.JOINT_STATES,
+                                                  self.on_joint_states,
+                                                  qos(ifc.JOINT_STATES), raw=True)
         self.create_subscription(Float64MultiArray, ifc.TRAJECTORY, self.on_trajectory,
                                  qos(ifc.TRAJECTORY))
         if self.stage.needs_observer:
@@ -57,6 +58,10 @@ class ControllerNode(FwfrNode):
         if not self.trajectory_received:
             return
         if self.stage.needs_observer and self.count_publishers(ifc.OBSERVER) < 1:
+            return
+        # matched by DDS on this side too: a reliable reader drops what a writer it has not
+        # yet matched sends, and the plant starts once it sees this node's publisher
+        if self.unmatched(readers=[(self.state_sub, 1)]):
             return
         self.command_pub = self.create_publisher(JointState, ifc.JOINT_COMMANDS,
                                                  qos(ifc.JOINT_COMMANDS))
