@@ -17,7 +17,8 @@ from ..core.ident.identification import IdentificationError
 from ..core.logs.mcap_log import LogError
 from ..core.sim.parameters import ConfigError
 from .commands import (analysis, bench, bringup, description, graph, hardware, identify, logs,
-                       pil, simulation)
+                       pil, simulation, tune)
+from .engine import EngineError
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -26,8 +27,8 @@ def build_parser() -> argparse.ArgumentParser:
         description='Balance a flapping-wing robot on a branch before take-off: simulate, '
                     'analyse and compare the leg controllers, run the ROS graph, study logs.')
     sub = parser.add_subparsers(dest='command', required=True, metavar='COMMAND')
-    for module in (simulation, analysis, graph, hardware, pil, bringup, logs, identify, bench,
-                   description):
+    for module in (simulation, analysis, tune, graph, hardware, pil, bringup, logs, identify,
+                   bench, description):
         module.register(sub)
     return parser
 
@@ -36,7 +37,7 @@ def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)
-    except (ConfigError, LogError, IdentificationError, BringupError) as exc:
+    except (ConfigError, LogError, IdentificationError, BringupError, EngineError) as exc:
         print(f'fwfr-takeoff: error: {exc}', file=sys.stderr)
         return 2
     except KeyboardInterrupt:

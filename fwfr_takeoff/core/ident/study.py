@@ -6,7 +6,7 @@ the identified model. Per draw: every mass, link length and centre of mass (its 
 along the link) of the true plant uniform within ±spread of the nominal model's, the hip's
 torque gain within ±spread of 1, and joint friction uniform within 0.5-1.5 times
 `FRICTION` (the 100:1 harmonic drive of the knee and the hip servo's gearbox: no datasheet
-gives them at this scale, the values are a class assumption, stated in the README). Two
+gives them at this scale, the values are a class assumption, stated in the docs). Two
 excitation runs of that plant with the profile's sensors and actuators (two noise seeds):
 the first is fitted, the second validates. Then the target scenario with the same plant,
 once with the nominal model in the controllers and once with the identified one (and the
@@ -49,48 +49,60 @@ def draw_plants(model, draws: int, spread: float, seed: int):
                    viscous_friction=viscous, coulomb_friction=coulomb)
 
 
+_PER_CHAIN = ('masses', 'lengths', 'com_along', 'com_across', 'inertia', 'torque_gain',
+              'viscous_friction', 'coulomb_friction')
+
+
 def one_plant(plants, r: int):
     """Return chain r of a batch of chains (`draw_plants`) as a chain of its own."""
-    return replace(plants, **{key: getattr(plants, key)[r] for key in (
-        'masses', 'lengths', 'com_along', 'com_across', 'inertia', 'torque_gain',
-        'viscous_friction', 'coulomb_friction')})
+    return replace(plants, **{key: getattr(plants, key)[r] for key in _PER_CHAIN})
 
 
-def _excitation_logs(excitation: Scenario, plants, draws: int, seed: int) -> list:
-    results = simulate_batch(excitation, draws, plant_model=plants,
-                             seeds=[seed + r for r in range(draws)])
+def some_plants(plants, runs: list):
+    """Return the chains `runs` of a batch of chains as a batch of their own."""
+    return replace(plants, **{key: getattr(plants, key)[runs] for key in _PER_CHAIN})
+
+
+def _excitation_logs(excitation: Scenario, plants, runs: list, seed: int) -> list:
+    results = simulate_batch(excitation, len(runs), plant_model=plants,
+                             seeds=[seed + r for r in runs])
     return [ident.ExcitationLog(
         Path(f'draw {r} (seed {seed + r})'), '', excitation.params,
         ifc.joint_names(excitation.model.n), result.record.stamps_ns,
         result.record.q_measured, result.record.effort_measured, excitation.sample_period)
-        for r, result in enumerate(results)]
+        for r, result in zip(runs, results)]
 
 
 def run_study(target: Scenario, excitation: Scenario, draws: int, spread: float,
-              seed: int = 0, max_excursion_deg: float = 12.0, progress=None) -> list:
+              seed: int = 0, max_excursion_deg: float = 12.0, progress=None,
+              runs=None) -> list:
     """
     Return one dict per draw: the identification's errors and both balances' outcomes.
 
-    progress(done, total), if given, is called after each stage.
+    runs: the draws to run (default all): a draw's entry does not depend on which others
+    run with it (the plants are drawn for all `draws` and each simulation of a batch is
+    its own), so a study split into chunks gives the same entries. progress(done, total),
+    if given, is called after each stage.
     """
     nominal = excitation.model
-    plants = draw_plants(nominal, draws, spread, seed)
-    total = 4 + draws
-    fitted = _excitation_logs(excitation, plants, draws, 1000 + seed)
-    validating = _excitation_logs(excitation, plants, draws, 2000 + seed)
+    runs = list(range(draws)) if runs is None else list(runs)
+    plants = some_plants(draw_plants(nominal, draws, spread, seed), runs)
+    total = 4 + len(runs)
+    fitted = _excitation_logs(excitation, plants, runs, 1000 + seed)
+    validating = _excitation_logs(excitation, plants, runs, 2000 + seed)
     if progress:
         progress(2, total)
-    balanced_nominal = simulate_batch(target, draws, plant_model=plants,
-                                      seeds=[seed + r for r in range(draws)])
+    balanced_nominal = simulate_batch(target, len(runs), plant_model=plants,
+                                      seeds=[seed + r for r in runs])
     if progress:
         progress(3, total)
     out = []
-    for r in range(draws):
-        plant = one_plant(plants, r)
+    for i, r in enumerate(runs):
+        plant = one_plant(plants, i)
         entry: dict = {'draw': r}
-        entry['nominal'] = _outcome(target, balanced_nominal[r], max_excursion_deg)
+        entry['nominal'] = _outcome(target, balanced_nominal[i], max_excursion_deg)
         try:
-            result = ident.fit(nominal, [fitted[r]])
+            result = ident.fit(nominal, [fitted[i]])
             realized = ident.realize(result, nominal)
         except ident.IdentificationError as exc:
             entry['error'] = str(exc)
@@ -107,9 +119,9 @@ def run_study(target: Scenario, excitation: Scenario, draws: int, spread: float,
         entry['condition'] = result.condition
         entry['clearance_deg'] = result.clearance_deg
         entry['validation_relative'] = ident.prediction_error(
-            result, nominal, [validating[r]])[1].tolist()
+            result, nominal, [validating[i]])[1].tolist()
         entry['validation_nominal_relative'] = ident.prediction_error(
-            None, nominal, [validating[r]])[1].tolist()
+            None, nominal, [validating[i]])[1].tolist()
         # what the controllers take from the file: the model and the hip's compensation
         model_values = {k: v for k, v in realized.items()
                         if k.startswith(('model.', 'controller.fl_'))}
@@ -118,7 +130,7 @@ def run_study(target: Scenario, excitation: Scenario, draws: int, spread: float,
         entry['identified'] = _outcome(identified, balanced, max_excursion_deg)
         out.append(entry)
         if progress:
-            progress(4 + r, total)
+            progress(4 + i, total)
     if progress:
         progress(total, total)
     return out

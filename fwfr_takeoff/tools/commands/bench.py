@@ -193,7 +193,7 @@ ROWS = [  # (key, label, format, goal)
      '{:.2f}', '<= 2x floor missed + 0.1'),
 ]
 # the kernel's tty workers above the graph for the bridge's run beside the hog (the node's
-# serial.tty_worker_priority; README, "On a busy PC")
+# serial.tty_worker_priority; docs, "On a busy PC")
 TTY_WORKERS = {'serial.tty_worker_priority': 45}
 # the rows measured again beside a CPU-bound process (--hog): the busy PC on the bench
 HOG_ROWS = ['floor_lockstep_ms_per_sample', 'lockstep_ms_per_sample', 'lockstep_over_floor',
@@ -243,7 +243,81 @@ class CpuHog:
         self.process.wait()
 
 
+def studies(runs: int, step) -> dict:
+    """
+    Time the study engine against the single-machine path before it, and its scaling.
+
+    The same chunks of a Monte-Carlo study (paper_sim, prototype, 4 s, ±10 % masses and
+    lengths) on a fork pool of the machine's cores (the path before the engine) and on the
+    engine's local Dask cluster of as many workers, start-up included; the numbers must be
+    the same. Then a quarter of the runs on 1 and on 2 workers for the scaling.
+    """
+    from multiprocessing import get_context
+    from ..engine import StudyEngine
+    from .simulation import study_chunk, study_chunks
+    scenario = load_scenario('paper_sim', {'timing.duration': 4.0}, profile='prototype')
+    mode = scenario.params['controller.mode']
+    vary = {'masses': 0.1, 'lengths': 0.1}
+    jobs = os.cpu_count() or 1
+
+    def on_engine(workers, count):
+        chunks = study_chunks(scenario, count, 7, vary, mode)
+        start = time.perf_counter()
+        with StudyEngine(workers) as engine:
+            parts = engine.map(study_chunk, chunks)
+        return time.perf_counter() - start, [m for part in parts for m in part], len(chunks)
+    chunks = study_chunks(scenario, runs, 7, vary, mode)
+    step(f'studies: {runs} draws of 4 s on a fork pool of {jobs}')
+    start = time.perf_counter()
+    with get_context('fork').Pool(jobs) as pool:
+        parts = pool.starmap(study_chunk, [args for _, args in chunks])
+    pool_s = time.perf_counter() - start
+    step(f'studies: the same on the engine\'s local cluster of {jobs}')
+    engine_s, metrics, tasks = on_engine(jobs, runs)
+    same = metrics == [m for part in parts for m in part]
+    quarter = max(1, runs // 4)
+    step(f'studies: {quarter} draws on 1 and on 2 workers')
+    one_s = on_engine(1, quarter)[0]
+    two_s = on_engine(2, quarter)[0]
+    return {'studies_runs': runs, 'studies_tasks': tasks, 'studies_pool_s': pool_s,
+            'studies_engine_s': engine_s, 'studies_engine_over_pool': engine_s / pool_s,
+            'studies_same_numbers': same, 'studies_scaling_runs': quarter,
+            'studies_one_worker_s': one_s, 'studies_two_workers_s': two_s,
+            'studies_speedup_two': one_s / two_s,
+            'studies_run_ms': 1000 * one_s / quarter}
+
+
+def _print_studies(result: dict) -> None:
+    r = result
+    print(f"study engine ({r['studies_runs']} draws of 4 s, {r['studies_tasks']} tasks, "
+          f"{r['cores']} cores):")
+    print(f"  fork pool (before the engine)        {r['studies_pool_s']:8.1f} s")
+    print(f"  engine, local Dask cluster           {r['studies_engine_s']:8.1f} s   "
+          f"{r['studies_engine_over_pool']:.2f}x the pool (goal <= 1.1x), numbers "
+          + ('the same' if r['studies_same_numbers'] else 'DIFFERENT'))
+    print(f"  {r['studies_scaling_runs']} draws on 1 worker / 2 workers       "
+          f"{r['studies_one_worker_s']:6.1f} s / {r['studies_two_workers_s']:.1f} s   "
+          f"speed-up {r['studies_speedup_two']:.2f}x")
+    per_run = r['studies_run_ms'] / 1000
+    task_s = r['studies_runs'] / r['studies_tasks'] * per_run
+    rounds = -(-r['studies_tasks'] // 100)
+    print(f"  on 100 workers (arithmetic, not measured): {r['studies_tasks']} tasks of about "
+          f"{task_s:.2f} s ({1000 * per_run:.1f} ms a draw on one worker) in {rounds} rounds: "
+          f"about {rounds * task_s:.1f} s, plus the cluster's start and about 1 ms of the "
+          f"scheduler per task; the tasks, not the workers, then limit it: more draws or "
+          f"smaller chunks for more workers")
+
+
 def cmd_bench(args) -> int:
+    if args.studies:
+        def say(text):
+            print(f'bench: {text}...', file=sys.stderr, flush=True)
+        result = {'cores': os.cpu_count(), **studies(args.studies, say)}
+        if args.json:
+            print(json.dumps(result, indent=2))
+        else:
+            _print_studies(result)
+        return 0 if result['studies_same_numbers'] else 1
     folder = Path(tempfile.mkdtemp(prefix='fwfr-bench-'))
     result = {'cores': os.cpu_count(), 'logs': str(folder)}
 
@@ -309,5 +383,8 @@ def register(sub) -> None:
     p.add_argument('--hog', action='store_true',
                    help='measure the floor, lockstep and the bridge again beside a CPU-bound '
                         'process (a busy PC), each against the floor of that minute')
+    p.add_argument('--studies', type=int, nargs='?', const=10_000, metavar='DRAWS',
+                   help='only the study engine: DRAWS draws of 4 s (default 10000) on its '
+                        'local Dask cluster against a fork pool, and on 1 and 2 workers')
     p.add_argument('--json', action='store_true', help='print the figures as JSON')
     p.set_defaults(func=cmd_bench)

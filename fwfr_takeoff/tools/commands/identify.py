@@ -11,7 +11,8 @@ import numpy as np
 from ...core import contract as ifc
 from ...core.ident import identification as ident
 from ...core.ident import study
-from ...core.sim.scenario import load_scenario
+from ...core.sim.scenario import build_scenario, load_scenario
+from ..engine import add_engine_arguments, chunk_bounds, engine_from_args
 from .common import (Progress, add_scenario_arguments, check_output, overrides,
                      scenario_from_args)
 
@@ -151,6 +152,13 @@ def _write(path: Path, realized: dict, result: ident.Identification, validation_
     path.write_text(ident.model_file_text(values, comments), encoding='utf-8')
 
 
+def identify_chunk(target: dict, excitation: dict, draws: int, spread: float, seed: int,
+                   max_excursion: float, first: int, last: int) -> list:
+    """Run draws first..last-1 of an identification study on a worker."""
+    return study.run_study(build_scenario(target), build_scenario(excitation), draws, spread,
+                           seed, max_excursion, runs=range(first, last))
+
+
 def cmd_identify_study(args) -> int:
     if args.draws < 1:
         raise ident.IdentificationError(f'--draws must be >= 1, got {args.draws}')
@@ -158,8 +166,15 @@ def cmd_identify_study(args) -> int:
         raise ident.IdentificationError(f'--spread must be within 0-100 %, got {args.spread}')
     target = scenario_from_args(args)
     excitation = load_scenario(args.excitation, overrides(args.set), profile=args.profile)
-    entries = study.run_study(target, excitation, args.draws, args.spread / 100.0, args.seed,
-                              args.max_excursion, progress=Progress('identify-study'))
+    spec = {'command': 'identify-study', 'target': target.params,
+            'excitation': excitation.params, 'draws': args.draws, 'spread': args.spread,
+            'seed': args.seed, 'max_excursion': args.max_excursion}
+    chunks = [(f'draws-{a}-{b}', (target.params, excitation.params, args.draws,
+                                  args.spread / 100.0, args.seed, args.max_excursion, a, b))
+              for a, b in chunk_bounds(args.draws, 1)]   # a draw is seconds of work
+    with engine_from_args(args, spec) as engine:
+        parts = engine.map(identify_chunk, chunks, Progress('identify-study draws'))
+    entries = [entry for part in parts for entry in part]
     result = study.summary(entries)
     if args.json:
         print(json.dumps({'summary': result, 'draws': entries}, indent=2))
@@ -226,5 +241,6 @@ def register(sub) -> None:
     p.add_argument('--seed', type=int, default=0, help='seed of the draws (default 0)')
     p.add_argument('--max-excursion', type=float, default=12.0, metavar='DEG',
                    help='a balance succeeds if upright within this |θ1 - θ10| (default 12)')
+    add_engine_arguments(p)
     p.add_argument('--json', action='store_true', help='print every draw as JSON')
     p.set_defaults(func=cmd_identify_study)

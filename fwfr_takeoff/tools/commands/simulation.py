@@ -1,20 +1,19 @@
 """Offline commands: simulate, compare, montecarlo, and the listings of what exists."""
 from __future__ import annotations
 
+import hashlib
 import json
-import os
 import sys
-from multiprocessing import get_context
-
-import numpy as np
 
 from ...core import contract as ifc
 from ...core.control.balancers import MODES
 from ...core.logs.runlog import write_simulation
 from ...core.sim import montecarlo as mc
 from ...core.sim.parameters import REQUIRED, SPECS, ConfigError
-from ...core.sim.scenario import available_profiles, available_scenarios, load_scenario
+from ...core.sim.scenario import (available_profiles, available_scenarios, build_scenario,
+                                  load_scenario)
 from ...core.sim.simulator import simulate
+from ..engine import add_engine_arguments, chunk_bounds, engine_from_args, runs_per_chunk
 from ..summary import format_comparison, format_metrics, format_study
 from .common import (Progress, add_scenario_arguments, check_output, output_folder,
                      scenario_from_args)
@@ -87,12 +86,20 @@ def cmd_compare(args) -> int:
     return 0
 
 
-def _study_chunk(job):
-    """Run some runs of a study in a worker process (the study is rebuilt from its seed)."""
-    scenario_name, profile, values, runs, seed, vary, mode, first, last = job
-    study = mc.MonteCarloStudy(load_scenario(scenario_name, values, profile=profile), runs,
-                               seed, vary)
-    return mc.run_study(study, mode, range(first, last))
+def study_chunk(params: dict, runs: int, seed: int, vary: dict, first: int, last: int) -> list:
+    """Run runs first..last-1 of a study on a worker (the study is rebuilt from its seed)."""
+    study = mc.MonteCarloStudy(build_scenario(params), runs, seed, vary)
+    return mc.run_study(study, None, range(first, last))
+
+
+def study_chunks(scenario, runs: int, seed: int, vary: dict, mode: str) -> list:
+    """Return a Monte-Carlo study of one mode as the engine's chunks: [(key, args)]."""
+    params = dict(scenario.params, **{'controller.mode': mode})
+    samples = int(round(params['timing.duration'] / scenario.sample_period)) + 1
+    # the key names the whole study (a resumed search's candidates differ in their gains)
+    study = hashlib.sha1(json.dumps([params, runs, seed, vary], sort_keys=True).encode())
+    return [(f'{mode}-{study.hexdigest()[:12]}-{a}-{b}', (params, runs, seed, vary, a, b))
+            for a, b in chunk_bounds(runs, runs_per_chunk(samples))]
 
 
 def cmd_montecarlo(args) -> int:
@@ -103,26 +110,16 @@ def cmd_montecarlo(args) -> int:
     modes = parse_modes(args.modes) if args.modes else [scenario.params['controller.mode']]
     study = mc.MonteCarloStudy(scenario, args.runs, args.seed, vary)
     out_dir = output_folder(args.output) if args.output else None
-    jobs = max(1, min(args.jobs, os.cpu_count() or 1, args.runs))
+    spec = {'command': 'montecarlo', 'parameters': scenario.params, 'runs': args.runs,
+            'seed': args.seed, 'vary': vary}
     summaries, per_mode = {}, {}
-    for mode in modes:
-        progress = Progress(f'{mode:<5}')
-        bounds = np.linspace(0, args.runs, 4 * jobs + 1).astype(int)
-        pieces = [(args.scenario, args.profile, values, args.runs, args.seed, vary, mode,
-                   int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:]) if b > a]
-        metrics = []
-        if jobs == 1:
-            for piece in pieces:
-                metrics += _study_chunk(piece)
-                progress(len(metrics), args.runs)
-        else:
-            with get_context('fork').Pool(jobs) as pool:
-                for part in pool.imap(_study_chunk, pieces):
-                    metrics += part
-                    progress(len(metrics), args.runs)
-        metrics.sort(key=lambda m: m['run'])
-        per_mode[mode] = metrics
-        summaries[mode] = mc.summarize(metrics, args.max_excursion)
+    with engine_from_args(args, spec) as engine:
+        for mode in modes:
+            parts = engine.map(study_chunk, study_chunks(scenario, args.runs, args.seed, vary,
+                                                         mode),
+                               Progress(f'{mode:<5} chunks'))
+            per_mode[mode] = [metrics for part in parts for metrics in part]
+            summaries[mode] = mc.summarize(per_mode[mode], args.max_excursion)
     report = {'scenario': scenario.name, 'profile': scenario.params['scenario.profile'],
               'runs': args.runs, 'seed': args.seed,
               'vary': {k: (f'{100 * v:g}%' if k in mc.PERCENT else v) for k, v in vary.items()},
@@ -202,7 +199,7 @@ def register(sub) -> None:
     p.add_argument('--modes', help='comma-separated leg controllers (default: the scenario\'s)')
     p.add_argument('--max-excursion', type=float, default=12.0, metavar='DEG',
                    help='a run succeeds if upright with |θ1 - θ10| <= this (default 12)')
-    p.add_argument('--jobs', type=int, default=2, help='worker processes (default 2)')
+    add_engine_arguments(p)
     p.add_argument('-o', '--output', metavar='DIR', help='write montecarlo.json and PNG plots')
     p.add_argument('--json', action='store_true', help='print the summary as JSON')
     command('scenarios', 'list the scenarios', cmd_scenarios)
