@@ -2,10 +2,10 @@
 # stable point (-90°, 0°, 0°), which is safe, the hip driven through a sum of six sines
 # (0.2-3.1 Hz, 4° each, signed for the lowest peak) for 40 s while the leg controller balances,
 # and a sum of eight sines (0.3-7.9 Hz, 3 mN·m each) added to the knee's torque: a knee torque
-# that is all feedback of the state biases the identification (README, "Identify the robot").
+# that is all feedback of the state biases the identification (docs, "Identify the robot").
 # The logged angles and applied torques are what `fwfr-takeoff identify` takes. Run it like
 # any scenario: `fwfr-takeoff simulate excitation [--profile prototype] -o excitation.mcap`,
-# `fwfr-takeoff run excitation --hardware PORT` (README, "Identify the robot").
+# `fwfr-takeoff run excitation --hardware PORT` (docs, "Identify the robot").
 /**:
   ros__parameters:
     scenario:

@@ -8,7 +8,7 @@
   ordinary scheduler beside a CPU-bound process, lost samples of the 500 Hz topics, and the
   lockstep plant, which holds back while the recorder lags by 500 samples, stood still until
   the repair: 3 of 4 lockstep runs beside a hog took 2.75-2.88 s for 2500 samples instead of
-  1.6. With 50 ms, 6 of 6 took 1.53-1.73 s (README, "On a busy PC"). The cost: one small
+  1.6. With 50 ms, 6 of 6 took 1.53-1.73 s (docs, "On a busy PC"). The cost: one small
   submessage per writer every 50 ms.
 -->
 <profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">

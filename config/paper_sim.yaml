@@ -2,7 +2,7 @@
 # point while the hip moves. θ2 is solved for the equilibrium (the paper's -32.5° is not
 # one: the passive joint would need -5.0 mN·m there). The gains differ from the paper's
 # (ωo = To = 40, ωc = 25), which make this loop unstable: these are stable in the analysis
-# of the whole loop at every hip posture of the move (README, "Deviations").
+# of the whole loop at every hip posture of the move (docs, "Deviations").
 /**:
   ros__parameters:
     scenario:

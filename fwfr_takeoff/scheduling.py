@@ -50,7 +50,7 @@ def tty_workers() -> list:
     (the Nucleo's ST-LINK) or of a pseudo-terminal (the emulator) reach their reader only
     once one of them has run, and a read or a poll that finds no input waits for it. They
     run on the ordinary scheduler, so beside a CPU-bound process a STATE waited 0.5-4 ms
-    for a core while the graph under SCHED_FIFO was ready (README, "On a busy PC").
+    for a core while the graph under SCHED_FIFO was ready (docs, "On a busy PC").
     """
     pids = []
     for entry in os.listdir('/proc'):

@@ -15,7 +15,7 @@ the trajectory run on the plant's /clock (use_sim_time); the observer and the co
 answer by the stamps their inputs carry, and run with the plant under SCHED_FIFO
 (rt_priority) where the OS allows it.
 
-Faults, as `fwfr-takeoff run` handles them (README, Faults): a recorder that dies is
+Faults, as `fwfr-takeoff run` handles them (docs, Faults): a recorder that dies is
 respawned and records into the next segment (<stem>.2.mcap, ...) while the loop goes on; a
 dead observer or controller stalls a lockstep plant (it reports the missing node and gives
 up after its retries) and, in real time, the plant's command timeout zeroes the torques.

@@ -23,7 +23,7 @@ if [ ! -x .venv/bin/python ]; then
 fi
 .venv/bin/python -m pip install --quiet --disable-pip-version-check --upgrade pip
 .venv/bin/python -m pip install --quiet --disable-pip-version-check \
-  -c requirements/constraints.txt -e ".[ros-wheels,test]"
+  -c requirements/constraints.txt -e ".[ros-wheels,test,docs]"
 # the per-sample kernels compiled ahead of time (about 10 s once; core/kernels.py), or
 # where that fails compiled by numba's JIT into its cache now, not in the first run's nodes
 .venv/bin/python -m fwfr_takeoff.tools.build_kernels ||

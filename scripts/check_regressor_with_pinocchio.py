@@ -1,7 +1,7 @@
 """
 Pinocchio's joint torques and regressor against this package's, on a rigid 3-link chain.
 
-An independent check and a measurement (README, "Identify the robot from its own logs"),
+An independent check and a measurement (docs, "Identify the robot from its own logs"),
 not a test: Pinocchio's wheels and their C++ libraries take some 800 MB. Run it in a venv
 of its own: `python -m venv /tmp/pin && /tmp/pin/bin/pip install pin numpy scipy numba
 pyyaml && /tmp/pin/bin/python scripts/check_regressor_with_pinocchio.py`.

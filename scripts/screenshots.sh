@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The README's picture of a run's page: an offline paper_sim run, its page
+# The docs' picture of a run's page: an offline paper_sim run, its page
 # (`fwfr-takeoff report LOG --html`), and headless Chromium's screenshot of it, into
 # docs/images/run_page.png.
 set -euo pipefail

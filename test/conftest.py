@@ -34,7 +34,7 @@ def rng():
     return np.random.default_rng(12345)
 
 
-# tests that ran their run again, and why (the README lists which may): printed at the end
+# tests that ran their run again, and why (docs, Development, lists them): printed at the end
 # of every session, so that a repeat is never silent
 _REPEATS: list = []
 

@@ -242,7 +242,7 @@ def test_a_port_closed_and_reopened_is_reconnected_within_a_second(bench):
     states_after = [now for _, now in b.states]
     gaps = np.diff(states_after)
     # 0.3 s closed, then the link finds the port gone (stale_s 0.2) and reopens it; the
-    # README's "within a second" is this machine's time, so the bound leaves room for a
+    # the docs' "within a second" is this machine's time, so the bound leaves room for a
     # stall of the emulator's thread
     assert gaps.max() < 3.0, gaps.max()
     assert b.link.counters()['reconnects'] == 1
@@ -439,7 +439,7 @@ def test_the_trace_times_the_path_from_the_nucleo_back_to_it(tmp_path):
     assert sum(misses['by_hop'].values()) == misses['missed']
     # the rates' table: more time left (a faster wire, a cycle more) never fits fewer (how
     # close it comes to the board's own count is the machine's: the emulator's cycles run
-    # late in a stalled minute, and its deadlines with them; README, "On a busy PC")
+    # late in a stalled minute, and its deadlines with them; docs, "On a busy PC")
     rows, what = answers_in_time_by_rate(nodes)
     assert what.startswith('the STATE on the port') and len(rows) == 3 * len(RATES)
     share = {(baud, cycles): fits for baud, cycles, _, fits in rows}

@@ -57,7 +57,7 @@ def rosbags_message_count(path: Path) -> int:
 @pytest.mark.parametrize('realtime', [False, True], ids=['lockstep', 'realtime'])
 def test_killed_recorder_is_restarted_and_the_loop_goes_on(tmp_path, realtime):
     # the restarted recorder needs 1-2 s of wall time to start and be discovered: samples
-    # in that gap are not recorded (README, Faults), so the run goes on for 14 s of its
+    # in that gap are not recorded (docs, Faults), so the run goes on for 14 s of its
     # time after the kill (lockstep runs faster than real time: several seconds of wall)
     duration = 16.0
     code, stdout, stderr, first = run_and_kill(tmp_path, 'recorder', realtime,
@@ -75,7 +75,7 @@ def test_killed_recorder_is_restarted_and_the_loop_goes_on(tmp_path, realtime):
     later = read_log(second)
     assert not later.truncated
     if not realtime and not any(later.messages.values()):
-        # the DDS failure the README names (Not done yet): in lockstep, now and then, the
+        # the DDS failure the docs name (Not done yet): in lockstep, now and then, the
         # new recorder's readers match and yet nothing reaches them; the run must say the
         # segment is empty, not pass it over
         assert f'log segment after a recorder restart: {second} (no samples)' in stdout, stdout
@@ -94,7 +94,7 @@ def test_killed_recorder_is_restarted_and_the_loop_goes_on(tmp_path, realtime):
         # lockstep: once the plant's writers have matched the new recorder, every sample
         # reaches it; in its first samples Fast DDS delivers some, not all (the reader
         # matched the writers first: CI runs lost 69 within 0.64 s, and 55 within 1.07 s of
-        # run time; README, Faults). The matching takes wall time, and lockstep runs at
+        # run time; docs, Faults). The matching takes wall time, and lockstep runs at
         # about 3.5x: 3 s of run time is about 1 s of wall
         settled = [stamp for stamp in held if stamp >= held[0] + 3_000_000_000]
         assert len(settled) >= 1000   # at least 2 s of the run held whole

@@ -131,7 +131,7 @@ def _run_at_once(tmp_path, runs: dict) -> dict:
 
 
 def _samples_of(log, topic: str) -> list:
-    """The sample indices (2 ms) a log's per-sample topic holds, in the order held."""
+    """Return the sample indices (2 ms) a log's per-sample topic holds, in the order held."""
     stamps = []
     for _, data in log.messages.get(topic, []):
         if topic == ifc.OBSERVER:
@@ -148,7 +148,7 @@ def test_parallel_runs_do_not_cross_talk(tmp_path):
 
     Each log holds its own run, equal to the offline one. A stream's first sample may be
     missing (Fast DDS now and then loses a writer's first sample to a starved recorder
-    with both sides of the match seen; README, Not done yet): then `run` names the gap,
+    with both sides of the match seen; docs, Not done yet): then `run` names the gap,
     and nothing else may be missing.
     """
     with cpu_hog(120):

@@ -3,7 +3,7 @@ The momentum flat output, its observer and the ADRC on it: each by its defining 
 
 The physics it rests on (ṗ1 = -G1 along the nonlinear chain), its linear model against the
 linearized leg, the observer's convergence to the paper's quantities, the law, the
-prediction over the delay; then the outcomes the README states, on the ideal scenarios
+prediction over the delay; then the outcomes the docs state, on the ideal scenarios
 and under the prototype profile.
 """
 import math

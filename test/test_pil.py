@@ -138,7 +138,8 @@ class PilBoard:
                             if not isinstance(f, pr.ProtocolError)]
 
     def read_states(self, states: int) -> None:
-        """Take the image's frames until `states` more STATEs have come (60 s at most).
+        """
+        Take the image's frames until `states` more STATEs have come (60 s at most).
 
         Counted in the image's cycles, not in host time: under a loaded host QEMU's
         instruction-counted clock runs behind the wall's, and a wait of 0.3 s host time
@@ -294,7 +295,7 @@ def test_after_a_trip_no_command_from_before_it_drives_again(board):
     newest = b.of(pr.State)[-1].sample
     seq = b.command(newest, knee=700)              # one COMMAND after the trip
     b.read(10.0, until=lambda: any(s.command_seq == seq and s.flags & pr.ENABLED
-                                  for s in b.of(pr.State)))
+                                   for s in b.of(pr.State)))
     after = [s for s in b.of(pr.State) if s.sample > newest]
     first = next(s for s in after if s.flags & pr.ENABLED)
     assert first.command_seq == seq and first.sample == newest + 2   # its own cycle

@@ -87,7 +87,7 @@ def test_the_papers_adrc_and_the_lqr_balance_the_ideal_paper_sim():
 
 def test_the_papers_adrc_falls_on_the_prototype():
     """
-    The documented finding (README): the paper's form of the ADRC does not survive it.
+    The documented finding (docs): the paper's form of the ADRC does not survive it.
 
     Its GPI observer differentiates y four times: with the prototype's noise, quantization,
     delay and clearance the knee saturates and the robot falls, where the same law on the
@@ -116,7 +116,7 @@ def test_gate_prototype_defaults_hold_within_5_percent(scenario):
 
     Stable at the operating point and along the whole reference, and at no fewer than 90 %
     of the ±5 % plant variations (corners and draws of every mass and length): 85 % for the
-    ADRC (102 of 114 for paper_sim), 90 % for the LQG. Not all: the README (Control on the
+    ADRC (102 of 114 for paper_sim), 90 % for the LQG. Not all: the docs (Control on the
     prototype) says which are not, and why.
     """
     for mode, share in (('adrc', 0.85), ('lqg', 0.9)):
@@ -221,7 +221,7 @@ def test_unknown_profile_in_core():
 
 def test_the_papers_experiment_on_the_prototype_and_its_readings():
     """
-    Check the README's "Which reading" on the hanging prototype, over 6 noise seeds.
+    Check the docs' "Which reading" on the hanging prototype, over 6 noise seeds.
 
     A noisy, quantized run is one draw: each claim is over the seeds. The paper's LQR is
     stable when linearized only if the knee follows each command, and then limit-cycles in
@@ -278,7 +278,7 @@ def test_the_shipped_adrc_holds_with_a_third_of_the_answers_late(name):
 
     The ADRC's prediction over the delay assumes every answer on its cycle; late ones act
     later than it predicts. It holds every seed; the tip error grows (inverted 2.63 -> 2.75
-    mm median, up to 4.7 in a seed; hanging 1.92 -> 2.06: README, "Late answers"); the
+    mm median, up to 4.7 in a seed; hanging 1.92 -> 2.06: docs, "Late answers"); the
     bound here is twice the median on time, for the spread over seeds.
     """
     scenario = load_scenario(name, profile='prototype')

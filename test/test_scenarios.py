@@ -35,7 +35,7 @@ def test_paper_sim_outcome(paper_sim):
 
 
 def test_paper_experiment_every_leg_controller_beats_none():
-    """The paper's ordering ADRC < LQR does not hold against a fair LQR (README, point 6)."""
+    """The paper's ordering ADRC < LQR does not hold against a fair LQR (docs, point 6)."""
     scenario = load_scenario('paper_experiment')
     errors = {mode: simulate(scenario, mode).metrics() for mode in ('none', 'lqr', 'lqg',
                                                                     'adrc')}

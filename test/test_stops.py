@@ -11,8 +11,8 @@ from graph_helpers import close_graph, graph_in_own_domain
 
 pytestmark = pytest.mark.graph
 NODES = ('recorder', 'gpi_observer', 'controller', 'trajectory', 'plant')
-# CI runs 4 cycles per mode (a DDS-shutdown hang, README Not done yet, makes more flaky);
-# FWFR_STOP_CYCLES=50 is the full study (README, Faults)
+# CI runs 4 cycles per mode (a DDS-shutdown hang, docs, Not done yet, makes more flaky);
+# FWFR_STOP_CYCLES=50 is the full study (docs, Faults)
 CYCLES = int(os.environ.get('FWFR_STOP_CYCLES', '4'))
 # the goal is 2 s, and a node is not in a hurry: `run` and the launch file send SIGTERM
 # after 5 s and SIGKILL 5 s later (launch.Graph.stop). What must hold on any machine is

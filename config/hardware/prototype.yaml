@@ -3,7 +3,7 @@
 # file (or --bridge-config FILE); the Nucleo emulator mounts its sensors by the same
 # calibration, so `nucleo-emulator` and the bridge agree out of the box.
 #
-# Calibrate on the bench with `fwfr-takeoff bringup PORT` (README, "From the simulator to the
+# Calibrate on the bench with `fwfr-takeoff bringup PORT` (docs, "From the simulator to the
 # bench", step 3), or by hand: hold each joint at
 # θ = 0 and read its counts (offsets); turn it by a known angle for the sign (directions);
 # the hip potentiometer's scale from two known angles.
@@ -14,7 +14,7 @@
       handshake_s: 2.0
       stale_s: 0.2
       # the kernel's tty workers under SCHED_FIFO while the bridge runs (0: left alone); on
-      # a busy PC, 45 (above the graph's 40) kept the answers on their cycle (README)
+      # a busy PC, 45 (above the graph's 40) kept the answers on their cycle (docs)
       tty_worker_priority: 0
     calibration:
       offsets: [8192.0, 8192.0, 2048.0]        # counts at θ = 0 (θ1, θ2: AS5047; θ3: ADC)

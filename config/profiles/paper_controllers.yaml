@@ -18,5 +18,5 @@
       fl_integral: false
       delay_samples: 0
       # on (θ1δ, θ2δ, θ̇1, θ̇2), Γ2δ = -K x: the paper's K in this project's order and sign
-      # (the fair discrete design has the same sign in every entry: README)
+      # (the fair discrete design has the same sign in every entry: docs)
       lqr_gain: [-0.5463, -0.0298, -0.007, 0.0755]

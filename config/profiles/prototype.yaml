@@ -3,7 +3,7 @@
 # Lay it over any scenario: `fwfr-takeoff simulate paper_sim --profile prototype` (and run,
 # compare, analyze, montecarlo; nodes take the parameter `profile:=prototype`).
 # Each value's evidence (the paper's words, the parts' datasheets, the readings the paper
-# allows and which of them its experiment is consistent with): README, "The prototype
+# allows and which of them its experiment is consistent with): docs, "The prototype
 # profile, from the evidence". Other readings lay over this one: prototype,knee200 and
 # prototype,loop200.
 /**:
@@ -28,16 +28,16 @@
       hip_backlash_deg: 2.0       # "clearance (around 2 degrees)" of the hip servo (paper)
       hip_backlash_speed_dps: 300.0   # micro-servo no-load speed class
     flat_output:
-      kind: momentum              # the ADRC's flat output whose ÿ the angles give (README)
+      kind: momentum              # the ADRC's flat output whose ÿ the angles give (docs)
     observer:
       noise_std_deg: 0.03         # the encoders' noise above
       disturbance_std: 3.0
       bias_std: 0.001
     controller:
-      mode: adrc                  # README, "Control on the prototype": why, with numbers
+      mode: adrc                  # docs, "Control on the prototype": why, with numbers
       omega: 6.0                  # ωc: 6 keeps the loop stable at +5 % of l1 (8 did not)
       delay_samples: 2            # the actuation delay above, compensated by prediction
       # the hip's tracking: stiff for the clearance and the model error, not so stiff that
-      # the two samples of delay make it ring (40 did with one more sample: README)
+      # the two samples of delay make it ring (40 did with one more sample: docs)
       fl_pole: 30.0
       fl_integral: true           # a wrong model leaves no steady hip error

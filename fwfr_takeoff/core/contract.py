@@ -88,7 +88,7 @@ TYPES = {
 # start. /clock keeps the ROS depth of 10: a recorder lagging by more loses /clock samples
 # (the time of every sample is in the /joint_states stamp), but with a deep /clock the
 # plant's writer, like its other deep writers, took seconds to reach a recorder restarted
-# after a SIGKILL (README, Faults). Latched for a late joiner: the trajectory definition
+# after a SIGKILL (docs, Faults). Latched for a late joiner: the trajectory definition
 # and the end of the run.
 #
 # The streams written by the observer and the controller keep their history for a reader

@@ -92,7 +92,7 @@ PARAMETERS = [
     ('serial.tty_worker_priority', 0, 'SCHED_FIFO priority for the kernel\'s tty workers '
      '(kworker/u*, which hand the port\'s bytes to the reader) while the bridge runs, put '
      'back at its end; 0 = leave them alone. Above the graph\'s (40): beside a CPU-bound '
-     'process they kept the answers on their cycle (README, "On a busy PC")',
+     'process they kept the answers on their cycle (docs, "On a busy PC")',
      lambda v: None if isinstance(v, int) and 0 <= v <= 99 else 'must be an integer 0..99'),
     ('calibration.offsets', [float(v) for v in Calibration().offsets], 'counts at θ = 0 of '
      'θ1, θ2 (AS5047, 0..16383) and θ3 (hip ADC, 0..4095)', None),

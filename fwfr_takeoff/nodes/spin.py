@@ -4,7 +4,7 @@ The spin loop of every node: one reused rcl wait set, messages taken as soon as 
 Why not `SingleThreadedExecutor.spin_once`: it rebuilds its wait set on every call (a
 Python generator, an ExitStack of context managers, a Task per callback) and serves
 timers before subscriptions, one callback per call. Measured on the graph (py-spy,
-README Performance) that was about half of each node's time per sample, and it made a
+docs, Performance) that was about half of each node's time per sample, and it made a
 real-time plant serve its tick before a command that was already waiting.
 
 `LeanSpin` instead

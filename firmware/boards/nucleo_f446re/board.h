@@ -1,7 +1,7 @@
 /*
  * NUCLEO-F446RE (STM32F446RE, Cortex-M4F): the board this port is for. The paper names
  * "an STM32 Nucleo" and no more; the F446RE is the common Nucleo-64 with an FPU. The pins
- * (README, "The Nucleo port: pin map") are on the Arduino headers:
+ * (docs, "The Nucleo port: pin map") are on the Arduino headers:
  *
  *   PC link      USART2 PA2 TX / PA3 RX (AF7): the ST-LINK's virtual COM port, 230400 8N1
  *   encoders     SPI1 PA5 SCK (D13), PA6 MISO (D12), PA7 MOSI (D11) (AF5), mode 1, 5.25 MHz;
@@ -28,7 +28,7 @@
 #define BOARD_HIP_BAUD 115200u
 #define BOARD_PWM_HZ 5000u
 /* the drives' full scales (1e-4 N·m): the ESCON's set value at 90 % and the Jrk's span;
- * set them to what the drives are configured for (README, "The Nucleo port") */
+ * set them to what the drives are configured for (docs, "The Nucleo port") */
 #define BOARD_KNEE_FULL_SCALE 6000
 #define BOARD_HIP_FULL_SCALE 2000
 /* the PIL image (make pil): the clock of QEMU's STM32F4 timers, which ignore the RCC */

@@ -232,7 +232,7 @@ class LqrBalancer(Balancer):
     with that weight, which removes the steady lean a wrong model or a moved hip leaves.
     gain (`controller.lqr_gain`), if given, replaces the design: 4 values K on (θ1δ, θ2δ,
     θ̇1, θ̇2) in SI units, Γ2δ = -K x, no integral action (the paper's experiment gives K =
-    [-0.5463, -0.0298, -0.007, 0.0755] in this order and sign: README), or 5 with the
+    [-0.5463, -0.0298, -0.007, 0.0755] in this order and sign: docs), or 5 with the
     integral's gain last.
     """
 

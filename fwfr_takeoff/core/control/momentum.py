@@ -1,18 +1,18 @@
 """
 The momentum flat output, and the observer that measures its second derivative.
 
-What the sampled ADRC regulates on the prototype (README, "Control on the prototype").
+What the sampled ADRC regulates on the prototype (docs, "Control on the prototype").
 
 The passive joint turns freely, so the chain's angular momentum about the branch,
-p1 = M[0,:](q) q̇, changes by gravity alone: ṗ1 = -G1(q), exactly (the kinetic energy does
+p1 = M(q)[0,:] q̇, changes by gravity alone: ṗ1 = -G1(q), exactly (the kinetic energy does
 not depend on θ1, the absolute angle of link 1, so ∂T/∂θ1 = 0). Linearized at the
-equilibrium q0, the whole chain's flat output y = M[0,:](q0) qδ has ẏ = p1 and
+equilibrium q0, the whole chain's flat output y = M(q0)[0,:] qδ has ẏ = p1 and
 ÿ = -K[0,:] qδ, K = ∂G/∂q: its second derivative is a function of the angles alone. The
 observer therefore measures y and ÿ = -G1(q) (the model's gravity torque at the measured
 angles, nonlinear) and differentiates only once for ẏ and once for y⁽³⁾, where the paper's
 GPI observer differentiates y = a11 θ1δ + a12 θ2δ four times and turns the encoders' noise
 into knee torque. (The paper's y leaves the hip out; its fourth derivative holds the hip's
-snap, README "Deviations", item 5. This one keeps the hip in, as `LegReference` does.)
+snap, docs "Deviations", item 5. This one keeps the hip in, as `LegReference` does.)
 
 With the hip's angles r = q3n - q3n0 as an input (they follow their reference), the leg's
 linear dynamics give, exactly,
@@ -49,7 +49,7 @@ class MomentumFlatOutput:
     """
     The momentum flat output of a chain at its equilibrium q0 (SI units, module docstring).
 
-    row: M[0,:](q0), y = row · (q - q0) (kg·m²·rad); gravity_row: K[0,:]; c_y, c_s (1/s⁴,
+    row: M(q0)[0,:], y = row · (q - q0) (kg·m²·rad); gravity_row: K[0,:]; c_y, c_s (1/s⁴,
     1/s²), c_r (kg·m²/s⁴ per rad of r) and input_gain = 1/K0 of y⁽⁴⁾'s model; kappa: the
     moving equilibrium y* = κ · r* (kg·m² per rad).
     """

@@ -1,7 +1,7 @@
 """
 What reaches the links from a torque command: delay, torque loop, clearance, limits.
 
-The prototype's actuation (paper, Sec. 4.1; README, "The prototype profile").
+The prototype's actuation (paper, Sec. 4.1; docs, "The prototype profile").
 
 Per sample k and run:
 1. the command of sample k acts `delay` samples later (the serial link: a command computed

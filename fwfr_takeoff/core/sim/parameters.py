@@ -3,7 +3,8 @@ The parameter registry: every scenario / node parameter with type, default, unit
 
 Scenario files are ROS 2 parameter YAML (`/**: {ros__parameters: {...}}`, nested keys
 flattened with dots). The same registry declares the nodes' parameters (with these
-descriptions), validates `--set key=value` overrides, and is what the README documents.
+descriptions), validates `--set key=value` overrides, and is what the docs' parameter
+reference lists (fwfr_takeoff/tools/reference.py).
 """
 from __future__ import annotations
 

@@ -1,7 +1,7 @@
 """
 What the prototype's sensors report: quantized, noisy, delayed angles and estimated rates.
 
-The model of a sample k, per run (paper, Sec. 4.1; README, "The prototype profile"):
+The model of a sample k, per run (paper, Sec. 4.1; docs, "The prototype profile"):
 1. every angle gets white noise (std `noise_std`), then θ1, θ2 are quantized to the
    AS5047 encoders' `encoder_bits` per turn and θ3..θn to the hip potentiometer's ADC
    (`hip_bits` per turn): an encoder quantizes what it senses, noise included;

@@ -31,7 +31,7 @@ def _raise_interrupt(*_):
     raise KeyboardInterrupt
 
 
-# What `run` does when a node other than the plant exits during the run (README, Faults;
+# What `run` does when a node other than the plant exits during the run (docs, Faults;
 # the launch file applies the same): (lockstep, real time) -> 'restart', 'stop' or 'go on'.
 DEATH_POLICY = {
     'recorder': ('restart', 'restart'),      # into a new segment; the loop never waits for it
