@@ -1,4 +1,5 @@
 """A run's page: one self-contained HTML file, opened by a real browser (headless Chromium)."""
+import json
 import re
 import subprocess
 import sys
@@ -68,3 +69,25 @@ def test_bad_input_gives_one_line_and_no_page(tmp_path):
                               capture_output=True, text=True, timeout=120)
         assert done.returncode == 2 and done.stderr.count('\n') == 1, done.stderr
         assert not out.exists()
+
+
+def test_the_page_of_a_study_names_every_failed_draw_with_its_overrides(chromium, tmp_path):
+    page = tmp_path / 'study.html'
+    made = subprocess.run(CLI + ['montecarlo', 'paper_sim', '--profile', 'prototype', '--runs',
+                                 '12', '--seed', '7', '--vary', 'masses=10%', '--vary',
+                                 'lengths=10%', '--set', 'timing.duration=2.0', '--jobs', '1',
+                                 '--json', '--html', str(page)],
+                          capture_output=True, text=True, timeout=300)
+    assert made.returncode == 0, made.stderr
+    summary = json.loads(made.stdout)['modes']['adrc']
+    failed = round(12 * (1 - summary['success_rate']))
+    assert failed > 0   # the test would show nothing otherwise (±10 %: half fail here)
+    text = page.read_text()
+    assert not re.search(r'''(src|href)\s*=\s*["']?(https?:|//)''', text)
+    assert text.count('<tr class="failed">') == failed
+    assert '--set plant.masses=' in text and '--set sensors.seed=' in text
+    dom = browse(chromium, page, '--virtual-time-budget=3000', '--dump-dom')
+    attributes = dict(re.findall(r'data-([\w-]+)="([^"]*)"',
+                                 re.search(r'<body([^>]*)>', dom.stdout).group(1)))
+    assert attributes.get('rendered') == 'yes' and attributes.get('errors') == '', attributes
+    assert int(attributes['failed-rows']) == failed

@@ -9,6 +9,9 @@ command prints (saturation included) and the plant's last diagnostics (the real-
 latencies and late commands). The page checks itself once drawn: it sets
 `document.body.dataset` `rendered` to "yes", `inked` to the canvas pixels the chain drew
 and `errors` to any script error, so that a headless browser can tell it rendered.
+
+A study's page (`montecarlo --html`): its summary, the distributions, and per controller
+every failed draw with its plant and the overrides that run it alone.
 """
 from __future__ import annotations
 
@@ -103,14 +106,18 @@ def _chain_points(model, q) -> list:
     return np.round(model.joint_positions(q), 5).tolist()
 
 
-def _figure_png(scenario, series, title: str) -> str:
+def _png(fig) -> str:
+    """Return a matplotlib figure as base64 PNG (for a data: URI), and close it."""
     import matplotlib.pyplot as plt
-    from .plots import run_figure
-    fig = run_figure(scenario, series, title)
     buffer = io.BytesIO()
     fig.savefig(buffer, format='png', dpi=90)
     plt.close(fig)
     return base64.b64encode(buffer.getvalue()).decode('ascii')
+
+
+def _figure_png(scenario, series, title: str) -> str:
+    from .plots import run_figure
+    return _png(run_figure(scenario, series, title))
 
 
 def _diagnostics_rows(log) -> list:
@@ -172,5 +179,80 @@ The chain, {legend} (the branch at the bottom; x to the right, up the page):</p>
 <table>{diagnostics or '<tr><td>none in the log</td></tr>'}</table>
 <script type="application/json" id="chain-data">{json.dumps(data)}</script>
 <script>{_SCRIPT}</script>
+</body></html>
+"""
+
+
+_STUDY_STYLE = """
+body { font-family: sans-serif; margin: 1.5em; max-width: 1200px; }
+table { border-collapse: collapse; font-size: 0.85em; }
+td, th { border-bottom: 1px solid #ddd; padding: 0.15em 0.6em; text-align: right; }
+code { font-size: 0.85em; }
+"""
+
+# the study page checks itself as the run page does: rows of the failed draws' tables
+_STUDY_SCRIPT = r"""
+window.addEventListener('error', e => { document.body.dataset.errors += e.message + ';'; });
+document.body.dataset.errors = '';
+document.body.dataset.failedRows = document.querySelectorAll('tr.failed').length;
+document.body.dataset.rendered = 'yes';
+"""
+
+
+def study_page(report: dict, per_mode: dict, study, max_excursion: float) -> str:
+    """
+    Return the page of a Monte-Carlo study: its summary, distributions and failed draws.
+
+    report: `montecarlo`'s summary ({'scenario', 'profile', 'runs', 'seed', 'vary',
+    'modes'}); per_mode: each mode's per-run metrics; study: the MonteCarloStudy (each
+    failed draw's plant and the overrides that make `simulate` run it alone).
+    """
+    from .plots import study_figures
+    from .summary import format_study
+    uncertainty = study.uncertainty()
+    title = (f"{report['scenario']} ({report['profile'] or 'no profile'}): {report['runs']} "
+             f"draws, seed {report['seed']}, "
+             + (', '.join(f'{k} ±{v}' for k, v in report['vary'].items()) or 'nothing varied'))
+    figures = ''.join(f'<img alt="{html.escape(suffix)}" style="max-width: 100%" '
+                      f'src="data:image/png;base64,{_png(fig)}">'
+                      for suffix, fig in study_figures(per_mode, uncertainty, max_excursion,
+                                                       report['scenario']))
+    sections = []
+    for mode, metrics in per_mode.items():
+        failed = [m for m in metrics
+                  if not (m['upright'] and m['max_passive_excursion_deg'] <= max_excursion)]
+        rows = []
+        for m in failed:
+            r = m['run']
+            overrides = study.run_overrides(r)
+            command = ' '.join(f"--set {k}={json.dumps(v, separators=(',', ':'))}"
+                               for k, v in overrides.items())
+            rows.append(
+                f'<tr class="failed"><td>{r}</td><td>{"yes" if m["upright"] else "fell"}</td>'
+                f'<td>{m["max_passive_excursion_deg"]:.1f}</td>'
+                f'<td>{100 * uncertainty[r]:.1f}</td>'
+                f'<td>{" ".join(f"{100 * (f - 1):+.1f}" for f in study.mass_factor[r])}</td>'
+                f'<td>{" ".join(f"{100 * (f - 1):+.1f}" for f in study.length_factor[r])}</td>'
+                f'<td style="text-align: left"><code>{html.escape(command)}</code></td></tr>')
+        sections.append(
+            f'<h2>{html.escape(mode)}: {len(failed)} of {len(metrics)} draws failed</h2>'
+            '<p>Failed: fell, or upright with |θ1 − θ10| beyond '
+            f'{max_excursion:g}°. Each runs alone with <code>fwfr-takeoff simulate '
+            f"{html.escape(report['scenario'])} --profile "
+            f"{html.escape(report['profile'] or '')} --set controller.mode={html.escape(mode)}"
+            '</code> and the overrides in its row.</p>'
+            '<table><tr><th>draw</th><th>upright</th><th>max |θ1 − θ10| (°)</th>'
+            '<th>largest model error (%)</th><th>masses (%)</th><th>lengths (%)</th>'
+            '<th>overrides</th></tr>' + ''.join(rows) + '</table>')
+    return f"""<!DOCTYPE html>
+<html lang="en"><head><meta charset="utf-8">
+<title>{html.escape(title)}</title>
+<style>{_STUDY_STYLE}</style></head>
+<body>
+<h1>{html.escape(title)}</h1>
+<pre>{html.escape(format_study(report))}</pre>
+{figures}
+{''.join(sections)}
+<script>{_STUDY_SCRIPT}</script>
 </body></html>
 """

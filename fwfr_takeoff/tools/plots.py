@@ -135,15 +135,14 @@ def plot_comparison(paths, out_path) -> Path:
     return Path(out_path)
 
 
-def plot_study(per_mode: dict, uncertainty, max_excursion: float, out_dir, name: str) -> list:
+def study_figures(per_mode: dict, uncertainty, max_excursion: float, name: str) -> list:
     """
-    Write the figures of a Monte-Carlo study and return their paths.
+    Return the figures of a Monte-Carlo study: [(file suffix, matplotlib figure)].
 
     Distributions of the largest |θ1 - θ10|, of the tip error and of the peak knee torque
-    per controller, and the success rate against the largest relative model error of each
-    run.
+    per controller, and (where the draws vary the model) the success rate against the
+    largest relative model error of each run.
     """
-    out_dir = Path(out_dir)
     fig, axes = plt.subplots(1, 3, figsize=(15, 4.5))
     for mode, metrics in per_mode.items():
         excursion = np.array([m['max_passive_excursion_deg'] for m in metrics])
@@ -166,9 +165,7 @@ def plot_study(per_mode: dict, uncertainty, max_excursion: float, out_dir, name:
         a.legend(fontsize=8)
     fig.suptitle(f'{name}: Monte-Carlo distributions')
     fig.tight_layout()
-    paths = [out_dir / f'{name}_montecarlo_distributions.png']
-    fig.savefig(paths[0], dpi=110)
-    plt.close(fig)
+    figures = [('montecarlo_distributions', fig)]
     uncertainty = np.asarray(uncertainty) * 100
     if np.ptp(uncertainty) > 0:
         edges = np.linspace(0, uncertainty.max() + 1e-9, 9)
@@ -188,7 +185,15 @@ def plot_study(per_mode: dict, uncertainty, max_excursion: float, out_dir, name:
         ax.legend()
         ax.set_title(f'{name}: success against model error')
         fig.tight_layout()
-        paths.append(out_dir / f'{name}_montecarlo_success.png')
+        figures.append(('montecarlo_success', fig))
+    return figures
+
+
+def plot_study(per_mode: dict, uncertainty, max_excursion: float, out_dir, name: str) -> list:
+    """Write the figures of a Monte-Carlo study (`study_figures`) as PNG; return their paths."""
+    paths = []
+    for suffix, fig in study_figures(per_mode, uncertainty, max_excursion, name):
+        paths.append(Path(out_dir) / f'{name}_{suffix}.png')
         fig.savefig(paths[-1], dpi=110)
         plt.close(fig)
     return paths

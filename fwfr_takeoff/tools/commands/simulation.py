@@ -15,8 +15,8 @@ from ...core.sim.scenario import (available_profiles, available_scenarios, build
 from ...core.sim.simulator import simulate
 from ..engine import add_engine_arguments, chunk_bounds, engine_from_args, runs_per_chunk
 from ..summary import format_comparison, format_metrics, format_study
-from .common import (Progress, add_scenario_arguments, check_output, output_folder,
-                     scenario_from_args)
+from .common import (Progress, add_scenario_arguments, check_folder_of, check_output,
+                     output_folder, scenario_from_args)
 
 COMPARE_METRIC = 'tip_error_rms_mm'
 
@@ -110,6 +110,7 @@ def cmd_montecarlo(args) -> int:
     modes = parse_modes(args.modes) if args.modes else [scenario.params['controller.mode']]
     study = mc.MonteCarloStudy(scenario, args.runs, args.seed, vary)
     out_dir = output_folder(args.output) if args.output else None
+    page = check_folder_of(args.html) if args.html else None   # before the work
     spec = {'command': 'montecarlo', 'parameters': scenario.params, 'runs': args.runs,
             'seed': args.seed, 'vary': vary}
     summaries, per_mode = {}, {}
@@ -132,6 +133,11 @@ def cmd_montecarlo(args) -> int:
         for path in plot_study(per_mode, study.uncertainty(), args.max_excursion, out_dir,
                                scenario.name):
             print(f'  plot: {path}', file=sys.stderr if args.json else sys.stdout, flush=True)
+    if page is not None:
+        from ..page import study_page
+        page.write_text(study_page(report, per_mode, study, args.max_excursion),
+                        encoding='utf-8')
+        print(f'  page: {page}', file=sys.stderr if args.json else sys.stdout, flush=True)
     if args.json:
         print(json.dumps(report, indent=2))
     else:
@@ -201,6 +207,9 @@ def register(sub) -> None:
                    help='a run succeeds if upright with |θ1 - θ10| <= this (default 12)')
     add_engine_arguments(p)
     p.add_argument('-o', '--output', metavar='DIR', help='write montecarlo.json and PNG plots')
+    p.add_argument('--html', metavar='PAGE.html',
+                   help='write the study\'s page: one self-contained HTML file with the '
+                        'summary, the distributions and each failed draw with its overrides')
     p.add_argument('--json', action='store_true', help='print the summary as JSON')
     command('scenarios', 'list the scenarios', cmd_scenarios)
     command('profiles', 'list the robot profiles and what they set', cmd_profiles)
