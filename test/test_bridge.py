@@ -415,7 +415,7 @@ def test_the_trace_times_the_path_from_the_nucleo_back_to_it(tmp_path):
     sample they add up to the round trip exactly; `fwfr-takeoff trace` prints them, and the
     misses it counts are answers read after their deadline.
     """
-    from fwfr_takeoff.tools.trace import (RATES, _spans, answers_in_time_by_rate,
+    from fwfr_takeoff.tools.trace import (LINK_RATES as RATES, _spans, answers_in_time_by_rate,
                                           missed_cycles, read_traces)
     nodes = tmp_path / 'run' / 'nodes'
     run, _, _ = run_on_emulator(tmp_path, 'paper_sim', ['--trace', nodes / 'nucleo.trace.csv'],

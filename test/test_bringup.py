@@ -101,6 +101,11 @@ def test_bringup_on_the_emulator_finds_the_mounting_and_the_run_holds(tmp_path):
     shares = [float(v) for v in re.findall(r'\d+: ([\d.]+) %', trip.group(1))]
     assert sum(shares) == pytest.approx(100.0, abs=0.1 * len(shares))
     assert f'answer_cycles {trip.group(2)} keeps 99.9 %' in (tmp_path / 'cal.yaml').read_text()
+    # and what another baud rate would leave to the PC, from the answers it timed, there too
+    for baud in bu.LINK_RATES:
+        assert re.search(rf'{baud} bit/s: answer_cycles 1: [\d.]+ % \(', out.stdout), out.stdout
+        assert f'# {baud:>7} bit/s: answer_cycles 1:'.replace('#  ', '# ') in \
+            (tmp_path / 'cal.yaml').read_text().replace('#  ', '# ')
     found = read_parameter_file(tmp_path / 'cal.yaml')
     np.testing.assert_allclose(found['calibration.offsets'], [1000, 15000, 1800], atol=2.0)
     assert found['calibration.directions'] == [-1.0, 1.0, -1.0]
@@ -166,6 +171,19 @@ def test_bad_benches_are_refused_with_one_line_and_no_torque(tmp_path):
 
 
 @pytest.mark.unit
+def test_a_faster_link_leaves_the_pc_more_of_the_cycle():
+    # answers that took 0.8 ms off the wire and one that took 1.5 ms, at 500 Hz: the wire
+    # takes 1.43 ms of the 2 ms cycle at 230400 bit/s, 0.36 ms at 921600
+    rows = bu.answers_in_time_by_rate([0.8] * 999 + [1.5], 500.0)
+    share = {(baud, cycles): fits for baud, cycles, _, fits in rows}
+    pc_ms = {(baud, cycles): left for baud, cycles, left, _ in rows}
+    assert pc_ms[(230400, 1)] < 0.8 < pc_ms[(460800, 1)] < 1.5 < pc_ms[(921600, 1)]
+    assert share[(230400, 1)] == 0.0 and share[(460800, 1)] == 0.999
+    assert share[(921600, 1)] == 1.0 and share[(230400, 2)] == 1.0
+    text = bu.format_rates(rows, 'a test')
+    assert '921600 bit/s: answer_cycles 1: 100.00 % (1.64 ms)*' in text
+
+
 def test_the_round_trip_is_read_from_the_command_the_nucleo_applied():
     """answer_lags pairs each STATE's command_seq with the sample that COMMAND answered."""
     sent = [(k % 256, k) for k in range(300)]   # an answer to every sample, seq wrapping

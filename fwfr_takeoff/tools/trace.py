@@ -19,9 +19,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..core.bridge.protocol import link_budget
-
-RATES = (230400, 460800, 921600)   # the PC link's rates compared (bit/s, PROTOCOL.md)
+from ..core.bridge.bringup import LINK_RATES
+from ..core.bridge.bringup import answers_in_time_by_rate as by_rate
+from ..core.bridge.bringup import format_rates as rates_text
 
 # (label, node of the start, its event, node of the end, its event), in path order
 _NUCLEO_OUT = (('Nucleo: cycle due -> cycle run (its wake-up)', 'nucleo', 'tick', 'nucleo',
@@ -140,18 +140,15 @@ def format_budget(rows: list, misses: dict | None = None) -> str:
     return '\n'.join(lines)
 
 
-def answers_in_time_by_rate(folder: Path, rates=RATES, most_cycles: int = 3) -> tuple:
+def answers_in_time_by_rate(folder: Path, rates=LINK_RATES, most_cycles: int = 3) -> tuple:
     """
     Say which link rate and answer_cycles would have kept this run's answers on their cycle.
 
-    (rows, what was timed): rows [(baud, answer_cycles, pc_ms, share)], pc_ms what the
-    wire leaves to the PC at that rate (`link_budget`: answer_cycles periods less a STATE's
-    and a COMMAND's time on the wire), share the fraction of the run's answers whose time
-    off the wire fits in it. That time is, with the board's trace (`nucleo-emulator
-    --trace`), from the STATE's last byte on the port to the COMMAND read off it (the
-    port's way both ways and the bridge); without it, the bridge's STATE in -> COMMAND out,
-    which leaves out the USB's (or the port's) way after the write. ([], '') without the
-    bridge's trace.
+    (rows, what was timed): rows of core.bridge.bringup.answers_in_time_by_rate. The time
+    off the wire is, with the board's trace (`nucleo-emulator --trace`), from the STATE's
+    last byte on the port to the COMMAND read off it (the port's way both ways and the
+    bridge); without it, the bridge's STATE in -> COMMAND out, which leaves out the USB's
+    (or the port's) way after the write. ([], '') without the bridge's trace.
     """
     events = read_traces(folder)
     start, end = events.get(('nucleo', 'state_out')), events.get(('nucleo', 'command_in'))
@@ -164,27 +161,9 @@ def answers_in_time_by_rate(folder: Path, rates=RATES, most_cycles: int = 3) -> 
         return [], ''
     period_ns = int(np.diff(stamps).min())
     off_wire_ms = np.array([end[s] - start[s] for s in stamps]) / 1e6
-    rows = []
-    for baud in rates:
-        for cycles in range(1, most_cycles + 1):
-            pc_ms = link_budget(baud, 1e9 / period_ns, cycles)['pc_ms']
-            rows.append((baud, cycles, pc_ms, float(np.mean(off_wire_ms <= pc_ms))))
-    return rows, what
+    return by_rate(off_wire_ms, 1e9 / period_ns, rates, most_cycles), what
 
 
 def format_rates(timed: tuple, share: float = 0.999) -> str:
     """Print answers_in_time_by_rate's table; * marks the least answer_cycles keeping share."""
-    rows, what = timed
-    if not rows:
-        return ''
-    lines = [f'  this run\'s answers in time at each link rate (timed: {what}; in brackets '
-             f'the time the wire leaves; * the least answer_cycles keeping {100 * share:g} %):']
-    for baud in sorted({row[0] for row in rows}):
-        cells = [(cycles, pc_ms, fits) for b, cycles, pc_ms, fits in rows if b == baud]
-        first = next((cycles for cycles, _, fits in cells if fits >= share), None)
-        lines.append(f'    {baud:>7} bit/s: ' + ', '.join(
-            f'answer_cycles {cycles}: {100 * fits:.2f} % ({pc_ms:.2f} ms)'
-            + ('*' if cycles == first else '') for cycles, pc_ms, fits in cells))
-    lines.append('    (another rate: the firmware built with `make -C firmware arm PC_BAUD=B`, '
-                 'the bridge\'s serial.baud B)')
-    return '\n'.join(lines)
+    return rates_text(*timed, share)

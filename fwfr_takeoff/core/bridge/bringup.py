@@ -19,7 +19,7 @@ from typing import List, Sequence
 import numpy as np
 
 from .calibration import FULL_SCALE, Calibration
-from .protocol import ENCODER_COUNTS, ENCODER_FAULT, State
+from .protocol import ENCODER_COUNTS, ENCODER_FAULT, State, link_budget
 
 
 class BringupError(ValueError):
@@ -76,6 +76,45 @@ def answer_cycles_for(lags: Sequence[int], share: float = 0.999, most: int = 4) 
         if np.mean(lags_array <= cycles) >= share:
             return cycles
     return most + 1
+
+
+LINK_RATES = (230400, 460800, 921600)   # the PC link's rates compared (bit/s, PROTOCOL.md)
+
+
+def answers_in_time_by_rate(off_wire_ms: Sequence[float], rate_hz: float,
+                            rates: Sequence[int] = LINK_RATES, most_cycles: int = 3) -> list:
+    """
+    Say which link rate and answer_cycles keep answers that took `off_wire_ms` on cycle.
+
+    off_wire_ms: per answer, its time off the UART's wire (ms): the USB's or the port's
+    way, the PC's read, the graph, the write. Rows [(baud, answer_cycles, pc_ms, share)]:
+    pc_ms what the wire leaves of answer_cycles periods at that baud rate
+    (`protocol.link_budget`), share the fraction of the answers that fit in it.
+    """
+    times = np.asarray(off_wire_ms, dtype=float)
+    rows = []
+    for baud in rates:
+        for cycles in range(1, most_cycles + 1):
+            pc_ms = link_budget(baud, rate_hz, cycles)['pc_ms']
+            rows.append((baud, cycles, pc_ms, float(np.mean(times <= pc_ms))))
+    return rows
+
+
+def format_rates(rows: list, what: str, share: float = 0.999, whose: str = 'this run\'s') -> str:
+    """Print answers_in_time_by_rate's rows; * marks the least answer_cycles keeping share."""
+    if not rows:
+        return ''
+    lines = [f'  {whose} answers in time at each link rate (timed: {what}; in brackets '
+             f'the time the wire leaves; * the least answer_cycles keeping {100 * share:g} %):']
+    for baud in sorted({row[0] for row in rows}):
+        cells = [(cycles, pc_ms, fits) for b, cycles, pc_ms, fits in rows if b == baud]
+        first = next((cycles for cycles, _, fits in cells if fits >= share), None)
+        lines.append(f'    {baud:>7} bit/s: ' + ', '.join(
+            f'answer_cycles {cycles}: {100 * fits:.2f} % ({pc_ms:.2f} ms)'
+            + ('*' if cycles == first else '') for cycles, pc_ms, fits in cells))
+    lines.append('    (another rate: the firmware built with `make -C firmware arm PC_BAUD=B`, '
+                 'the bridge\'s serial.baud B)')
+    return '\n'.join(lines)
 
 
 def encoder_report(states: Sequence[State], calibration: Calibration) -> List[dict]:

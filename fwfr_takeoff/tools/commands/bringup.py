@@ -50,6 +50,7 @@ class _Bench:
         self.torque = None   # (knee, hip) counts while a step runs, else None
         self.timing = False  # answer every STATE with enable 0 (the round trip), sent here
         self.sent: list = []   # (COMMAND seq, the sample it answered)
+        self.pc_ms: list = []  # per answer, its STATE's arrival to its COMMAND's write (ms)
         self.link = NucleoLink(port, baud, self._on_state, period_us=round(period_s * 1e6),
                                answer_cycles=answer_cycles, handshake_s=2.0)
         try:
@@ -58,7 +59,7 @@ class _Bench:
             raise bu.BringupError(f'link: {exc}') from None
         self.last_sample = 0
 
-    def _on_state(self, state, _now):
+    def _on_state(self, state, now):
         with self.lock:
             self.states.append(state)
             self.last_sample = state.sample
@@ -67,9 +68,11 @@ class _Bench:
             self.link.send_command(state.sample, True, *torque)
         elif timing:             # the torques off: only when each answer acts is measured
             seq = self.link.send_command(state.sample, False, 0, 0)
+            written = time.monotonic()
             if seq is not None:
                 with self.lock:
                     self.sent.append((seq, state.sample))
+                    self.pc_ms.append(1e3 * (written - now))
 
     def collect(self, seconds: float) -> list:
         with self.lock:
@@ -155,6 +158,12 @@ def cmd_bringup(args) -> int:
             print(f'  -> run with --set actuators.delay_samples={needed} --set '
                   f'controller.delay_samples={needed}, or make the link faster (the USB, '
                   'the PC\'s load)')
+        # what another baud rate would leave: the PC's part of each answer, timed here
+        rates = bu.answers_in_time_by_rate(bench.pc_ms, 1.0 / period)
+        rates_text = bu.format_rates(
+            rates, 'a STATE\'s arrival to its COMMAND\'s write on this PC; the USB\'s way '
+            'both ways is not in it, the cycles above are', whose='the round trip\'s')
+        print(rates_text)
         # 2. the encoders at rest
         states = bench.collect(2.0)
         report = bu.encoder_report(states, start)
@@ -220,7 +229,8 @@ def cmd_bringup(args) -> int:
         f'pose {args.pose_deg} deg, directions by {args.directions}; the torque step\'s '
         f'response: {record.name}; scales and torque gains from {args.bridge_config}',
         f'the round trip: answer_cycles {needed} keeps 99.9 % of the answers on their cycle '
-        f'(--set actuators.delay_samples={needed} --set controller.delay_samples={needed})']),
+        f'(--set actuators.delay_samples={needed} --set controller.delay_samples={needed})']
+        + [line.strip() for line in rates_text.splitlines()]),
         encoding='utf-8')
     print(f'written: {output} (run with --bridge-config {output})')
     return 0
