@@ -63,3 +63,16 @@ def test_a_search_without_a_variation_of_the_robot_is_refused():
     run = subprocess.run(CLI + ['tune', 'paper_sim', '--mode', 'adrc', '--vary',
                                 'offset_deg=2'], capture_output=True, text=True, timeout=120)
     assert run.returncode == 2 and 'needs --vary masses' in run.stderr
+
+
+def test_the_best_trial_keeps_at_least_todays_stable_corners():
+    from fwfr_takeoff.tools.commands.tune import best_trial
+
+    def trial(score, unstable):
+        return {'score': score, 'constraint': float(unstable)}
+    # today's leaves 11 corners unstable: a better share with 12 unstable is not allowed
+    results = [trial(0.94, 11), trial(0.99, 12), trial(0.96, 9), trial(0.97, 11)]
+    assert best_trial(results) == (3, False)
+    assert best_trial([trial(0.5, 0), trial(0.6, 0), trial(0.9, 1)]) == (1, True)
+    # today's unstable as designed (1000 + corners): any candidate stable nominally is allowed
+    assert best_trial([trial(-1.0, 1064), trial(0.3, 40), trial(0.2, 1002)]) == (1, False)

@@ -60,13 +60,25 @@ class Evaluation:
         return dict(out, summary=summary, score=gs.score(summary))
 
 
+def allowed(result: dict, today: dict) -> float:
+    """
+    Return a candidate's constraint for the optimizer (<= 0: allowed).
+
+    Stable at the nominal robot and at every corner where that is reachable; where today's
+    gains leave corners unstable (the prototype's ADRC at ±5 %: 11 of 64), at least as many
+    stable corners as today's. Ranking by the fewest unstable corners instead chose gains
+    that kept more corners and fewer drawn robots within 12° than today's.
+    """
+    return result['constraint'] - max(0.0, min(today['constraint'], 999.0))
+
+
 def best_trial(results: list) -> tuple:
-    """Return the best evaluated candidate: (index, whether it meets the constraint)."""
-    feasible = [i for i, r in enumerate(results) if r['constraint'] <= 0]
-    if feasible:
-        return max(feasible, key=lambda i: results[i]['score']), True
-    return min(range(len(results)),
-               key=lambda i: (results[i]['constraint'], -results[i]['score'])), False
+    """Return the best allowed candidate by score: (index, whether every corner is stable)."""
+    allowed_ones = [i for i, r in enumerate(results) if allowed(r, results[0]) <= 0]
+    if not allowed_ones:   # today's loop unstable as designed, and every candidate's too
+        allowed_ones = [min(range(len(results)), key=lambda i: results[i]['constraint'])]
+    best = max(allowed_ones, key=lambda i: results[i]['score'])
+    return best, results[best]['constraint'] <= 0
 
 
 def _row(label: str, result: dict) -> str:
@@ -99,7 +111,7 @@ def cmd_tune(args) -> int:
           f'{args.mode}: {args.trials} trials of {args.draws} robots (seed {args.seed}, '
           f'{", ".join(args.vary)}), corners at ±{100 * fraction:g} %', flush=True)
     optuna.logging.set_verbosity(optuna.logging.WARNING)
-    # the constraint: unstable corners, +1000 for an unstable nominal loop (<= 0: feasible)
+    # the constraint: `allowed` (unstable corners against today's, an unstable nominal loop)
     sampler = optuna.samplers.TPESampler(seed=args.seed)
     study = optuna.create_study(direction='maximize', sampler=sampler)
     study.enqueue_trial(today)   # trial 0: today's gains, so the search starts from them
@@ -111,9 +123,9 @@ def cmd_tune(args) -> int:
             values = {g.name: trial.suggest_float(g.name, g.low, g.high, log=g.log)
                       for g in space}
             result = evaluate(values, args.draws, args.seed)
-            trial.set_constraint('unstable_loops', result['constraint'])
-            study.tell(trial, result['score'])
             results.append(result)
+            trial.set_constraint('unstable_loops', allowed(result, results[0]))
+            study.tell(trial, result['score'])
             best, _ = best_trial(results)
             print(f'  trial {k + 1}/{args.trials}: score {result["score"]:+.4f}, corners '
                   f'stable {result.get("corners_stable", 0)}/{result.get("corners", 0)}; best '
@@ -131,8 +143,9 @@ def cmd_tune(args) -> int:
              f"  {'gains':<16} {'upright':>9} {within:>11} {'median tip':>11}   corners stable",
              _row("today's", check['today']), _row(f'tuned (trial {best + 1})', check['tuned'])]
     if not feasible:
-        lines.append(f'  no trial kept the loop stable at every corner of ±{100 * fraction:g} %: '
-                     'the one with the fewest unstable corners is shown')
+        lines.append(f'  no allowed trial kept the loop stable at every corner of '
+                     f'±{100 * fraction:g} %: the best with at least as many stable corners '
+                     'as today\'s gains is shown')
     lines.append('  the tuned gains are ' + ('better on the validation seed'
                                              if better else 'not better on the validation seed: '
                                              "keep today's"))
