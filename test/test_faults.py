@@ -12,6 +12,8 @@ from rosbags.typesys import Stores, get_typestore
 from fwfr_takeoff.core import contract as ifc
 from fwfr_takeoff.core.logs import cdr
 from fwfr_takeoff.core.logs.mcap_log import LogError, read_log, repair_log
+from fwfr_takeoff.core.logs.recovery import sample_stamp
+from fwfr_takeoff.core.logs.runlog import PER_SAMPLE_TOPICS
 from fwfr_takeoff.ros_env import localhost_by_default
 from graph_helpers import CLI
 
@@ -90,15 +92,18 @@ def test_killed_recorder_is_restarted_and_the_loop_goes_on(tmp_path, realtime):
             stdout
     else:
         assert f'{second} (no samples)' in stdout, stdout
-    if not realtime:
-        # lockstep: once the plant's writers have matched the new recorder, every sample
-        # reaches it; in its first samples Fast DDS delivers some, not all (the reader
-        # matched the writers first: CI runs lost 69 within 0.64 s, and 55 within 1.07 s of
-        # run time; docs, Faults). The matching takes wall time, and lockstep runs at
-        # about 3.5x: 3 s of run time is about 1 s of wall
-        settled = [stamp for stamp in held if stamp >= held[0] + 3_000_000_000]
-        assert len(settled) >= 1000   # at least 2 s of the run held whole
-        assert settled[-1] - settled[0] == (len(settled) - 1) * 2_000_000   # paper_sim: 500 Hz
+        return
+    # in its first samples Fast DDS delivers the new recorder some, not all (CI runs lost 69
+    # within 0.64 s of run time); what it missed was asked for and sent again: the segment
+    # holds every sample of every per-sample stream from its first on (500 Hz; the
+    # transient-local streams also hold their writers' history from before it)
+    period = 2_000_000
+    wanted = set(range(held[0] // period, round(duration * 1e9) // period + 1))
+    for topic in PER_SAMPLE_TOPICS:
+        samples = {sample_stamp(topic, data) // period
+                   for _, data in later.messages.get(topic, [])}
+        assert not wanted - samples, (topic, sorted(wanted - samples)[:10],
+                                      len(wanted - samples), stdout)
 
 
 @pytest.mark.parametrize('node', ['controller', 'gpi_observer'])

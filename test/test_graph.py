@@ -15,7 +15,7 @@ from sensor_msgs.msg import JointState
 from fwfr_takeoff.core import contract as ifc
 from fwfr_takeoff.core.logs import cdr
 from fwfr_takeoff.core.logs.mcap_log import read_log
-from fwfr_takeoff.core.logs.runlog import PER_SAMPLE_TOPICS, completeness, series_from_log
+from fwfr_takeoff.core.logs.runlog import completeness, series_from_log
 from fwfr_takeoff.core.sim.rerun import reenact
 from fwfr_takeoff.core.sim.scenario import build_scenario, load_scenario
 from fwfr_takeoff.core.sim.simulator import simulate
@@ -130,26 +130,12 @@ def _run_at_once(tmp_path, runs: dict) -> dict:
     return results
 
 
-def _samples_of(log, topic: str) -> list:
-    """Return the sample indices (2 ms) a log's per-sample topic holds, in the order held."""
-    stamps = []
-    for _, data in log.messages.get(topic, []):
-        if topic == ifc.OBSERVER:
-            dims, _, values = cdr.decode_float64_array(data)
-            stamps.append(ifc.unpack_observer(dims[0][0], values)[0])
-        else:
-            stamps.append(cdr.decode_joint_state(data)[0])
-    return [stamp // 2_000_000 for stamp in stamps]
-
-
 def test_parallel_runs_do_not_cross_talk(tmp_path):
     """
     Two graphs started at the same instant beside a CPU hog, each in its own domain.
 
-    Each log holds its own run, equal to the offline one. A stream's first sample may be
-    missing (Fast DDS now and then loses a writer's first sample to a starved recorder
-    with both sides of the match seen; docs, Not done yet): then `run` names the gap,
-    and nothing else may be missing.
+    Each log holds its own run whole, equal to the offline one: a first sample Fast DDS
+    lost to the starved recorder is asked for and sent again (core/logs/recovery.py).
     """
     with cpu_hog(120):
         results = _run_at_once(tmp_path, {
@@ -162,16 +148,9 @@ def test_parallel_runs_do_not_cross_talk(tmp_path):
         assert log.metadata['mode'] == mode
         offline = simulate(load_scenario('paper_experiment', {'timing.duration': 4.0}), mode)
         rows = completeness(log)
-        printed = re.search(r'samples held / published: (.*)', out).group(1)
-        assert printed == ', '.join(f'{t} {held}/{n}' for t, held, n in rows)
-        assert all(n == 2001 for _, _, n in rows), (mode, rows)
-        for topic in PER_SAMPLE_TOPICS:
-            samples = _samples_of(log, topic)
-            assert samples in (list(range(2001)), list(range(1, 2001))), (mode, topic, rows)
+        assert all(held == n == 2001 for _, held, n in rows), (mode, rows, out)
         graph = series_from_log(log, 3)
-        first = int(graph['stamps_ns'][0] // 2_000_000)
-        assert first <= 1 and len(graph['stamps_ns']) == 2001 - first, (mode, rows)
-        assert np.abs(graph['q'] - offline.record.arrays()['q'][first:]).max() <= 1e-9
+        assert np.abs(graph['q'] - offline.record.arrays()['q']).max() <= 1e-9
 
 
 def test_four_graphs_at_once_each_log_complete_or_its_gap_named(tmp_path):

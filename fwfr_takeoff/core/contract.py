@@ -61,6 +61,11 @@ RECORDER_READY = '/fwfr/recorder/ready'
 # holds its next sample back while the recorder lags (not recorded itself)
 RECORDER_PROGRESS = '/fwfr/recorder/progress'
 PROGRESS_EVERY = 100
+# published by the recorder (std_msgs/String, JSON {topic: [stamp ns, ...]}) once the run
+# has ended, while a per-sample stream misses samples: their writers send them again from
+# what they kept (core/logs/recovery.py; not recorded itself)
+RECORDER_MISSING = '/fwfr/recorder/missing'
+
 # written by `fwfr-takeoff rerun` beside the recorded topics
 RERUN_COMMANDS = '/fwfr/rerun/joint_commands'
 RERUN_OBSERVER = '/fwfr/rerun/observer'
@@ -113,6 +118,7 @@ QOS = {
     ACTED: (DEPTH, True, False),
     RUN_END: (1, True, True),
     RECORDER_PROGRESS: (1, True, False),
+    RECORDER_MISSING: (10, True, False),
 }
 
 

@@ -49,11 +49,12 @@ from rclpy.node import Node  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
 from rclpy.signals import SignalHandlerOptions  # noqa: E402
-from std_msgs.msg import UInt64  # noqa: E402
+from std_msgs.msg import String, UInt64  # noqa: E402
 
 from ..core import contract as ifc  # noqa: E402
 from ..core.logs import cdr  # noqa: E402
 from ..core.logs.mcap_log import LogError  # noqa: E402
+from ..core.logs.recovery import KeptSamples, parse_request  # noqa: E402
 from ..core.sim import parameters as P  # noqa: E402
 from ..core.sim.scenario import (ScenarioError, build_scenario, profile_values,  # noqa: E402
                                  scenario_path)
@@ -216,9 +217,18 @@ class FwfrNode(Node):
             self.create_subscription(UInt64, ifc.RUN_END, self.on_run_end, qos(ifc.RUN_END))
         self.recorder_progress = -1   # the newest sample the recorder said it holds
         self.progress_at = 0.0        # steady time of its last progress (s)
+        # the per-sample messages this node wrote, kept for the recorder's requests where a
+        # recorder records the run (wait_for_recorder)
+        self._kept: Optional[KeptSamples] = None
+        self._sample_writers: dict = {}
         if name != 'recorder':
             self.create_subscription(UInt64, ifc.RECORDER_PROGRESS, self.on_recorder_progress,
                                      qos(ifc.RECORDER_PROGRESS))
+            if self.has_parameter('wait_for_recorder') and \
+                    self.get_parameter('wait_for_recorder').value:
+                self._kept = KeptSamples()
+                self.create_subscription(String, ifc.RECORDER_MISSING, self.on_missing,
+                                         qos(ifc.RECORDER_MISSING))
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self._startup_done = True
 
@@ -387,6 +397,30 @@ class FwfrNode(Node):
         self._end_deadline = time.monotonic() + RUN_END_GRACE_S
         self.create_timer(0.02, self._exit_when_caught_up,
                           clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    def publish_kept(self, publisher, stamp: int, message) -> None:
+        """Publish a message of a per-sample stream, kept to be sent again on request."""
+        publisher.publish(message)
+        if self._kept is not None:
+            self._sample_writers[publisher.topic_name] = publisher
+            self._kept.keep(publisher.topic_name, stamp, message)
+
+    def on_missing(self, msg: String) -> None:
+        """Send again what the recorder says it misses, of what this node wrote and kept."""
+        try:
+            missing = parse_request(msg.data)
+        except ifc.ContractError as exc:
+            self.get_logger().error(f'{exc}; ignored')
+            return
+        for topic, stamps in missing.items():
+            publisher = self._sample_writers.get(topic)
+            found = self._kept.find(topic, stamps) if publisher is not None else []
+            for _, message in found:
+                publisher.publish(message)
+            if found:
+                self.get_logger().warning(
+                    f'the recorder missed {len(stamps)} samples of {topic}: sent '
+                    f'{len(found)} again (t = {found[0][0] / 1e9:.3f} s first)')
 
     def on_recorder_progress(self, msg: UInt64) -> None:
         self.recorder_progress = int(msg.data)

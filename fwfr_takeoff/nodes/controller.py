@@ -134,8 +134,9 @@ class ControllerNode(FwfrNode):
     def publish(self, stamp, commanded, q_ref, dq_ref):
         """Publish the command first (the plant waits for it), then the reference used."""
         self.trace('publish', stamp)
-        self.command_pub.publish(self.command_layout.pack(stamp, commanded))
-        self.reference_pub.publish(self.reference_layout.pack(stamp, q_ref, dq_ref))
+        self.publish_kept(self.command_pub, stamp, self.command_layout.pack(stamp, commanded))
+        self.publish_kept(self.reference_pub, stamp,
+                          self.reference_layout.pack(stamp, q_ref, dq_ref))
 
 
 def main(args=None):

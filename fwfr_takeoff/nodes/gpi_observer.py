@@ -59,7 +59,7 @@ class GpiObserverNode(FwfrNode):
         out = ifc.OBSERVER_WIRE.pack(ifc.pack_observer(stamp, state)[1])
         self.last_stamp, self.last_message = stamp, out
         self.trace('publish', stamp)
-        self.publisher.publish(out)
+        self.publish_kept(self.publisher, stamp, out)
         self.samples_handled += 1
 
 

@@ -250,10 +250,11 @@ class PlantNode(FwfrNode):
         self.sent_at[stamp] = self.published_at
         self.sent_at.pop(stamp - 100 * self.period_ns, None)   # unanswered for 100 samples
         self.trace('publish', stamp)
-        self.state_pub.publish(msg)
+        self.publish_kept(self.state_pub, stamp, msg)
         self.waiting_since = time.monotonic()
         self.clock_pub.publish(pack_clock(stamp))
-        self.true_state_pub.publish(self.state_layout.pack(stamp, *true_state))
+        self.publish_kept(self.true_state_pub, stamp,
+                          self.state_layout.pack(stamp, *true_state))
         if self.acted is not None:   # the period before this sample, after the loop's message
             self.acted_pub.publish(self.acted)
             self.acted = None

@@ -37,8 +37,9 @@ from std_msgs.msg import Float64MultiArray, String, UInt64
 from ..core import contract as ifc
 from ..core.logs import cdr
 from ..core.logs.cdr_fixed import leading_stamp
+from ..core.logs.recovery import missing_stamps, request_text, sample_stamp
 from ..core.logs.robot_frames import TREES, write_robot_of_messages
-from ..core.logs.runlog import open_run_log, segment_path
+from ..core.logs.runlog import PER_SAMPLE_TOPICS, open_run_log, segment_path
 from .common import FwfrNode, NodeStartError, qos, run
 
 MESSAGE_CLASSES = {'rosgraph_msgs/msg/Clock': ClockMsg, 'sensor_msgs/msg/JointState': JointState,
@@ -55,6 +56,7 @@ except ImportError:   # common_interfaces alone (the PyPI wheels) has no tf2_msg
 # the robot's frames are written every ROBOT_BATCH samples of a tree (2 s at 500 Hz, about
 # 25 ms of the recorder's time), and the rest at the close: what it holds stays bounded
 ROBOT_BATCH = 1000
+ASK_EVERY_S = 0.5   # s: how often the recorder names what it misses once the run has ended
 
 
 PARAMETERS = [
@@ -98,6 +100,11 @@ class RecorderNode(FwfrNode):
         self.later_segment = str(path) != str(self.node_parameters['output'])
         self.first_sample = None   # index of the first /joint_states of a later segment
         self.newest = {ifc.JOINT_STATES: -1, ifc.CLOCK: -1}   # newest stamp held (ns)
+        # the stamps held of each per-sample stream: a sample sent again (on
+        # /fwfr/recorder/missing) is written once; what is missing at the end is asked for
+        self.stamps: dict = {topic: set() for topic in PER_SAMPLE_TOPICS}
+        self.asked_at = None   # steady time of the last request (s)
+        self.requests = 0
         self.last_message = time.monotonic()
         # the raw /joint_states and true states, with their log times: the robot's frames
         # (/tf) are computed from them in batches and at the close, not on their way
@@ -105,6 +112,8 @@ class RecorderNode(FwfrNode):
         self.urdf = self.scenario.urdf()
         self.progress_pub = self.create_publisher(UInt64, ifc.RECORDER_PROGRESS,
                                                   qos(ifc.RECORDER_PROGRESS))
+        self.missing_pub = self.create_publisher(String, ifc.RECORDER_MISSING,
+                                                 qos(ifc.RECORDER_MISSING))
         self.streams = [
             self.create_subscription(MESSAGE_CLASSES[msgtype], topic,
                                      lambda data, topic=topic: self.on_message(topic, data),
@@ -127,6 +136,12 @@ class RecorderNode(FwfrNode):
                                           / self.scenario.sample_period_ns)
             except cdr.CdrError:
                 self.first_sample = 0
+        if topic in self.stamps:
+            stamp = sample_stamp(topic, data)
+            if stamp is not None:
+                if stamp in self.stamps[topic]:
+                    return   # sent again (a lockstep resend, or asked for): held already
+                self.stamps[topic].add(stamp)
         if topic in (ifc.JOINT_STATES, ifc.CLOCK):
             stamp = leading_stamp(data)
             if stamp is not None:
@@ -163,6 +178,8 @@ class RecorderNode(FwfrNode):
         acted_in = count[ifc.ACTED] >= wanted - 1 or count[ifc.ACTED] == 0
         every_stream_in = states_in and answers_in and true_in and acted_in and \
             count[ifc.OBSERVER] >= wanted
+        if not every_stream_in:
+            self._ask_for_missing()
         # a sample a starved recorder missed is repaired on the writer's next heartbeat
         # (Fast DDS: every 3 s), so an incomplete log waits longer than that for it
         closing = every_stream_in or \
@@ -173,6 +190,21 @@ class RecorderNode(FwfrNode):
             self.progress_pub.publish(UInt64(data=self.expected_samples))
         if closing:
             self.done = True
+
+    def _ask_for_missing(self) -> None:
+        """Name the samples not held (each per-sample stream) to their writers, every 0.5 s."""
+        now = time.monotonic()
+        if self.asked_at is not None and now - self.asked_at < ASK_EVERY_S:
+            return
+        first = self.first_sample or 0
+        period = self.scenario.sample_period_ns
+        missing = {topic: missing_stamps(held, first, self.expected_samples, period)
+                   for topic, held in self.stamps.items()
+                   if held or self.count_publishers(topic)}
+        if any(missing.values()):
+            self.asked_at = now
+            self.requests += 1
+            self.missing_pub.publish(String(data=request_text(missing)))
 
     def shutdown_hook(self):
         # what this log holds against what the run published (report and run print it)

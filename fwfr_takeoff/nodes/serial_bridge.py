@@ -187,7 +187,7 @@ class SerialBridge:
         self.arrived_ns[self.k] = round(steady_s * 1e9)   # when the reader thread had it
         node.trace('arrive', stamp, self.arrived_ns[self.k])
         node.trace('publish', stamp)
-        node.state_pub.publish(msg)   # first: the graph's answer waits for it
+        node.publish_kept(node.state_pub, stamp, msg)   # first: the answer waits for it
         node.clock_pub.publish(pack_clock(stamp))
         # which answer the Nucleo applies over this cycle (its command_seq), for the re-run
         node.acted_pub.publish(pack_acted(stamp, NO_ANSWER if answered is None
