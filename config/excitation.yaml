@@ -1,7 +1,7 @@
 # Excitation for identifying the robot from its own logs: the prototype hanging at its
 # stable point (-90°, 0°, 0°), which is safe, the hip driven through a sum of six sines
 # (0.2-3.1 Hz, 4° each, signed for the lowest peak) for 40 s while the leg controller balances,
-# and a sum of eight sines (0.3-7.9 Hz, 3 mN·m each) added to the knee's torque: a knee torque
+# and a sum of eight sines (0.3-7.9 Hz, 10 mN·m each) added to the knee's torque: a knee torque
 # that is all feedback of the state biases the identification (docs, "Identify the robot").
 # The logged angles and applied torques are what `fwfr-takeoff identify` takes. Run it like
 # any scenario: `fwfr-takeoff simulate excitation [--profile prototype] -o excitation.mcap`,
@@ -30,7 +30,10 @@
       zeta: 1.0
       omega: 5.0
       fl_pole: 15.0
-      knee_dither_torque: 0.003
+      # 3 mN·m until the prototype's ADRC got its searched gains, which hold the leg
+      # stiffer: identify-study (20 robots, seed 0) then found the base parameters within
+      # 3.8 % instead of 0.5 %; at 10 mN·m (1.7 % of the knee's limit) within 1.6 %
+      knee_dither_torque: 0.01
       knee_dither_frequencies: [0.3, 0.7, 1.1, 1.7, 2.6, 3.7, 5.3, 7.9]
       knee_dither_duration: 40.0
     trajectory:

@@ -104,7 +104,9 @@ def fitted_decay_rate(scenario, window) -> float:
 @pytest.mark.parametrize('scenario_name, overrides, profile, window', [
     ('paper_sim', {'controller.mode': 'lqg'}, None, (2.0, 6.0)),
     ('paper_sim', {'controller.mode': 'adrc', 'flat_output.kind': 'paper'}, None, (3.0, 5.0)),
-    ('paper_sim', {'timing.duration': 8.0}, 'prototype', (1.0, 3.0)),
+    # the prototype's ADRC: two real poles close together (-2.83, -3.00 rad/s), so the fit
+    # waits for the faster one to fade
+    ('paper_sim', {'timing.duration': 8.0}, 'prototype', (4.0, 8.0)),
     ('paper_sim', {'controller.mode': 'lqg'}, 'prototype', (3.0, 8.0)),
 ])
 def test_slowest_pole_matches_nonlinear_simulation(scenario_name, overrides, profile, window):

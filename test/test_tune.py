@@ -76,3 +76,14 @@ def test_the_best_trial_keeps_at_least_todays_stable_corners():
     assert best_trial([trial(0.5, 0), trial(0.6, 0), trial(0.9, 1)]) == (1, True)
     # today's unstable as designed (1000 + corners): any candidate stable nominally is allowed
     assert best_trial([trial(-1.0, 1064), trial(0.3, 40), trial(0.2, 1002)]) == (1, False)
+
+
+def test_better_means_more_robots_kept_beyond_the_paired_noise():
+    def evaluation(kept, upright=1.0, unstable=0.0):
+        return {'kept': kept, 'summary': {'upright_rate': upright}, 'constraint': unstable}
+    today = evaluation([True] * 90 + [False] * 10)
+    assert gs.verdict(today, evaluation([True] * 100))[0]            # 10 gained, 0 lost
+    assert not gs.verdict(today, evaluation([True] * 91 + [False] * 9))[0]   # 1: noise
+    assert not gs.verdict(today, evaluation([True] * 100, upright=0.9))[0]
+    assert not gs.verdict(today, evaluation([True] * 100, unstable=1.0))[0]
+    assert 'unstable as designed' in gs.verdict(today, {'constraint': 1000.0})[1]

@@ -31,13 +31,20 @@
       kind: momentum              # the ADRC's flat output whose ÿ the angles give (docs)
     observer:
       noise_std_deg: 0.03         # the encoders' noise above
-      disturbance_std: 3.0
-      bias_std: 0.001
+      # the ADRC's gains below and these two random walks: `fwfr-takeoff tune paper_sim
+      # --profile prototype --mode adrc --vary masses=5% --vary lengths=5%` (trial 38 of 50,
+      # search seed 0; docs, Studies: kept within 12° 98.4 % of 500 robots of an unseen
+      # seed against 95.0 % with the gains before, 71.4 % against 65.8 % at ±10 %)
+      disturbance_std: 2.8244345558610444
+      bias_std: 0.00036114489369532535
     controller:
       mode: adrc                  # docs, "Control on the prototype": why, with numbers
-      omega: 6.0                  # ωc: 6 keeps the loop stable at +5 % of l1 (8 did not)
+      omega: 10.770217200749247   # ωc (6 before the search; see the observer above)
+      zeta: 1.9834169836679072    # ζc (1 before)
       delay_samples: 2            # the actuation delay above, compensated by prediction
       # the hip's tracking: stiff for the clearance and the model error, not so stiff that
-      # the two samples of delay make it ring (40 did with one more sample: docs)
+      # the two samples of delay make it ring (40 did with one more sample: docs). The
+      # ADRC's gain search chose 20.4; 30 keeps the same shares within 12° (98.4 % and
+      # 71.4 % of seed 1000's robots at ±5 % and ±10 %), and this pole is also the LQG's
       fl_pole: 30.0
       fl_integral: true           # a wrong model leaves no steady hip error

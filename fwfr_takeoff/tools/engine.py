@@ -109,8 +109,11 @@ class StudyEngine:
         else:
             # the cluster's own logging (worker starts, a nanny restarting a dead worker)
             # goes to stderr at WARNING; this engine says what matters in one line
+            # on loopback, its HTTP server on a free port (two studies at once do not
+            # contend for Dask's 8787)
             self.cluster = LocalCluster(n_workers=self.jobs, threads_per_worker=1,
-                                        processes=True, dashboard_address=None,
+                                        processes=True, host='127.0.0.1',
+                                        dashboard_address='127.0.0.1:0',
                                         silence_logs=logging.ERROR)
             self.client = Client(self.cluster)
         self._check_workers()

@@ -77,3 +77,29 @@ def score(summary: dict) -> float:
     tip = summary['tip_error_rms_mm']['median']
     penalty = 0.0 if tip is None or not math.isfinite(tip) else min(tip, 999.0) * 1e-7
     return float(summary['success_rate']) - penalty
+
+
+def verdict(today: dict, tuned: dict) -> tuple:
+    """
+    Say whether tuned gains beat today's on the same drawn robots: (better, why).
+
+    today / tuned: evaluations of the same draws ('kept': per robot, kept within the bound;
+    'summary': the study's; 'constraint': the unstable loops). Better: more robots kept, by
+    more than the paired noise (those one keeps and the other does not, b against c: b - c
+    > 1.96 √(b + c), a sign test at about 95 %), none fewer upright, and no more unstable
+    loops.
+    """
+    if 'kept' not in tuned or 'kept' not in today:
+        return False, 'the tuned loop is unstable as designed'
+    gained = sum(t and not o for o, t in zip(today['kept'], tuned['kept']))
+    lost = sum(o and not t for o, t in zip(today['kept'], tuned['kept']))
+    upright = (tuned['summary']['upright_rate'], today['summary']['upright_rate'])
+    said = f'{gained} robots kept that were not, {lost} lost'
+    if upright[0] < upright[1]:
+        return False, f'{said}, but fewer upright ({100 * upright[0]:.1f} % against ' \
+                      f'{100 * upright[1]:.1f} %)'
+    if tuned['constraint'] > today['constraint']:
+        return False, f'{said}, but more unstable loops'
+    if gained - lost <= 1.96 * math.sqrt(gained + lost):
+        return False, f'{said}: within the paired noise (sign test, 95 %)'
+    return True, f'{said}, beyond the paired noise (sign test, 95 %)'

@@ -56,8 +56,11 @@ class Evaluation:
             return dict(out, score=-1.0)
         parts = self.engine.map(study_chunk, study_chunks(candidate, draws, seed, self.vary,
                                                           self.mode))
-        summary = mc.summarize([m for part in parts for m in part], self.max_excursion)
-        return dict(out, summary=summary, score=gs.score(summary))
+        metrics = [m for part in parts for m in part]
+        summary = mc.summarize(metrics, self.max_excursion)
+        kept = [bool(m['upright'] and m['max_passive_excursion_deg'] <= self.max_excursion)
+                for m in metrics]
+        return dict(out, summary=summary, score=gs.score(summary), kept=kept)
 
 
 def allowed(result: dict, today: dict) -> float:
@@ -135,8 +138,7 @@ def cmd_tune(args) -> int:
         tuned = results[best]['gains']
         check = {'today': evaluate(today, args.validation_draws, args.validation_seed),
                  'tuned': evaluate(tuned, args.validation_draws, args.validation_seed)}
-    better = check['tuned']['score'] > check['today']['score'] and \
-        check['tuned']['constraint'] <= check['today']['constraint']
+    better, why = gs.verdict(check['today'], check['tuned'])
     within = f"within {args.max_excursion:g}°"
     lines = [f'validation on {args.validation_draws} robots of seed {args.validation_seed} '
              f'(never seen by the search), {", ".join(args.vary)}:',
@@ -146,9 +148,8 @@ def cmd_tune(args) -> int:
         lines.append(f'  no allowed trial kept the loop stable at every corner of '
                      f'±{100 * fraction:g} %: the best with at least as many stable corners '
                      'as today\'s gains is shown')
-    lines.append('  the tuned gains are ' + ('better on the validation seed'
-                                             if better else 'not better on the validation seed: '
-                                             "keep today's"))
+    lines.append('  the tuned gains are ' + ('better' if better else 'not better') +
+                 f' on the validation seed: {why}' + ('' if better else "; keep today's"))
     print('\n'.join(lines))
     print('gains: ' + ', '.join(f'{name} {today[name]:.6g} -> {tuned[name]:.6g}'
                                 for name in today))
