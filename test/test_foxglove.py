@@ -2,20 +2,17 @@
 import json
 import os
 import socket
-import struct
 import subprocess
 import sys
-import threading
-import time
 
 import pytest
 from rosbags.typesys import Stores, get_typestore
-from websockets.sync.client import connect
 
 from fwfr_takeoff.core import contract as ifc
 from fwfr_takeoff.core.sim.scenario import load_scenario
 from fwfr_takeoff.ros_env import localhost_by_default
 from fwfr_takeoff.tools.launch import DomainLock
+from fwfr_takeoff.tools.viewer_client import FoxgloveClient
 from graph_helpers import CLI
 
 pytestmark = pytest.mark.graph
@@ -25,53 +22,6 @@ def free_port() -> int:
     with socket.socket() as probe:
         probe.bind(('127.0.0.1', 0))
         return probe.getsockname()[1]
-
-
-class FoxgloveClient(threading.Thread):
-    """Subscribe to every channel the server advertises; count and keep what comes."""
-
-    def __init__(self, port: int):
-        super().__init__(daemon=True)
-        self.port = port
-        self.received: dict = {}    # topic -> [(log_time_ns, payload)]
-        self.connected = threading.Event()
-        self.advertised: list = []
-
-    def run(self):
-        deadline = time.monotonic() + 120
-        while True:
-            try:
-                ws = connect(f'ws://127.0.0.1:{self.port}', open_timeout=2,
-                             subprotocols=['foxglove.sdk.v1', 'foxglove.websocket.v1'])
-                break
-            except OSError:
-                if time.monotonic() > deadline:
-                    return
-                time.sleep(0.1)
-        self.connected.set()
-        subscriptions, subscribed = {}, set()
-        with ws:
-            while True:
-                try:
-                    message = ws.recv(timeout=10)
-                except Exception:   # closed at the end of the run, or quiet
-                    return
-                if isinstance(message, str):
-                    op = json.loads(message)
-                    if op['op'] == 'advertise':
-                        self.advertised += [(c['id'], c['topic']) for c in op['channels']]
-                        new = []
-                        for channel in op['channels']:
-                            if channel['id'] in subscribed:   # advertised again
-                                continue
-                            subscribed.add(channel['id'])
-                            subscriptions[len(subscriptions) + 1] = channel['topic']
-                            new.append({'id': len(subscriptions), 'channelId': channel['id']})
-                        ws.send(json.dumps({'op': 'subscribe', 'subscriptions': new}))
-                elif message[0] == 1:   # message data: subscription id, log time, payload
-                    subscription, log_time = struct.unpack_from('<IQ', message, 1)
-                    self.received.setdefault(subscriptions[subscription], []).append(
-                        (log_time, message[13:]))
 
 
 def test_a_client_gets_the_joint_states_the_frames_and_the_robot_of_a_live_run(tmp_path):
@@ -125,3 +75,16 @@ def test_a_port_in_use_is_one_line_that_names_it():
     errors = [line for line in done.stderr.splitlines() if line.startswith('[ERROR]')]
     assert done.returncode == 2 and len(errors) == 1, done.stderr
     assert f'cannot serve on 127.0.0.1:{port}' in errors[0] and 'in use' in errors[0]
+
+
+def test_bench_times_the_view_against_the_graph_without_it():
+    lock = DomainLock()
+    env = localhost_by_default(dict(os.environ, ROS_DOMAIN_ID=str(lock.domain)))
+    out = subprocess.run(CLI + ['bench', '--viewer', '1', '--json'], capture_output=True,
+                         text=True, env=env, timeout=600)
+    lock.close()
+    assert out.returncode == 0, out.stdout + out.stderr
+    result = json.loads(out.stdout)
+    assert {len(v) for v in result['viewer_loops_s'].values()} == {1}
+    for ratio in ('view_over_without', 'viewer_over_without'):   # a ratio, not a bound
+        assert 0.2 < result[ratio] < 5.0, result

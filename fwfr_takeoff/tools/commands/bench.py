@@ -287,6 +287,55 @@ def studies(runs: int, step) -> dict:
             'studies_run_ms': 1000 * one_s / quarter}
 
 
+def viewer(runs: int, step) -> dict:
+    """
+    Time lockstep paper_sim without the live view, with it, and with a viewer taking it.
+
+    `runs` runs of each in turns (a busy minute then shifts all three); the plant's loop
+    time (its first sample to its last) of each, their medians and the ratios.
+    """
+    import socket
+    import statistics
+    from ..viewer_client import FoxgloveClient
+    folder = Path(tempfile.mkdtemp(prefix='fwfr-bench-viewer-'))
+    loops: dict = {'without': [], 'view': [], 'viewer': []}
+    for k in range(runs):
+        step(f'viewer: lockstep paper_sim {k + 1} of {runs}, without, with the view, with a '
+             'viewer')
+        for kind in loops:
+            args = []
+            client = None
+            if kind != 'without':
+                with socket.socket() as probe:
+                    probe.bind(('127.0.0.1', 0))
+                    port = probe.getsockname()[1]
+                args = ['--foxglove', str(port)]
+                if kind == 'viewer':
+                    client = FoxgloveClient(port)
+                    client.start()
+            loops[kind].append(graph_run(folder / f'{kind}{k}', 'paper_sim', *args)['loop_s'])
+            if client is not None:
+                client.join(timeout=30)
+    medians = {kind: statistics.median(v) for kind, v in loops.items()}
+    return {'viewer_runs': runs, 'viewer_loops_s': loops,
+            **{f'viewer_{kind}_median_s': m for kind, m in medians.items()},
+            'view_over_without': medians['view'] / medians['without'],
+            'viewer_over_without': medians['viewer'] / medians['without']}
+
+
+def _print_viewer(result: dict) -> None:
+    r = result
+    print(f"the live view's cost to lockstep paper_sim ({r['viewer_runs']} runs of each in "
+          f"turns, the plant's loop time, median [min-max]):")
+    for kind, label in (('without', 'without the view'), ('view', 'with the view (no viewer)'),
+                        ('viewer', 'with a viewer subscribed to every channel')):
+        loops = r['viewer_loops_s'][kind]
+        ratio = '' if kind == 'without' else \
+            f"   {r[f'{kind}_over_without']:.2f}x (goal <= 1.05x)"
+        print(f'  {label:<44} {r[f"viewer_{kind}_median_s"]:.3f} s '
+              f'[{min(loops):.3f}-{max(loops):.3f}]{ratio}')
+
+
 def _print_studies(result: dict) -> None:
     r = result
     print(f"study engine ({r['studies_runs']} draws of 4 s, {r['studies_tasks']} tasks, "
@@ -309,9 +358,16 @@ def _print_studies(result: dict) -> None:
 
 
 def cmd_bench(args) -> int:
+    def say(text):
+        print(f'bench: {text}...', file=sys.stderr, flush=True)
+    if args.viewer:
+        result = {'cores': os.cpu_count(), **viewer(args.viewer, say)}
+        if args.json:
+            print(json.dumps(result, indent=2))
+        else:
+            _print_viewer(result)
+        return 0
     if args.studies:
-        def say(text):
-            print(f'bench: {text}...', file=sys.stderr, flush=True)
         result = {'cores': os.cpu_count(), **studies(args.studies, say)}
         if args.json:
             print(json.dumps(result, indent=2))
@@ -386,5 +442,8 @@ def register(sub) -> None:
     p.add_argument('--studies', type=int, nargs='?', const=10_000, metavar='DRAWS',
                    help='only the study engine: DRAWS draws of 4 s (default 10000) on its '
                         'local Dask cluster against a fork pool, and on 1 and 2 workers')
+    p.add_argument('--viewer', type=int, nargs='?', const=7, metavar='RUNS',
+                   help='only the live view\'s cost: RUNS lockstep runs (default 7) each '
+                        'without it, with it and with a viewer subscribed, in turns')
     p.add_argument('--json', action='store_true', help='print the figures as JSON')
     p.set_defaults(func=cmd_bench)
