@@ -19,6 +19,7 @@ from __future__ import annotations
 import json
 import math
 import sys
+import threading
 
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.clock import Clock, ClockType
@@ -39,6 +40,9 @@ VIEWER_NICE = 10   # below the graph and the recorder, still given a share of a 
 VIEWED = {ifc.JOINT_STATES: JointState, ifc.TRUE_STATE: JointState,
           ifc.JOINT_COMMANDS: JointState, ifc.REFERENCE: JointState,
           ifc.OBSERVER: Float64MultiArray, ifc.DIAGNOSTICS: DiagnosticArray}
+# what each graph topic is read for: its own channel, and the channels computed from it
+FEEDS = {ifc.JOINT_STATES: (TF, SIGNALS), ifc.TRUE_STATE: (TF,),
+         ifc.JOINT_COMMANDS: (SIGNALS,), ifc.DIAGNOSTICS: (SIGNALS,)}
 BEST_EFFORT = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                          reliability=ReliabilityPolicy.BEST_EFFORT,
                          durability=DurabilityPolicy.VOLATILE)
@@ -56,16 +60,38 @@ PARAMETERS = [
 ]
 
 
+class Watchers:
+    """The channels viewers are subscribed to (the SDK's server listener; its own thread)."""
+
+    def __init__(self):
+        self.lock = threading.Lock()
+        self.count: dict = {}   # topic -> subscribed clients
+
+    def on_subscribe(self, client, channel) -> None:
+        with self.lock:
+            self.count[channel.topic] = self.count.get(channel.topic, 0) + 1
+
+    def on_unsubscribe(self, client, channel) -> None:
+        with self.lock:
+            self.count[channel.topic] = max(0, self.count.get(channel.topic, 0) - 1)
+
+    def watched(self) -> set:
+        with self.lock:
+            return {topic for topic, n in self.count.items() if n > 0}
+
+
 class FoxgloveLiveNode(FwfrNode):
     def __init__(self, **node_options):
         super().__init__('foxglove_live', 'foxglove_live', extra_parameters=PARAMETERS,
                          **node_options)
         import foxglove   # only this node needs the SDK
         self.foxglove = foxglove
+        self.watchers = Watchers()
         try:
             self.server = foxglove.start_server(name='fwfr_takeoff',
                                                 host=self.node_parameters['host'],
-                                                port=self.node_parameters['port'])
+                                                port=self.node_parameters['port'],
+                                                server_listener=self.watchers)
         except Exception as exc:   # the SDK raises its own kinds (a port in use)
             raise NodeStartError(f"foxglove_live: cannot serve on "
                                  f"{self.node_parameters['host']}:{self.node_parameters['port']}"
@@ -87,11 +113,11 @@ class FoxgloveLiveNode(FwfrNode):
         self.commands = JointStateLayout(ifc.actuated_joint_names(self.n), ('effort',))
         self.late = 0
         self.theta1_offset = 0.0   # θ1 - θ10 of the newest /joint_states (deg)
-        self.subscriptions_ = [
-            self.create_subscription(message, topic,
-                                     lambda data, topic=topic: self.on_message(topic, data),
-                                     BEST_EFFORT, raw=True)
-            for topic, message in VIEWED.items()]
+        # the graph's topics are read only while a viewer takes them or what they feed: with
+        # nobody watching, reading every sample took CPU from the graph on 2 cores
+        self.readers: dict = {}
+        self.watched: set = set()
+        self.create_timer(0.1, self.follow_viewers, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.create_timer(1.0, self.send_description,
                           clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.send_description()
@@ -100,6 +126,18 @@ class FoxgloveLiveNode(FwfrNode):
             self.get_logger().warning(f'niceness {VIEWER_NICE} refused by the OS ({refused})')
         self.get_logger().info(f'serving the graph to Foxglove on ws://'
                                f"{self.node_parameters['host']}:{self.server.port}")
+
+    def follow_viewers(self) -> None:
+        """Read the graph topics that a viewer's channels need; stop reading the others."""
+        self.watched = self.watchers.watched()
+        for topic, message in VIEWED.items():
+            needed = topic in self.watched or any(c in self.watched for c in FEEDS.get(topic, ()))
+            if needed and topic not in self.readers:
+                self.readers[topic] = self.create_subscription(
+                    message, topic, lambda data, topic=topic: self.on_message(topic, data),
+                    BEST_EFFORT, raw=True)
+            elif not needed and topic in self.readers:
+                self.destroy_subscription(self.readers.pop(topic))
 
     def _cdr_channel(self, topic: str, msgtype: str):
         schema = self.foxglove.Schema(name=msgtype, encoding='ros2msg',
@@ -112,14 +150,13 @@ class FoxgloveLiveNode(FwfrNode):
             [(0, *tip_transform(self.lengths, prefix)) for prefix in TREES]))
 
     def on_message(self, topic: str, data: bytes):
-        # the bytes as they came, always (the SDK drops them where no viewer takes them):
-        # sent only while has_sinks(), the whole /joint_states channel never reached a
-        # subscribed client in 2 of 9 runs (not explained); the frames and the signals,
-        # which cost work here, are computed only while a viewer takes them
+        # the bytes as they came (the SDK drops them where no viewer takes them); the frames
+        # and the signals, which cost work here, only while a viewer takes them
         self.channels[topic].log(bytes(data))
+        signals = SIGNALS in self.watched
         if topic in (ifc.JOINT_STATES, ifc.TRUE_STATE):
-            drawn = self.transforms.has_sinks()
-            if not (drawn or (topic == ifc.JOINT_STATES and self.signals.has_sinks())):
+            drawn = TF in self.watched
+            if not (drawn or (topic == ifc.JOINT_STATES and signals)):
                 return
             unpacked = self.states.unpack(data)
             if unpacked is None:
@@ -132,7 +169,7 @@ class FoxgloveLiveNode(FwfrNode):
                     stamp, [t[0] for _, _, t, _ in frames], [r[0] for _, _, _, r in frames]))
             if topic == ifc.JOINT_STATES:
                 self.theta1_offset = math.degrees(position[0] - self.q0[0])
-        elif topic == ifc.JOINT_COMMANDS and self.signals.has_sinks():
+        elif topic == ifc.JOINT_COMMANDS and signals:
             unpacked = self.commands.unpack(data)
             if unpacked is not None:
                 stamp, (effort,) = unpacked

@@ -133,9 +133,8 @@ def cmd_run(args) -> int:
         for name in ('plant', 'gpi_observer', 'controller'):
             graph_parameters[name]['trace_file'] = str(
                 (out_dir / 'nodes' / f'{name}.trace.csv').resolve())
-    if args.foxglove is not None:   # a viewer: one more reader of /joint_states to wait for
-        graph_parameters['foxglove_live'] = {'port': args.foxglove}
-        graph_parameters['plant']['wait_for_subscribers'] += 1
+    if args.foxglove is not None:   # the view reads the graph only while a viewer watches:
+        graph_parameters['foxglove_live'] = {'port': args.foxglove}   # nothing to wait for
     if args.hardware:   # the same graph with the Nucleo (or its emulator) as the plant
         bridge = P.read_parameter_file(hardware_config_path(args.bridge_config))
         graph_parameters['plant'].update(nest(bridge), backend='serial', realtime=True)
