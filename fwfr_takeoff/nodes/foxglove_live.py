@@ -1,10 +1,11 @@
 """
 foxglove_live: the running graph on Foxglove's WebSocket protocol (127.0.0.1 by default).
 
-Its own process beside the graph, a best-effort reader of the graph's topics (a slow
-viewer drops samples; it never holds a writer back): each topic goes out as the CDR bytes
-DDS delivered, with the ros2msg schema rosbag2 writes, so Foxglove decodes them as it
-decodes a log. Beside them, computed here from the angles:
+Its own process beside the graph, a best-effort reader of the graph's topics while a
+viewer is subscribed to them or to what they feed (a slow viewer drops samples; it never
+holds a writer back, and with nobody watching it reads nothing): each topic goes out as
+the CDR bytes DDS delivered, with the ros2msg schema rosbag2 writes, so Foxglove decodes
+them as it decodes a log. Beside them, computed here from the angles:
 - /robot_description (std_msgs/String: the run's URDF), sent again every second so that a
   viewer that connects later has it;
 - /tf (tf2_msgs/TFMessage): the links' frames of the measured (`measured/...`) and the
