@@ -452,4 +452,11 @@ def test_qemu_does_not_outlive_a_pil_killed_outright(image, tmp_path):
         'zombie' not in open(f'/proc/{qemu}/status').read().lower()
     if alive:
         os.kill(qemu, 9)
+    # the graph's nodes outlive a SIGKILLed parent (docs, Faults): stopped here by their
+    # pid files, or a later test's graph in the same DDS domain would meet them
+    for node_pid in (tmp_path / 'nodes').glob('*.pid'):
+        try:
+            os.kill(int(node_pid.read_text()), 9)
+        except (ProcessLookupError, ValueError):
+            pass
     assert not alive, 'QEMU outlived the pil command that started it'
