@@ -18,9 +18,10 @@ pytestmark = pytest.mark.unit
 def test_the_readme_is_a_front_page():
     lines = (REPO / 'README.md').read_text(encoding='utf-8').splitlines()
     assert len(lines) <= 200
-    # every page it links into exists
+    # every page it links into exists in a clone (not one the site's build generates)
+    generated = {f'docs/reference/{page}' for page in reference.GENERATED_PAGES}
     for target in re.findall(r'\]\((docs/[^)#]+)', '\n'.join(lines)):
-        assert (REPO / target).exists(), target
+        assert (REPO / target).exists() and target not in generated, target
 
 
 def test_the_parameter_reference_lists_every_parameter_with_its_default():

@@ -88,6 +88,16 @@ def commands_page() -> str:
     return '\n'.join(parts) + '\n'
 
 
+def protocol_page() -> str:
+    """Return the serial protocol's document (firmware/PROTOCOL.md) as it is."""
+    return (REPO / 'firmware' / 'PROTOCOL.md').read_text(encoding='utf-8')
+
+
+# what main writes into DOCS_DIR/reference/ (not in a clone: the README cannot link them)
+GENERATED_PAGES = {'parameters.md': parameters_page, 'commands.md': commands_page,
+                   'protocol.md': protocol_page}
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(
         prog='python -m fwfr_takeoff.tools.reference',
@@ -96,11 +106,9 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     folder = args.docs_dir / 'reference'
     folder.mkdir(parents=True, exist_ok=True)
-    (folder / 'parameters.md').write_text(parameters_page(), encoding='utf-8')
-    (folder / 'commands.md').write_text(commands_page(), encoding='utf-8')
-    protocol = (REPO / 'firmware' / 'PROTOCOL.md').read_text(encoding='utf-8')
-    (folder / 'protocol.md').write_text(protocol, encoding='utf-8')
-    print(f'reference: {folder}/parameters.md, commands.md, protocol.md', file=sys.stderr)
+    for page, write in GENERATED_PAGES.items():
+        (folder / page).write_text(write(), encoding='utf-8')
+    print(f'reference: {folder}/' + ', '.join(GENERATED_PAGES), file=sys.stderr)
     return 0
 
 
