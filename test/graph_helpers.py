@@ -92,6 +92,15 @@ def nucleo_emulator(args, link, env):
         emulator.output = emulator.communicate(timeout=30)
 
 
+def process_running(pid: int) -> bool:
+    """Return whether process `pid` runs (a zombie has ended; its parent did not reap it)."""
+    try:
+        with open(f'/proc/{pid}/status') as status:
+            return 'zombie' not in status.read().lower()
+    except FileNotFoundError:
+        return False
+
+
 def machine_stalled(log_path, stall_ms: float) -> bool:
     """
     Tell whether the plant's last /diagnostics in the log saw an answer stall_ms late or more.

@@ -27,7 +27,7 @@ from fwfr_takeoff.core.sim.rerun import replay_robot, rerun_controller
 from fwfr_takeoff.core.sim.scenario import build_scenario, load_scenario
 from fwfr_takeoff.hardware import pil
 from fwfr_takeoff.ros_env import localhost_by_default
-from graph_helpers import CLI, REPO
+from graph_helpers import CLI, REPO, process_running
 
 pytestmark = pytest.mark.graph
 
@@ -437,26 +437,28 @@ def test_qemu_does_not_outlive_a_pil_killed_outright(image, tmp_path):
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                             env=localhost_by_default(dict(os.environ)))
     pid_file = tmp_path / 'qemu.pid'
-    deadline = time.monotonic() + 60
-    while not pid_file.is_file() and time.monotonic() < deadline:
+    deadline = time.monotonic() + 120
+    while not (pid_file.is_file() and (tmp_path / 'nodes' / 'plant.pid').is_file()) and \
+            time.monotonic() < deadline:
         time.sleep(0.1)
     qemu = int(pid_file.read_text())
-    time.sleep(2.0)
+    time.sleep(1.0)
     proc.kill()
     proc.wait()
     deadline = time.monotonic() + 10
-    while time.monotonic() < deadline and os.path.exists(f'/proc/{qemu}') and \
-            'zombie' not in open(f'/proc/{qemu}/status').read().lower():
+    while time.monotonic() < deadline and process_running(qemu):
         time.sleep(0.1)
-    alive = os.path.exists(f'/proc/{qemu}') and \
-        'zombie' not in open(f'/proc/{qemu}/status').read().lower()
+    alive = process_running(qemu)
     if alive:
         os.kill(qemu, 9)
-    # the graph's nodes outlive a SIGKILLed parent (docs, Faults): stopped here by their
-    # pid files, or a later test's graph in the same DDS domain would meet them
-    for node_pid in (tmp_path / 'nodes').glob('*.pid'):
-        try:
-            os.kill(int(node_pid.read_text()), 9)
-        except (ProcessLookupError, ValueError):
-            pass
+    # its `run` and the graph's nodes end with it too (PR_SET_PDEATHSIG: SIGINT); one left
+    # running would meet a later test's graph in its DDS domain
+    nodes = [int(p.read_text()) for p in (tmp_path / 'nodes').glob('*.pid')]
+    deadline = time.monotonic() + 30
+    while time.monotonic() < deadline and any(process_running(pid) for pid in nodes):
+        time.sleep(0.1)
+    left = [pid for pid in nodes if process_running(pid)]
+    for pid in left:
+        os.kill(pid, 9)
     assert not alive, 'QEMU outlived the pil command that started it'
+    assert nodes and not left, f'graph nodes {left} of {nodes} outlived the pil command'

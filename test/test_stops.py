@@ -2,12 +2,15 @@
 import os
 import random
 import signal
+import subprocess
 import time
 
 import pytest
 
+from fwfr_takeoff.core import contract as ifc
 from fwfr_takeoff.core.logs.mcap_log import read_log
-from graph_helpers import close_graph, graph_in_own_domain
+from fwfr_takeoff.ros_env import localhost_by_default
+from graph_helpers import CLI, close_graph, graph_in_own_domain, process_running
 
 pytestmark = pytest.mark.graph
 NODES = ('recorder', 'gpi_observer', 'controller', 'trajectory', 'plant')
@@ -61,3 +64,36 @@ def test_every_node_stops_on_the_first_signal(tmp_path, realtime):
         if (folder / 'r.mcap').is_file() and (folder / 'r.mcap').stat().st_size:
             assert not read_log(folder / 'r.mcap').truncated, cycle   # closed, not cut
     assert not slow, f'nodes still running {LIMIT_S} s after the signal: {slow}'
+
+
+def test_the_nodes_of_a_run_killed_outright_stop_and_close_the_log(tmp_path):
+    """
+    SIGKILL to `fwfr-takeoff run`: its nodes get SIGINT from the kernel (PR_SET_PDEATHSIG).
+
+    Left running, they went on in a DDS domain whose lock had gone with the run, and met
+    a later graph there; the recorder closes its log as on Ctrl-C.
+    """
+    run = subprocess.Popen(CLI + ['run', 'paper_sim', '--realtime', '--set',
+                                  'timing.duration=60', '--no-plots', '-o', str(tmp_path)],
+                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                           env=localhost_by_default(dict(os.environ)))
+    pid_files = [tmp_path / 'nodes' / f'{name}.pid' for name in NODES]
+    log = tmp_path / 'paper_sim.mcap'
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and not (
+            all(p.is_file() for p in pid_files) and log.is_file() and log.stat().st_size):
+        time.sleep(0.1)
+    pids = {p.stem: int(p.read_text()) for p in pid_files if p.is_file()}
+    time.sleep(1.0)
+    run.kill()
+    run.wait()
+    killed = time.monotonic()
+    while time.monotonic() < killed + LIMIT_S and any(map(process_running, pids.values())):
+        time.sleep(0.1)
+    alive = [name for name, pid in pids.items() if process_running(pid)]
+    for name in alive:
+        os.kill(pids[name], signal.SIGKILL)
+    assert len(pids) == len(NODES), sorted(pids)
+    assert not alive, f'nodes still running {LIMIT_S} s after their run was killed: {alive}'
+    recorded = read_log(log)
+    assert not recorded.truncated and recorded.messages[ifc.JOINT_STATES]

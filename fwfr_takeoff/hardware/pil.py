@@ -35,7 +35,6 @@ import os
 import re
 import selectors
 import shutil
-import signal
 import socket
 import struct
 import subprocess
@@ -45,6 +44,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..children import ends_with_parent
 from ..core.bridge.calibration import Calibration
 from ..core.sim.held_robot import HeldRobot
 from ..core.sim.scenario import Scenario
@@ -275,18 +275,6 @@ def build_image() -> Path:
         raise FirmwareBuildError('make -C firmware pil failed:\n' + result.stdout
                                  + result.stderr)
     return IMAGE
-
-
-def ends_with_parent(sig: int = signal.SIGKILL):
-    """
-    Return a preexec_fn: the child gets `sig` when its parent dies (Linux's prctl).
-
-    A `pil` run killed outright would otherwise leave QEMU spinning a core at 100 %, and
-    its graph running on.
-    """
-    def arrange() -> None:
-        ctypes.CDLL(None, use_errno=True).prctl(1, sig)   # PR_SET_PDEATHSIG
-    return arrange
 
 
 class Qemu:

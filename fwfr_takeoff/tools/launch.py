@@ -25,6 +25,7 @@ from pathlib import Path
 
 import yaml
 
+from ..children import ends_with_parent
 from ..core.contract import NODE_EXIT_MARK
 from ..executables import NODES
 from ..ros_env import localhost_by_default
@@ -114,7 +115,8 @@ class Graph:
                    str(self.parameter_file), *ros_args]
         process = subprocess.Popen(command, env=self.env, stdin=subprocess.DEVNULL,
                                    stdout=subprocess.PIPE if capture_stdout else log,
-                                   stderr=log, text=True, start_new_session=True)
+                                   stderr=log, text=True, start_new_session=True,
+                                   preexec_fn=ends_with_parent(signal.SIGINT))
         # beside the node's log, so that a user (or a fault test) can signal one node
         (self.log_dir / f'{name}.pid').write_text(f'{process.pid}\n')
         self.processes[name] = GraphProcess(name, process, log_path)

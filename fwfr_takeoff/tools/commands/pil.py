@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ...children import ends_with_parent
 from ...core.bridge.calibration import CalibrationError, calibration_from_parameters
 from ...core.sim import parameters as P
 from ...core.sim.parameters import ConfigError
@@ -120,7 +121,7 @@ def cmd_pil(args) -> int:
         run = subprocess.Popen(CLI + ['run', *_forwarded(args), '--hardware', str(port),
                                       '--bridge-config', str(bridge_config), '-o', str(out)]
                                + (['--no-plots'] if args.no_plots else []),
-                               preexec_fn=pil.ends_with_parent(signal.SIGINT))
+                               preexec_fn=ends_with_parent(signal.SIGINT))
         fault = None
         stopped_at = None
         while run.poll() is None:
