@@ -24,40 +24,71 @@ def free_port() -> int:
         return probe.getsockname()[1]
 
 
-def test_a_client_gets_the_joint_states_the_frames_and_the_robot_of_a_live_run(tmp_path):
+def stamp_ns(header) -> int:
+    return header.stamp.sec * 10**9 + header.stamp.nanosec
+
+
+def live_run(tmp_path, seconds: float, *options: str) -> dict:
+    """Run paper_sim in real time served on a free port, a viewer subscribed throughout."""
     port = free_port()
     client = FoxgloveClient(port)
     client.start()
     lock = DomainLock()
     env = localhost_by_default(dict(os.environ, ROS_DOMAIN_ID=str(lock.domain)))
-    seconds = 4.0
     run = subprocess.run(CLI + ['run', 'paper_sim', '--realtime', '--foxglove', str(port),
-                                '--set', f'timing.duration={seconds}', '--no-plots',
-                                '-o', str(tmp_path)],
+                                *options, '--set', f'timing.duration={seconds}',
+                                '--no-plots', '-o', str(tmp_path)],
                          capture_output=True, text=True, env=env, timeout=300)
     lock.close()
     client.join(timeout=30)
     assert run.returncode == 0, run.stdout + run.stderr
     assert f'Foxglove: ws://127.0.0.1:{port}' in run.stdout
-    got = client.received
+    assert client.received.get(ifc.JOINT_STATES), (sorted(client.received), client.advertised)
+    return client.received
+
+
+def sample_stamps(payloads) -> list:
+    store = get_typestore(Stores.ROS2_JAZZY)
+    return [stamp_ns(store.deserialize_cdr(payload, 'sensor_msgs/msg/JointState').header)
+            for _, payload in payloads]
+
+
+def test_a_client_gets_the_joint_states_the_frames_and_the_robot_of_a_live_run(tmp_path):
+    seconds = 4.0
+    got = live_run(tmp_path, seconds)
     samples = round(seconds / load_scenario('paper_sim').sample_period) + 1
-    # best effort on a shared machine: most samples, at the run's pace (not a backlog)
-    states = got.get(ifc.JOINT_STATES, [])
-    assert states, (sorted(got), client.advertised)
-    assert len(states) >= 0.5 * samples, {topic: len(v) for topic, v in got.items()}
-    span_s = (states[-1][0] - states[0][0]) / 1e9
-    assert len(states) / span_s > 0.5 * 500, span_s
+    # the newest sample of each batch (view_rate_hz, 50 by default): best effort on a
+    # shared machine, so at least half the batches, in order, and far fewer than the run's
+    states = sample_stamps(got[ifc.JOINT_STATES])
+    assert 0.5 * seconds * 50 <= len(states) < 0.5 * samples, len(states)
+    assert states == sorted(states)
     store = get_typestore(Stores.ROS2_JAZZY)   # the bytes the log holds: ROS's own TFMessage
     frames = [store.deserialize_cdr(payload, 'tf2_msgs/msg/TFMessage') for _, payload in
               got['/tf'] + got['/tf_static']]
     children = {t.child_frame_id for f in frames for t in f.transforms}
     assert {'measured/link1', 'measured/link3', 'true/link1', 'measured/tip'} <= children
-    assert sum(1 for f in frames if f.transforms[0].child_frame_id == 'measured/link1') \
-        >= 0.5 * samples
+    # the chain drawn once a batch, from the posture of a sample the view sent
+    drawn = [stamp_ns(f.transforms[0].header) for f in frames
+             if f.transforms[0].child_frame_id == 'measured/link1']
+    assert len(drawn) >= 0.5 * seconds * 50 and drawn == sorted(drawn)
+    assert set(drawn) <= set(states)
     assert load_scenario('paper_sim').urdf().encode() in got['/robot_description'][0][1]
     signals = [json.loads(payload) for _, payload in got['/fwfr/view/signals']]
     assert signals and {'theta1_minus_theta10_deg', 'knee_torque', 'knee_limit'} <= \
         set(signals[-1])
+
+
+def test_every_sample_at_the_runs_pace_when_asked(tmp_path):
+    seconds = 3.0
+    got = live_run(tmp_path, seconds, '--foxglove-every-sample')
+    samples = round(seconds / load_scenario('paper_sim').sample_period) + 1
+    # best effort on a shared machine: most samples, at the run's pace (not a backlog)
+    states = sample_stamps(got[ifc.JOINT_STATES])
+    assert len(states) >= 0.5 * samples and states == sorted(states), len(states)
+    span_s = (states[-1] - states[0]) / 1e9
+    assert len(states) / span_s > 0.5 * 500, span_s
+    signals = [json.loads(payload)['stamp_s'] for _, payload in got['/fwfr/view/signals']]
+    assert len(signals) >= 0.5 * samples
 
 
 def test_a_port_in_use_is_one_line_that_names_it():

@@ -3,16 +3,25 @@ foxglove_live: the running graph on Foxglove's WebSocket protocol (127.0.0.1 by 
 
 Its own process beside the graph, a best-effort reader of the graph's topics while a
 viewer is subscribed to them or to what they feed (a slow viewer drops samples; it never
-holds a writer back, and with nobody watching it reads nothing): each topic goes out as
-the CDR bytes DDS delivered, with the ros2msg schema rosbag2 writes, so Foxglove decodes
-them as it decodes a log. Beside them, computed here from the angles:
+holds a writer back, and with nobody watching it reads nothing). It takes what arrived,
+`view_rate_hz` times a second, from readers that no executor waits on, and sends the
+newest sample of each topic (a sampled view, at about a screen's rate: the log has every
+sample), or with `every_sample` all that arrived (up to the readers' depth between two
+batches). Measured on 2 cores in lockstep (`fwfr-takeoff bench --viewer`): a callback per
+sample cost the graph 1.26x its time with a viewer subscribed to every channel; every
+sample in batches 1.10x (the viewer's own decoding of some 12 000 messages a second is
+most of it); the newest of each batch 1.01x. Each topic goes out as the CDR bytes it
+came in, with the ros2msg schema rosbag2 writes, so Foxglove decodes them as it decodes
+a log. Beside them, computed here from the angles:
 - /robot_description (std_msgs/String: the run's URDF), sent again every second so that a
   viewer that connects later has it;
 - /tf (tf2_msgs/TFMessage): the links' frames of the measured (`measured/...`) and the
-  true (`true/...`) chain, per sample, the bytes the log holds (core/logs/robot_frames),
-  and /tf_static with each tree's tip frame, sent again with the description;
-- /fwfr/view/signals (JSON, per command): θ1 − θ10 (deg), the knee's and the hip's
-  torques with their limits, and the plant's late commands from /diagnostics.
+  true (`true/...`) chain, the newest posture of each batch (a 3D view draws at its
+  screen's rate; the log has every sample's frames, core/logs/robot_frames), and
+  /tf_static with each tree's tip frame, sent again with the description;
+- /fwfr/view/signals (JSON, per command sent): θ1 − θ10 (deg) of the sample the command
+  answered, the knee's and the hip's torques with their limits, and the plant's late
+  commands from /diagnostics.
 Open Foxglove on ws://127.0.0.1:PORT, or load config/foxglove_layout.json.
 """
 from __future__ import annotations
@@ -23,6 +32,7 @@ import sys
 import threading
 
 from diagnostic_msgs.msg import DiagnosticArray
+import rclpy
 from rclpy.clock import Clock, ClockType
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
@@ -44,7 +54,10 @@ VIEWED = {ifc.JOINT_STATES: JointState, ifc.TRUE_STATE: JointState,
 # what each graph topic is read for: its own channel, and the channels computed from it
 FEEDS = {ifc.JOINT_STATES: (TF, SIGNALS), ifc.TRUE_STATE: (TF,),
          ifc.JOINT_COMMANDS: (SIGNALS,), ifc.DIAGNOSTICS: (SIGNALS,)}
-BEST_EFFORT = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+# what a reader keeps between two batches: 0.2 s of a 500 Hz stream at 50 Hz in real time
+# (lockstep faster: the oldest go first, best effort)
+READER_DEPTH = 100
+BEST_EFFORT = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=READER_DEPTH,
                          reliability=ReliabilityPolicy.BEST_EFFORT,
                          durability=DurabilityPolicy.VOLATILE)
 
@@ -58,6 +71,12 @@ PARAMETERS = [
     ('host', '127.0.0.1', 'address the WebSocket server listens on (127.0.0.1: this machine '
      'only)', lambda v: None if isinstance(v, str) and v else 'must be a host name or address'),
     ('port', 8765, 'TCP port of the WebSocket server (Foxglove\'s default 8765)', _port),
+    ('view_rate_hz', 50.0, 'how often the view takes what arrived from the graph, sends the '
+     'newest of each topic and draws the chain (Hz)', lambda v: None if
+     math.isfinite(v) and 1.0 <= v <= 500.0 else 'must be 1..500 Hz'),
+    ('every_sample', False, 'send every sample that arrived between two batches (up to '
+     f'{READER_DEPTH} a topic), not the newest: costs lockstep about a tenth of its speed '
+     'on 2 cores with a viewer subscribed', None),
 ]
 
 
@@ -88,6 +107,13 @@ class FoxgloveLiveNode(FwfrNode):
         import foxglove   # only this node needs the SDK
         self.foxglove = foxglove
         self.watchers = Watchers()
+        # the channels before the server: a viewer that connected while they were being made
+        # was now and then refused its subscription to the first ("unknown channel")
+        self.channels = {topic: self._cdr_channel(topic, ifc.TYPES[topic]) for topic in VIEWED}
+        self.description = self._cdr_channel(ROBOT_DESCRIPTION, 'std_msgs/msg/String')
+        self.transforms = self._cdr_channel(TF, 'tf2_msgs/msg/TFMessage')
+        self.static_transforms = self._cdr_channel(TF_STATIC, 'tf2_msgs/msg/TFMessage')
+        self.signals = foxglove.Channel(SIGNALS, message_encoding='json')
         try:
             self.server = foxglove.start_server(name='fwfr_takeoff',
                                                 host=self.node_parameters['host'],
@@ -97,11 +123,6 @@ class FoxgloveLiveNode(FwfrNode):
             raise NodeStartError(f"foxglove_live: cannot serve on "
                                  f"{self.node_parameters['host']}:{self.node_parameters['port']}"
                                  f': {exc}') from None
-        self.channels = {topic: self._cdr_channel(topic, ifc.TYPES[topic]) for topic in VIEWED}
-        self.description = self._cdr_channel(ROBOT_DESCRIPTION, 'std_msgs/msg/String')
-        self.transforms = self._cdr_channel(TF, 'tf2_msgs/msg/TFMessage')
-        self.static_transforms = self._cdr_channel(TF_STATIC, 'tf2_msgs/msg/TFMessage')
-        self.signals = foxglove.Channel(SIGNALS, message_encoding='json')
         model = self.scenario.model
         self.lengths, self.q0 = model.lengths, self.scenario.q0
         self.limits = [float(v) for v in self.scenario.torque_limits]
@@ -115,12 +136,18 @@ class FoxgloveLiveNode(FwfrNode):
         self.late = 0
         self.theta1_offset = 0.0   # θ1 - θ10 of the newest /joint_states (deg)
         # the graph's topics are read only while a viewer takes them or what they feed: with
-        # nobody watching, reading every sample took CPU from the graph on 2 cores
+        # nobody watching, reading every sample took CPU from the graph on 2 cores. Their
+        # readers live on a node no executor spins, so a sample wakes nobody: the batch
+        # timer takes them.
+        self.reader_node = rclpy.create_node('foxglove_live_readers', context=self.context,
+                                             start_parameter_services=False)
         self.readers: dict = {}
         self.watched: set = set()
-        self.create_timer(0.1, self.follow_viewers, clock=Clock(clock_type=ClockType.STEADY_TIME))
-        self.create_timer(1.0, self.send_description,
-                          clock=Clock(clock_type=ClockType.STEADY_TIME))
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(0.1, self.follow_viewers, clock=steady)
+        self.create_timer(1.0 / self.node_parameters['view_rate_hz'], self.take_batch,
+                          clock=steady)
+        self.create_timer(1.0, self.send_description, clock=steady)
         self.send_description()
         refused = set_nice(VIEWER_NICE)   # the graph's and the recorder's CPU first
         if refused:
@@ -131,14 +158,83 @@ class FoxgloveLiveNode(FwfrNode):
     def follow_viewers(self) -> None:
         """Read the graph topics that a viewer's channels need; stop reading the others."""
         self.watched = self.watchers.watched()
-        for topic, message in VIEWED.items():
+        for topic in VIEWED:
             needed = topic in self.watched or any(c in self.watched for c in FEEDS.get(topic, ()))
             if needed and topic not in self.readers:
-                self.readers[topic] = self.create_subscription(
-                    message, topic, lambda data, topic=topic: self.on_message(topic, data),
-                    BEST_EFFORT, raw=True)
+                self.open_reader(topic)
             elif not needed and topic in self.readers:
-                self.destroy_subscription(self.readers.pop(topic))
+                self.reader_node.destroy_subscription(self.readers.pop(topic))
+
+    def open_reader(self, topic: str) -> None:
+        """Read `topic` from now on (best effort, its newest samples kept until a batch)."""
+        self.readers[topic] = self.reader_node.create_subscription(
+            VIEWED[topic], topic, lambda data: None, BEST_EFFORT, raw=True)
+
+    def take_batch(self) -> None:
+        """Send what each reader holds, its frames and signals (the batch timer)."""
+        taken = {topic: _take_all(reader) for topic, reader in self.readers.items()}
+        if not self.node_parameters['every_sample']:
+            taken = {topic: samples[-1:] for topic, samples in taken.items()}
+        for topic, samples in taken.items():
+            channel = self.channels[topic]
+            for data in samples:
+                channel.log(data)
+        if ifc.DIAGNOSTICS in taken:
+            self.count_late(taken[ifc.DIAGNOSTICS])
+        offsets = self.theta1_offsets(taken.get(ifc.JOINT_STATES, []))
+        if TF in self.watched:
+            for topic, prefix in ((ifc.JOINT_STATES, 'measured/'), (ifc.TRUE_STATE, 'true/')):
+                self.draw(prefix, taken.get(topic, []))
+        if SIGNALS in self.watched:
+            self.send_signals(taken.get(ifc.JOINT_COMMANDS, []), offsets)
+
+    def theta1_offsets(self, states: list) -> dict:
+        """Return θ1 − θ10 (deg) of each /joint_states sample, by stamp (ns); the newest kept."""
+        offsets = {}
+        for data in states:
+            unpacked = self.states.unpack(data)
+            if unpacked is not None:
+                stamp, (position, _, _) = unpacked
+                offsets[stamp] = math.degrees(position[0] - self.q0[0])
+                self.theta1_offset = offsets[stamp]
+        return offsets
+
+    def draw(self, prefix: str, states: list) -> None:
+        """Send the newest posture of a batch as /tf (a view draws at its screen's rate)."""
+        for data in reversed(states):
+            unpacked = self.states.unpack(data)
+            if unpacked is not None:
+                stamp, (position, _, _) = unpacked
+                frames = joint_transforms(self.lengths, [position], prefix)
+                self.transforms.log(self.packers[prefix].pack(
+                    stamp, [t[0] for _, _, t, _ in frames], [r[0] for _, _, _, r in frames]))
+                return
+
+    def send_signals(self, commands: list, offsets: dict) -> None:
+        """One JSON message per command: its torques, limits and its sample's θ1 − θ10."""
+        for data in commands:
+            unpacked = self.commands.unpack(data)
+            if unpacked is None:
+                continue
+            stamp, (effort,) = unpacked
+            self.signals.log(json.dumps({
+                'stamp_s': stamp / 1e9,
+                'theta1_minus_theta10_deg': offsets.get(stamp, self.theta1_offset),
+                'knee_torque': effort[0], 'knee_limit': self.limits[0],
+                'hip_torque': effort[1] if len(effort) > 1 else 0.0,
+                'hip_limit': self.limits[1] if len(self.limits) > 1 else 0.0,
+                'late_commands': self.late}))
+
+    def count_late(self, diagnostics: list) -> None:
+        """Keep the plant's late commands, from the newest /diagnostics that say them."""
+        for data in diagnostics:
+            try:
+                statuses = cdr.decode_diagnostic_array(data)[2]
+            except cdr.CdrError:
+                continue
+            for _, name, _, _, values in statuses:
+                if name.endswith('plant'):
+                    self.late = int(dict(values).get('late_commands', self.late))
 
     def _cdr_channel(self, topic: str, msgtype: str):
         schema = self.foxglove.Schema(name=msgtype, encoding='ros2msg',
@@ -150,48 +246,20 @@ class FoxgloveLiveNode(FwfrNode):
         self.static_transforms.log(cdr.encode_tf(
             [(0, *tip_transform(self.lengths, prefix)) for prefix in TREES]))
 
-    def on_message(self, topic: str, data: bytes):
-        # the bytes as they came (the SDK drops them where no viewer takes them); the frames
-        # and the signals, which cost work here, only while a viewer takes them
-        self.channels[topic].log(bytes(data))
-        signals = SIGNALS in self.watched
-        if topic in (ifc.JOINT_STATES, ifc.TRUE_STATE):
-            drawn = TF in self.watched
-            if not (drawn or (topic == ifc.JOINT_STATES and signals)):
-                return
-            unpacked = self.states.unpack(data)
-            if unpacked is None:
-                return
-            stamp, (position, _, _) = unpacked
-            prefix = 'measured/' if topic == ifc.JOINT_STATES else 'true/'
-            if drawn:
-                frames = joint_transforms(self.lengths, [position], prefix)
-                self.transforms.log(self.packers[prefix].pack(
-                    stamp, [t[0] for _, _, t, _ in frames], [r[0] for _, _, _, r in frames]))
-            if topic == ifc.JOINT_STATES:
-                self.theta1_offset = math.degrees(position[0] - self.q0[0])
-        elif topic == ifc.JOINT_COMMANDS and signals:
-            unpacked = self.commands.unpack(data)
-            if unpacked is not None:
-                stamp, (effort,) = unpacked
-                self.signals.log(json.dumps({
-                    'stamp_s': stamp / 1e9,
-                    'theta1_minus_theta10_deg': self.theta1_offset,
-                    'knee_torque': effort[0], 'knee_limit': self.limits[0],
-                    'hip_torque': effort[1] if len(effort) > 1 else 0.0,
-                    'hip_limit': self.limits[1] if len(self.limits) > 1 else 0.0,
-                    'late_commands': self.late}))
-        elif topic == ifc.DIAGNOSTICS:
-            try:
-                statuses = cdr.decode_diagnostic_array(data)[2]
-            except cdr.CdrError:
-                return
-            for _, name, _, _, values in statuses:
-                if name.endswith('plant'):
-                    self.late = int(dict(values).get('late_commands', self.late))
-
     def shutdown_hook(self):
         self.server.stop()
+        self.reader_node.destroy_node()
+
+
+def _take_all(reader) -> list:
+    """Every sample a reader holds, oldest first, as bytes (rclpy's take, as its executor)."""
+    samples = []
+    with reader.handle:
+        while True:
+            taken = reader.handle.take_message(reader.msg_type, reader.raw)
+            if taken is None:
+                return samples
+            samples.append(bytes(taken[0]))
 
 
 def main(args=None):
