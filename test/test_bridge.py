@@ -162,6 +162,80 @@ def test_a_nucleo_that_refuses_or_runs_another_cycle_is_refused_with_the_reason(
         close()
 
 
+class SlowHelloNucleo:
+    """
+    A pty whose far end answers each HELLO `delay_s` late and restarts its session there.
+
+    As the Nucleo does: every accepted HELLO starts a session at sample 0; its STATEs (one
+    every 2 ms) carry the session's number in `hip`, so a reader can tell whose they are.
+    """
+
+    def __init__(self, delay_s: float):
+        self.master, self.slave = os.openpty()
+        self.path = os.ttyname(self.slave)
+        self.delay_s, self.hellos, self.session, self.sample = delay_s, 0, 0, 0
+        self.lock, self.running = threading.Lock(), True
+        threading.Thread(target=self._read, daemon=True).start()
+        threading.Thread(target=self._stream, daemon=True).start()
+
+    def _read(self):
+        reader = pr.FrameReader()
+        while self.running:
+            try:
+                data = os.read(self.master, 256)
+            except OSError:
+                return
+            for frame in reader.feed(data):
+                if isinstance(frame, pr.Hello):
+                    self.hellos += 1
+                    threading.Timer(self.delay_s, self._answer).start()
+
+    def _answer(self):
+        with self.lock:
+            self.session, self.sample = self.session + 1, 0
+            os.write(self.master, pr.encode_frame(pr.HelloAck(self.session, 2, True, 2000)))
+
+    def _stream(self):
+        while self.running:
+            time.sleep(0.002)
+            with self.lock:
+                if self.session:
+                    os.write(self.master, pr.encode_frame(pr.State(
+                        self.sample % 256, self.sample, 2000 * self.sample, 0, 0,
+                        self.session, 0, 0)))
+                    self.sample += 1
+
+    def close(self):
+        self.running = False
+        time.sleep(0.05)
+        os.close(self.master)
+        os.close(self.slave)
+
+
+@pytest.mark.node
+def test_a_hello_answered_late_is_not_answered_by_a_second_session(tmp_path):
+    """
+    Up at the last HELLO's answer: every STATE passed on is of the session that stands.
+
+    A HELLO_ACK slower than the 100 ms between HELLOs (a busy PC): the bridge has sent
+    another, and the Nucleo's session restarts at its answer.
+    """
+    nucleo = SlowHelloNucleo(delay_s=0.25)
+    got = []
+    link = NucleoLink(nucleo.path, 230400, lambda state, _: got.append(state),
+                      period_us=2000, answer_cycles=2)
+    try:
+        link.start()
+        time.sleep(0.5)
+    finally:
+        link.close()
+        nucleo.close()
+    assert nucleo.hellos >= 2, nucleo.hellos   # the case: more than one HELLO went out
+    assert got and {s.hip for s in got} == {nucleo.hellos}, sorted({s.hip for s in got})
+    samples = [s.sample for s in got]
+    assert samples[0] <= 2 and samples == list(range(samples[0], samples[0] + len(samples)))
+
+
 @pytest.mark.node
 def test_frames_take_their_time_on_the_wire_and_answers_act_two_cycles_later(bench):
     b = bench()

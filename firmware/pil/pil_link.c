@@ -77,10 +77,12 @@ void pil_hip_drive(const uint8_t *bytes, size_t n)
         put(bytes[i]);
 }
 
-void pil_cycle_cost(uint32_t ticks)
+void pil_cycle_cost(uint32_t ticks, uint16_t sample)
 {
     put('C');
     put_u32(ticks);
     put_u32(waited);
+    put((uint8_t)sample);
+    put((uint8_t)(sample >> 8));
     waited = 0;
 }

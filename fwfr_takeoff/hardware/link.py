@@ -20,6 +20,7 @@ from ..core.bridge import protocol as pr
 
 RETRY_S = 0.2        # between two attempts to reopen the port
 HELLO_EVERY_S = 0.1  # between two HELLO frames until a HELLO_ACK
+HELLO_SETTLE_S = 0.3  # after a HELLO_ACK, for the answers to the HELLOs still on their way
 
 
 class LinkError(RuntimeError):
@@ -99,42 +100,68 @@ class NucleoLink:
             raise LinkError(f'cannot open serial port {self.port_name}: {exc}') from None
 
     def _handshake(self) -> None:
+        """
+        HELLO every HELLO_EVERY_S until a HELLO_ACK; up at the answer to the last one sent.
+
+        The Nucleo answers every HELLO and each accepted one restarts its session at sample
+        0: when an answer took longer than HELLO_EVERY_S (a busy PC), a later HELLO is on
+        its way and the session that stands is its. So once an answer came no more HELLOs
+        go out, and the link is up at the last one's answer (or HELLO_SETTLE_S after the
+        last answer seen, where one was lost on the wire); the STATEs before it belong to
+        sessions that HELLO restarted, and are dropped (counted as frames taken).
+        """
         deadline = time.monotonic() + self.handshake_s
         next_hello = 0.0
+        sent = answered = 0
+        settled_at = None   # when the last answer seen stands for the session
         self.port.reset_input_buffer()
         while time.monotonic() < deadline and not self.stopping.is_set():
-            if time.monotonic() >= next_hello:
+            if not answered and time.monotonic() >= next_hello:
                 self._write(pr.encode_frame(pr.Hello(self.hello_seq % 256, pr.VERSION,
                                                      self.answer_cycles)))
                 self.hello_seq += 1
+                sent += 1
                 next_hello = time.monotonic() + HELLO_EVERY_S
             for item in self.reader.feed(self.port.read(self.port.in_waiting or 1)):
                 if isinstance(item, pr.HelloAck):
-                    if item.version != pr.VERSION:
-                        raise LinkError(f'the Nucleo on {self.port_name} speaks protocol '
-                                        f'version {item.version}; this bridge speaks '
-                                        f'{pr.VERSION}')
-                    if not item.accepted:
-                        raise LinkError(f'the Nucleo on {self.port_name} refused answers '
-                                        f'{self.answer_cycles} cycles after their sample '
-                                        f'(it takes 1 to {pr.MAX_ANSWER_CYCLES})')
-                    if item.period_us != self.period_us:
-                        raise LinkError(f'the Nucleo on {self.port_name} cycles every '
-                                        f'{item.period_us} µs, the PC every {self.period_us} '
-                                        'µs (timing.sample_period): no torque is sent')
-                    self.up, self.last_state_s = True, time.monotonic()
-                    self.last_state_seq = self.last_sample = None
-                    self.on_event(f'link up on {self.port_name} (protocol {item.version}, '
-                                  f'{item.period_us} µs cycle, answers act '
-                                  f'{self.answer_cycles} cycles after their sample)')
-                    return
-                if isinstance(item, (pr.State, pr.Status)):   # a session still streaming
+                    self._check_hello_ack(item)
+                    answered += 1
+                    settled_at = time.monotonic() + HELLO_SETTLE_S
+                elif isinstance(item, (pr.State, pr.Status)):   # a session still streaming
                     self.counts['frames_ok'] += 1
                 else:
                     self._count(item)
+                if answered >= sent:
+                    self._up()
+                    return
+            if answered and time.monotonic() >= settled_at:
+                self._up()
+                return
         raise LinkError(f'no answer to HELLO from {self.port_name} within '
                         f'{self.handshake_s:g} s (is the Nucleo connected and flashed with '
                         f'protocol version {pr.VERSION}? a version-1 firmware does not answer)')
+
+    def _check_hello_ack(self, item) -> None:
+        """Raise LinkError if the Nucleo speaks another version, refuses, or cycles otherwise."""
+        if item.version != pr.VERSION:
+            raise LinkError(f'the Nucleo on {self.port_name} speaks protocol '
+                            f'version {item.version}; this bridge speaks '
+                            f'{pr.VERSION}')
+        if not item.accepted:
+            raise LinkError(f'the Nucleo on {self.port_name} refused answers '
+                            f'{self.answer_cycles} cycles after their sample '
+                            f'(it takes 1 to {pr.MAX_ANSWER_CYCLES})')
+        if item.period_us != self.period_us:
+            raise LinkError(f'the Nucleo on {self.port_name} cycles every '
+                            f'{item.period_us} µs, the PC every {self.period_us} '
+                            'µs (timing.sample_period): no torque is sent')
+
+    def _up(self) -> None:
+        self.up, self.last_state_s = True, time.monotonic()
+        self.last_state_seq = self.last_sample = None
+        self.on_event(f'link up on {self.port_name} (protocol {pr.VERSION}, '
+                      f'{self.period_us} µs cycle, answers act '
+                      f'{self.answer_cycles} cycles after their sample)')
 
     # --- the reader thread ------------------------------------------------------------
     def _run(self) -> None:

@@ -66,7 +66,7 @@ BUILD = Path(os.environ.get('XDG_CACHE_HOME', Path.home() / '.cache')) / 'fwfr_t
 IMAGE = BUILD / 'pil' / 'fwfr_nucleo_f446re_pil.elf'
 QEMU = 'qemu-system-arm'
 # message lengths after the type byte
-_LENGTHS = {ord('S'): 3, ord('A'): 0, ord('E'): 9, ord('C'): 8}
+_LENGTHS = {ord('S'): 3, ord('A'): 0, ord('E'): 9, ord('C'): 10}
 
 
 class PilError(RuntimeError):
@@ -145,6 +145,10 @@ class PilPlant:
         self.costs: list = []        # (cycle ticks, of them waiting), per cycle that read
         self.read_since_cost = False   # a cycle of a session reads; one before it does not
         self.truth: list = []        # (cycle, q, dq) the sensors read, per cycle
+        # cycle -> its sample in the image's session: a HELLO (one the bridge sent again
+        # while the first one's answer was on its way, on a busy PC) restarts the session,
+        # so a count of cycles here is not the sample the image's STATEs name
+        self.samples: dict = {}
         self.drives: list = []       # (cycle, enabled, knee, hip N·m) acting over it
         self.messages = 0
 
@@ -185,7 +189,9 @@ class PilPlant:
             self.hip = jrk_torque(payload)
         elif kind == ord('C'):
             if self.read_since_cost:   # a cycle of a session, not the idle one before it
-                self.costs.append(struct.unpack('<II', payload))
+                ticks, waited, sample = struct.unpack('<IIH', payload)
+                self.costs.append((ticks, waited))
+                self.samples[self.cycles - 1] = sample
             self.read_since_cost = False
         return b''
 
@@ -243,14 +249,21 @@ class PilPlant:
 
     def true_states(self) -> dict:
         """
-        Return the truth per cycle: cycle (the image's count of them), q, dq; and the drives.
+        Return the truth per cycle: cycle, q, dq; and the drives.
 
-        drive_cycle, enabled, torque (N·m): what acted over each cycle's period.
+        cycle: its sample in the image's session, as its STATE names it (-1 for a cycle the
+        image reported none of). drive_cycle, enabled, torque (N·m): what acted over each
+        cycle's period (cycle as above). A session the bridge restarted at its start leaves
+        earlier cycles of the same samples: the last of a sample's cycles is the one the
+        log holds.
         """
         table = np.array(self.truth or [], dtype=float).reshape(-1, 7)
         drives = np.array(self.drives or [], dtype=float).reshape(-1, 4)
-        return {'cycle': table[:, 0].astype(int), 'q': table[:, 1:4], 'dq': table[:, 4:7],
-                'drive_cycle': drives[:, 0].astype(int), 'enabled': drives[:, 1].astype(bool),
+
+        def samples(cycles):
+            return np.array([self.samples.get(int(c), -1) for c in cycles], dtype=int)
+        return {'cycle': samples(table[:, 0]), 'q': table[:, 1:4], 'dq': table[:, 4:7],
+                'drive_cycle': samples(drives[:, 0]), 'enabled': drives[:, 1].astype(bool),
                 'torque': drives[:, 2:4]}
 
 

@@ -426,7 +426,9 @@ int main(void)
             if (spent > fwfr_cycle_max)
                 fwfr_cycle_max = spent;
 #ifdef FWFR_PIL
-            pil_cycle_cost(spent);   /* the plant side reports it, less its own waits */
+            /* the plant side reports it, less its own waits, and keys its truth by the
+             * cycle's sample (the core counts it up at the cycle's end) */
+            pil_cycle_cost(spent, (uint16_t)(firmware.sample - 1u));
 #endif
         }
     }
