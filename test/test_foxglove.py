@@ -10,6 +10,7 @@ from rosbags.typesys import Stores, get_typestore
 
 from fwfr_takeoff.core import contract as ifc
 from fwfr_takeoff.core.sim.scenario import load_scenario
+from fwfr_takeoff.nodes.foxglove_live import thin
 from fwfr_takeoff.ros_env import localhost_by_default
 from fwfr_takeoff.tools.launch import DomainLock
 from fwfr_takeoff.tools.viewer_client import FoxgloveClient
@@ -28,7 +29,7 @@ def stamp_ns(header) -> int:
     return header.stamp.sec * 10**9 + header.stamp.nanosec
 
 
-def live_run(tmp_path, seconds: float, *options: str) -> dict:
+def live_run(tmp_path, seconds: float) -> dict:
     """Run paper_sim in real time served on a free port, a viewer subscribed throughout."""
     port = free_port()
     client = FoxgloveClient(port)
@@ -36,7 +37,7 @@ def live_run(tmp_path, seconds: float, *options: str) -> dict:
     lock = DomainLock()
     env = localhost_by_default(dict(os.environ, ROS_DOMAIN_ID=str(lock.domain)))
     run = subprocess.run(CLI + ['run', 'paper_sim', '--realtime', '--foxglove', str(port),
-                                *options, '--set', f'timing.duration={seconds}',
+                                '--set', f'timing.duration={seconds}',
                                 '--no-plots', '-o', str(tmp_path)],
                          capture_output=True, text=True, env=env, timeout=300)
     lock.close()
@@ -57,38 +58,33 @@ def test_a_client_gets_the_joint_states_the_frames_and_the_robot_of_a_live_run(t
     seconds = 4.0
     got = live_run(tmp_path, seconds)
     samples = round(seconds / load_scenario('paper_sim').sample_period) + 1
-    # the newest sample of each batch (view_rate_hz, 50 by default): best effort on a
-    # shared machine, so at least half the batches, in order, and far fewer than the run's
+    # real time at 500 Hz goes out whole (max_rate_hz 500); best effort on a shared
+    # machine: most samples, in order, at the run's pace (not a backlog)
     states = sample_stamps(got[ifc.JOINT_STATES])
-    assert 0.5 * seconds * 50 <= len(states) < 0.5 * samples, len(states)
-    assert states == sorted(states)
+    assert len(states) >= 0.5 * samples and states == sorted(states), len(states)
+    span_s = (got[ifc.JOINT_STATES][-1][0] - got[ifc.JOINT_STATES][0][0]) / 1e9
+    assert len(states) / span_s > 0.5 * 500, span_s
     store = get_typestore(Stores.ROS2_JAZZY)   # the bytes the log holds: ROS's own TFMessage
     frames = [store.deserialize_cdr(payload, 'tf2_msgs/msg/TFMessage') for _, payload in
               got['/tf'] + got['/tf_static']]
     children = {t.child_frame_id for f in frames for t in f.transforms}
     assert {'measured/link1', 'measured/link3', 'true/link1', 'measured/tip'} <= children
-    # the chain drawn once a batch, from the posture of a sample the view sent
+    # the chain's frames of each sample sent
     drawn = [stamp_ns(f.transforms[0].header) for f in frames
              if f.transforms[0].child_frame_id == 'measured/link1']
-    assert len(drawn) >= 0.5 * seconds * 50 and drawn == sorted(drawn)
+    assert len(drawn) >= 0.5 * samples and drawn == sorted(drawn)
     assert set(drawn) <= set(states)
     assert load_scenario('paper_sim').urdf().encode() in got['/robot_description'][0][1]
     signals = [json.loads(payload) for _, payload in got['/fwfr/view/signals']]
-    assert signals and {'theta1_minus_theta10_deg', 'knee_torque', 'knee_limit'} <= \
-        set(signals[-1])
-
-
-def test_every_sample_at_the_runs_pace_when_asked(tmp_path):
-    seconds = 3.0
-    got = live_run(tmp_path, seconds, '--foxglove-every-sample')
-    samples = round(seconds / load_scenario('paper_sim').sample_period) + 1
-    # best effort on a shared machine: most samples, at the run's pace (not a backlog)
-    states = sample_stamps(got[ifc.JOINT_STATES])
-    assert len(states) >= 0.5 * samples and states == sorted(states), len(states)
-    span_s = (states[-1] - states[0]) / 1e9
-    assert len(states) / span_s > 0.5 * 500, span_s
-    signals = [json.loads(payload)['stamp_s'] for _, payload in got['/fwfr/view/signals']]
     assert len(signals) >= 0.5 * samples
+    assert {'theta1_minus_theta10_deg', 'knee_torque', 'knee_limit'} <= set(signals[-1])
+
+
+def test_a_faster_run_is_thinned_evenly_to_the_views_rate():
+    assert thin(list(range(8)), 10) == list(range(8))        # fewer than kept: all of them
+    kept = thin(list(range(50)), 10)                         # lockstep, five times real time
+    assert len(kept) == 10 and kept[-1] == 49 and kept == sorted(set(kept))
+    assert {b - a for a, b in zip(kept, kept[1:])} == {5}   # evenly
 
 
 def test_a_port_in_use_is_one_line_that_names_it():

@@ -4,20 +4,20 @@ foxglove_live: the running graph on Foxglove's WebSocket protocol (127.0.0.1 by 
 Its own process beside the graph, a best-effort reader of the graph's topics while a
 viewer is subscribed to them or to what they feed (a slow viewer drops samples; it never
 holds a writer back, and with nobody watching it reads nothing). It takes what arrived,
-`view_rate_hz` times a second, from readers that no executor waits on, and sends the
-newest sample of each topic (a sampled view, at about a screen's rate: the log has every
-sample), or with `every_sample` all that arrived (up to the readers' depth between two
-batches). Measured on 2 cores in lockstep (`fwfr-takeoff bench --viewer`): a callback per
-sample cost the graph 1.26x its time with a viewer subscribed to every channel; every
-sample in batches 1.10x (the viewer's own decoding of some 12 000 messages a second is
-most of it); the newest of each batch 1.01x. Each topic goes out as the CDR bytes it
-came in, with the ros2msg schema rosbag2 writes, so Foxglove decodes them as it decodes
-a log. Beside them, computed here from the angles:
+`view_rate_hz` times a second, from readers that no executor waits on, and sends at most
+`max_rate_hz` samples a second of each topic: a real-time run at 500 Hz goes out whole, a
+lockstep run that runs faster is thinned evenly (the log has every sample). Measured on 2
+cores in lockstep (`fwfr-takeoff bench --viewer`), with a viewer subscribed to every
+channel: a callback per sample cost the graph 1.26x its time; every sample in batches
+1.10x (the viewer's own decoding of some 12 000 messages a second is most of it); the
+newest of each batch 1.02x. Each topic goes out as the CDR bytes it came in, with the
+ros2msg schema rosbag2 writes, so Foxglove decodes them as it decodes a log. Beside
+them, computed here from the angles:
 - /robot_description (std_msgs/String: the run's URDF), sent again every second so that a
   viewer that connects later has it;
 - /tf (tf2_msgs/TFMessage): the links' frames of the measured (`measured/...`) and the
-  true (`true/...`) chain, the newest posture of each batch (a 3D view draws at its
-  screen's rate; the log has every sample's frames, core/logs/robot_frames), and
+  true (`true/...`) chain of each sample sent, the bytes the log holds
+  (core/logs/robot_frames), and
   /tf_static with each tree's tip frame, sent again with the description;
 - /fwfr/view/signals (JSON, per command sent): θ1 − θ10 (deg) of the sample the command
   answered, the knee's and the hip's torques with their limits, and the plant's late
@@ -71,12 +71,13 @@ PARAMETERS = [
     ('host', '127.0.0.1', 'address the WebSocket server listens on (127.0.0.1: this machine '
      'only)', lambda v: None if isinstance(v, str) and v else 'must be a host name or address'),
     ('port', 8765, 'TCP port of the WebSocket server (Foxglove\'s default 8765)', _port),
-    ('view_rate_hz', 50.0, 'how often the view takes what arrived from the graph, sends the '
-     'newest of each topic and draws the chain (Hz)', lambda v: None if
-     math.isfinite(v) and 1.0 <= v <= 500.0 else 'must be 1..500 Hz'),
-    ('every_sample', False, 'send every sample that arrived between two batches (up to '
-     f'{READER_DEPTH} a topic), not the newest: costs lockstep about a tenth of its speed '
-     'on 2 cores with a viewer subscribed', None),
+    ('view_rate_hz', 50.0, 'how often the view takes what arrived from the graph and sends '
+     'it (Hz)', lambda v: None if math.isfinite(v) and 1.0 <= v <= 500.0
+     else 'must be 1..500 Hz'),
+    ('max_rate_hz', 500.0, 'at most this many samples a second of each topic go out (and '
+     'of each chain\'s frames): a real-time run at 500 Hz whole, a faster lockstep run '
+     'thinned evenly (every sample of it cost lockstep 1.10x on 2 cores with a viewer)',
+     lambda v: None if math.isfinite(v) and 1.0 <= v <= 10000.0 else 'must be 1..10000 Hz'),
 ]
 
 
@@ -172,9 +173,9 @@ class FoxgloveLiveNode(FwfrNode):
 
     def take_batch(self) -> None:
         """Send what each reader holds, its frames and signals (the batch timer)."""
-        taken = {topic: _take_all(reader) for topic, reader in self.readers.items()}
-        if not self.node_parameters['every_sample']:
-            taken = {topic: samples[-1:] for topic, samples in taken.items()}
+        keep = max(1, round(self.node_parameters['max_rate_hz']
+                            / self.node_parameters['view_rate_hz']))
+        taken = {topic: thin(_take_all(reader), keep) for topic, reader in self.readers.items()}
         for topic, samples in taken.items():
             channel = self.channels[topic]
             for data in samples:
@@ -200,15 +201,15 @@ class FoxgloveLiveNode(FwfrNode):
         return offsets
 
     def draw(self, prefix: str, states: list) -> None:
-        """Send the newest posture of a batch as /tf (a view draws at its screen's rate)."""
-        for data in reversed(states):
-            unpacked = self.states.unpack(data)
-            if unpacked is not None:
-                stamp, (position, _, _) = unpacked
-                frames = joint_transforms(self.lengths, [position], prefix)
-                self.transforms.log(self.packers[prefix].pack(
-                    stamp, [t[0] for _, _, t, _ in frames], [r[0] for _, _, _, r in frames]))
-                return
+        """Send the chain's frames of each sample of a batch as /tf."""
+        unpacked = [u for u in map(self.states.unpack, states) if u is not None]
+        if not unpacked:
+            return
+        frames = joint_transforms(self.lengths, [position for _, (position, _, _) in unpacked],
+                                  prefix)
+        for i, (stamp, _) in enumerate(unpacked):
+            self.transforms.log(self.packers[prefix].pack(
+                stamp, [t[i] for _, _, t, _ in frames], [r[i] for _, _, _, r in frames]))
 
     def send_signals(self, commands: list, offsets: dict) -> None:
         """One JSON message per command: its torques, limits and its sample's θ1 − θ10."""
@@ -249,6 +250,14 @@ class FoxgloveLiveNode(FwfrNode):
     def shutdown_hook(self):
         self.server.stop()
         self.reader_node.destroy_node()
+
+
+def thin(samples: list, keep: int) -> list:
+    """Return at most `keep` of samples, evenly spread, oldest first, the newest always."""
+    if len(samples) <= keep:
+        return samples
+    step = len(samples) / keep
+    return [samples[len(samples) - 1 - int(i * step)] for i in reversed(range(keep))]
 
 
 def _take_all(reader) -> list:

@@ -134,8 +134,7 @@ def cmd_run(args) -> int:
             graph_parameters[name]['trace_file'] = str(
                 (out_dir / 'nodes' / f'{name}.trace.csv').resolve())
     if args.foxglove is not None:   # the view reads the graph only while a viewer watches:
-        graph_parameters['foxglove_live'] = {'port': args.foxglove,   # nothing to wait for
-                                             'every_sample': args.foxglove_every_sample}
+        graph_parameters['foxglove_live'] = {'port': args.foxglove}   # nothing to wait for
     if args.hardware:   # the same graph with the Nucleo (or its emulator) as the plant
         bridge = P.read_parameter_file(hardware_config_path(args.bridge_config))
         graph_parameters['plant'].update(nest(bridge), backend='serial', realtime=True)
@@ -325,12 +324,8 @@ def register(sub) -> None:
     p.add_argument('--foxglove', type=int, nargs='?', const=8765, metavar='PORT',
                    help='serve the running graph to Foxglove on ws://127.0.0.1:PORT (default '
                         '8765): its topics, the robot\'s URDF and frames, the signals to '
-                        'watch (node foxglove_live, its own process, best effort), the '
-                        'newest of each 50 Hz batch')
-    p.add_argument('--foxglove-every-sample', action='store_true',
-                   help='the live view sends every sample of the graph\'s topics, not the '
-                        'newest of each batch (with a viewer subscribed to every channel it '
-                        'cost lockstep about a tenth of its speed on 2 cores)')
+                        'watch (node foxglove_live, its own process, best effort; at most '
+                        '500 samples a second of each topic)')
     p.add_argument('--hardware', metavar='PORT',
                    help='the plant is the Nucleo on this serial port (or the port '
                         '`fwfr-takeoff nucleo-emulator` printed): real time, backend serial')
