@@ -4,9 +4,11 @@ Child processes that end with their parent (Linux's PR_SET_PDEATHSIG; no ROS imp
 A `run` or `pil` killed outright (SIGKILL, the OOM killer) cannot stop what it started: the
 graph's nodes would go on in their DDS domain, whose lock went with the parent, and QEMU
 would spin a core. Each child started with `ends_with_parent` gets a signal when the
-thread that started it dies: the nodes SIGINT (they close their files as on Ctrl-C),
-QEMU SIGKILL. Only the main thread starts children here (a thread that ends would end
-its children with it). Elsewhere than Linux nothing is arranged.
+thread that started it dies: `run` and the nodes SIGTERM (they stop and close their files
+as on Ctrl-C; SIGINT, which a process started in the background of a script inherits
+ignored, would not stop `run`), QEMU SIGKILL. Only the main thread starts children here
+(a thread that ends would end its children with it). Elsewhere than Linux nothing is
+arranged.
 """
 from __future__ import annotations
 

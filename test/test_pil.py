@@ -451,7 +451,7 @@ def test_qemu_does_not_outlive_a_pil_killed_outright(image, tmp_path):
     alive = process_running(qemu)
     if alive:
         os.kill(qemu, 9)
-    # its `run` and the graph's nodes end with it too (PR_SET_PDEATHSIG: SIGINT); one left
+    # its `run` and the graph's nodes end with it too (PR_SET_PDEATHSIG: SIGTERM); one left
     # running would meet a later test's graph in its DDS domain
     nodes = [int(p.read_text()) for p in (tmp_path / 'nodes').glob('*.pid')]
     deadline = time.monotonic() + 30

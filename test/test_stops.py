@@ -68,7 +68,7 @@ def test_every_node_stops_on_the_first_signal(tmp_path, realtime):
 
 def test_the_nodes_of_a_run_killed_outright_stop_and_close_the_log(tmp_path):
     """
-    SIGKILL to `fwfr-takeoff run`: its nodes get SIGINT from the kernel (PR_SET_PDEATHSIG).
+    SIGKILL to `fwfr-takeoff run`: its nodes get SIGTERM from the kernel (PR_SET_PDEATHSIG).
 
     Left running, they went on in a DDS domain whose lock had gone with the run, and met
     a later graph there; the recorder closes its log as on Ctrl-C.

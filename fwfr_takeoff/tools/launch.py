@@ -116,7 +116,7 @@ class Graph:
         process = subprocess.Popen(command, env=self.env, stdin=subprocess.DEVNULL,
                                    stdout=subprocess.PIPE if capture_stdout else log,
                                    stderr=log, text=True, start_new_session=True,
-                                   preexec_fn=ends_with_parent(signal.SIGINT))
+                                   preexec_fn=ends_with_parent(signal.SIGTERM))
         # beside the node's log, so that a user (or a fault test) can signal one node
         (self.log_dir / f'{name}.pid').write_text(f'{process.pid}\n')
         self.processes[name] = GraphProcess(name, process, log_path)

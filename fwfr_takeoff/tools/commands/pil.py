@@ -26,7 +26,6 @@ F446_HZ = 84_000_000   # the port's system clock (board.h BOARD_SYSCLK_HZ)
 # than a board's link ever goes quiet (serial.stale_s 0.2 s took the link down and up 6
 # times in 4 s beside a test suite); the image's own watchdog still acts in its cycles
 PIL_LINK = {'serial.stale_s': 2.0, 'serial.handshake_s': 10.0}
-STOP_AGAIN_S = 20.0   # after a fault, the run is told to stop again if still running (s)
 
 
 class _PlantThread(threading.Thread):
@@ -121,25 +120,17 @@ def cmd_pil(args) -> int:
         run = subprocess.Popen(CLI + ['run', *_forwarded(args), '--hardware', str(port),
                                       '--bridge-config', str(bridge_config), '-o', str(out)]
                                + (['--no-plots'] if args.no_plots else []),
-                               preexec_fn=ends_with_parent(signal.SIGINT))
+                               preexec_fn=ends_with_parent(signal.SIGTERM))
         fault = None
-        stopped_at = None
         while run.poll() is None:
             time.sleep(0.1)
             if fault is None and (server.error or qemu.process.poll() is not None):
                 fault = _fault(server, qemu)
                 print(f'pil: {fault}; the run stops with the torques off, its log kept',
                       file=sys.stderr, flush=True)
-                run.send_signal(signal.SIGINT)
-                stopped_at = time.monotonic()
-            elif stopped_at is not None and time.monotonic() - stopped_at > STOP_AGAIN_S:
-                # once, on a machine busy with two test suites, the run went on after the
-                # SIGINT (its graph reconnecting to the idle image for minutes): again, as
-                # SIGTERM, which the run takes the same way
-                print(f'pil: the run has not stopped {STOP_AGAIN_S:g} s after SIGINT: SIGTERM',
-                      file=sys.stderr, flush=True)
+                # SIGTERM, not SIGINT: a process started in the background of a script
+                # inherits SIGINT ignored (the run once went on for minutes after one)
                 run.send_signal(signal.SIGTERM)
-                stopped_at = time.monotonic()
         code = run.wait()
         print(f'pil: the plant served {plant.cycles} cycles of the image')
         _print_costs(plant)
@@ -149,7 +140,7 @@ def cmd_pil(args) -> int:
         return 1 if fault and code == 0 else code
     finally:
         if run is not None and run.poll() is None:
-            run.send_signal(signal.SIGINT)
+            run.send_signal(signal.SIGTERM)
             run.wait(timeout=60)
         if server is not None:
             server.stopping = True
