@@ -336,9 +336,13 @@ def test_corrupt_bytes_are_counted_and_the_image_goes_on(board):
         wire = bytearray(pr.encode_frame(pr.Command(9, 0, True, 0, 0)))
         wire[4] ^= 0x04
         os.write(b.fd, bytes(wire))
+        # a burst a cycle, in the image's cycles: the 20 at once, under a loaded host,
+        # came in faster than the image drained its 256-byte ring, which then drops bytes
+        # (12 errors counted once, the dropped bytes merging frames)
+        b.answer(2, knee=100)
     b.answer(60, knee=100)                       # and the session goes on, enabled
     assert b.of(pr.State)[-1].flags & pr.ENABLED
-    status = b.of(pr.Status)[-1]
+    status = b.next_status()                     # counted after the last burst
     assert status.crc_errors + status.cobs_errors + status.other_errors >= 20, status
 
 
