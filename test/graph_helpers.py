@@ -1,6 +1,7 @@
 """Tests that start node processes (the launcher in a domain of their own), and a fake board."""
 import contextlib
 import os
+import socket
 import subprocess
 import sys
 import threading
@@ -90,6 +91,13 @@ def nucleo_emulator(args, link, env):
     finally:
         emulator.terminate()
         emulator.output = emulator.communicate(timeout=30)
+
+
+def free_port() -> int:
+    """Return a TCP port of 127.0.0.1 that nothing listens on now."""
+    with socket.socket() as probe:
+        probe.bind(('127.0.0.1', 0))
+        return probe.getsockname()[1]
 
 
 def process_running(pid: int) -> bool:

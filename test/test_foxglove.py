@@ -10,19 +10,13 @@ from rosbags.typesys import Stores, get_typestore
 
 from fwfr_takeoff.core import contract as ifc
 from fwfr_takeoff.core.sim.scenario import load_scenario
-from fwfr_takeoff.nodes.foxglove_live import thin
+from fwfr_takeoff.nodes.foxglove_live import RateBudget, thin
 from fwfr_takeoff.ros_env import localhost_by_default
 from fwfr_takeoff.tools.launch import DomainLock
 from fwfr_takeoff.tools.viewer_client import FoxgloveClient
-from graph_helpers import CLI
+from graph_helpers import CLI, free_port
 
 pytestmark = pytest.mark.graph
-
-
-def free_port() -> int:
-    with socket.socket() as probe:
-        probe.bind(('127.0.0.1', 0))
-        return probe.getsockname()[1]
 
 
 def stamp_ns(header) -> int:
@@ -85,6 +79,14 @@ def test_a_faster_run_is_thinned_evenly_to_the_views_rate():
     kept = thin(list(range(50)), 10)                         # lockstep, five times real time
     assert len(kept) == 10 and kept[-1] == 49 and kept == sorted(set(kept))
     assert {b - a for a, b in zip(kept, kept[1:])} == {5}   # evenly
+
+
+def test_a_late_batch_timer_still_sends_the_rate_a_second():
+    budget = RateBudget(500.0, now_s=0.0)
+    # a 50 Hz timer that ran every 31 ms on a busy core: 10 a batch gave 320 a second
+    sent = sum(budget.due(0.031 * k) for k in range(1, 33))   # 0.992 s
+    assert 494 <= sent <= 496, sent
+    assert budget.due(0.992 + 1e-4) == 1   # a batch right after the last: at least one
 
 
 def test_a_port_in_use_is_one_line_that_names_it():

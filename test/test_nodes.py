@@ -11,6 +11,7 @@ from fwfr_takeoff.core.sim.loop import ControllerStage, ObserverStage
 from fwfr_takeoff.core.sim.scenario import load_scenario
 from fwfr_takeoff.nodes.common import NodeStartError
 from fwfr_takeoff.nodes.controller import ControllerNode
+from fwfr_takeoff.nodes.foxglove_live import FoxgloveLiveNode
 from fwfr_takeoff.nodes.gpi_observer import GpiObserverNode
 from fwfr_takeoff.nodes.plant import PlantNode
 from fwfr_takeoff.nodes.trajectory import TrajectoryNode
@@ -187,3 +188,15 @@ def test_a_guard_triggered_while_the_executor_serves_a_timer_is_served_at_once(c
             break
     assert ticks and drained == ['STATE'] and not waiting
     node.destroy_node()
+
+
+def test_the_live_view_follows_no_clock_even_where_the_graph_runs_on_sim_time(context):
+    # a lockstep plant publishes /clock each sample: following it took 9 % of a core
+    node = make(FoxgloveLiveNode, context, use_sim_time=True, port=0)
+    try:
+        assert node.get_parameter('use_sim_time').value is False
+        for each in (node, node.reader_node):
+            assert ifc.CLOCK not in {s.topic_name for s in each.subscriptions}
+    finally:
+        node.shutdown_hook()
+        node.destroy_node()

@@ -30,10 +30,12 @@ import json
 import math
 import sys
 import threading
+import time
 
 from diagnostic_msgs.msg import DiagnosticArray
 import rclpy
 from rclpy.clock import Clock, ClockType
+from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
@@ -54,6 +56,10 @@ VIEWED = {ifc.JOINT_STATES: JointState, ifc.TRUE_STATE: JointState,
 # what each graph topic is read for: its own channel, and the channels computed from it
 FEEDS = {ifc.JOINT_STATES: (TF, SIGNALS), ifc.TRUE_STATE: (TF,),
          ifc.JOINT_COMMANDS: (SIGNALS,), ifc.DIAGNOSTICS: (SIGNALS,)}
+# the view follows no clock: its timers are steady, its stamps the messages' own. Under
+# use_sim_time (what a shared parameter file gives every node) rclpy follows /clock, which
+# a lockstep plant publishes each sample: that took 9 % of a core here with nobody watching
+NO_SIM_TIME = [Parameter('use_sim_time', Parameter.Type.BOOL, False)]
 # what a reader keeps between two batches: 0.2 s of a 500 Hz stream at 50 Hz in real time
 # (lockstep faster: the oldest go first, best effort)
 READER_DEPTH = 100
@@ -103,8 +109,9 @@ class Watchers:
 
 class FoxgloveLiveNode(FwfrNode):
     def __init__(self, **node_options):
+        overrides = [*(node_options.pop('parameter_overrides', None) or ()), *NO_SIM_TIME]
         super().__init__('foxglove_live', 'foxglove_live', extra_parameters=PARAMETERS,
-                         **node_options)
+                         parameter_overrides=overrides, **node_options)
         import foxglove   # only this node needs the SDK
         self.foxglove = foxglove
         self.watchers = Watchers()
@@ -141,9 +148,11 @@ class FoxgloveLiveNode(FwfrNode):
         # readers live on a node no executor spins, so a sample wakes nobody: the batch
         # timer takes them.
         self.reader_node = rclpy.create_node('foxglove_live_readers', context=self.context,
-                                             start_parameter_services=False)
+                                             start_parameter_services=False,
+                                             parameter_overrides=NO_SIM_TIME)
         self.readers: dict = {}
         self.watched: set = set()
+        self.budget = RateBudget(self.node_parameters['max_rate_hz'], time.monotonic())
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(0.1, self.follow_viewers, clock=steady)
         self.create_timer(1.0 / self.node_parameters['view_rate_hz'], self.take_batch,
@@ -173,8 +182,7 @@ class FoxgloveLiveNode(FwfrNode):
 
     def take_batch(self) -> None:
         """Send what each reader holds, its frames and signals (the batch timer)."""
-        keep = max(1, round(self.node_parameters['max_rate_hz']
-                            / self.node_parameters['view_rate_hz']))
+        keep = self.budget.due(time.monotonic())
         taken = {topic: thin(_take_all(reader), keep) for topic, reader in self.readers.items()}
         for topic, samples in taken.items():
             channel = self.channels[topic]
@@ -250,6 +258,26 @@ class FoxgloveLiveNode(FwfrNode):
     def shutdown_hook(self):
         self.server.stop()
         self.reader_node.destroy_node()
+
+
+class RateBudget:
+    """
+    How many samples of each topic a batch may send.
+
+    `rate_hz` a second of the time since the previous batch, not a fixed share of the batch
+    timer's period (a timer that ran late on a busy core, 10 a batch at 50 Hz, gave 370-410
+    samples a second in lockstep).
+    """
+
+    def __init__(self, rate_hz: float, now_s: float):
+        self.rate_hz, self.last_s, self.owed = rate_hz, now_s, 0.0
+
+    def due(self, now_s: float) -> int:
+        """Return the samples due at steady time now_s (s), at least 1; the rest carried."""
+        due = self.rate_hz * (now_s - self.last_s) + self.owed
+        keep = max(1, int(due))
+        self.last_s, self.owed = now_s, min(due - keep, 1.0)
+        return keep
 
 
 def thin(samples: list, keep: int) -> list:
