@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import fcntl
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -158,6 +159,20 @@ class Graph:
 
 
 TEARDOWN_WATCHDOG = 'Timeout ('   # faulthandler's first line when it ended a hung teardown
+# the plant's own lines that open and end its loop (rcl's console time: s since the epoch)
+PLANT_EVENT = re.compile(r'\[(\d+\.\d+)\] \[plant\]: (starting|completed|FELL|stalled)')
+
+
+def plant_loop(log_text: str):
+    """
+    Return (start, end) of the plant's loop (s since the epoch), from its node log.
+
+    start: when it logged starting the run (its first sample next), end: its completed,
+    FELL or stalled line; None if either is missing (it never ran, or has not ended).
+    """
+    events = {kind: float(t) for t, kind in PLANT_EVENT.findall(log_text)}
+    end = next((events[k] for k in ('completed', 'FELL', 'stalled') if k in events), None)
+    return None if 'starting' not in events or end is None else (events['starting'], end)
 
 
 def exit_code(proc: GraphProcess) -> int:

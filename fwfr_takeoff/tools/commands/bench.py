@@ -15,22 +15,22 @@ from __future__ import annotations
 
 import json
 import os
-import re
+import statistics
 import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
 
+from ...core import contract as ifc
 from ...core.logs import cdr
 from ...core.logs.mcap_log import read_log
 from ...core.sim.scenario import load_scenario
 from ...core.sim.simulator import simulate, simulate_batch
+from ..launch import plant_loop
 from .common import bridge_config_with
 
 CLI = [sys.executable, '-m', 'fwfr_takeoff.tools.cli']
-# rcl's console lines carry the wall-clock time in seconds since the epoch
-PLANT_EVENT = re.compile(r'\[(\d+\.\d+)\] \[plant\]: (starting|completed|FELL|stalled)')
 
 
 def _best_wall(job, repeats: int) -> float:
@@ -65,16 +65,15 @@ def batch(runs: int) -> dict:
 
 
 def graph_run(folder: Path, *args: str) -> dict:
-    """`fwfr-takeoff run` with args; start-up and loop times from the plant's log."""
+    """`fwfr-takeoff run` with args: its start-up, the plant's loop and the whole time (s)."""
     started = time.time()
     out = subprocess.run(CLI + ['run', *args, '--no-plots', '-o', str(folder)],
                          capture_output=True, text=True, timeout=1800)
-    events = dict((kind, float(t)) for t, kind in
-                  PLANT_EVENT.findall((folder / 'nodes' / 'plant.log').read_text()))
-    end = next((events[k] for k in ('completed', 'FELL', 'stalled') if k in events), None)
-    if 'starting' not in events or end is None:
+    wall = time.time() - started
+    loop = plant_loop((folder / 'nodes' / 'plant.log').read_text())
+    if loop is None:
         raise RuntimeError(f'run {" ".join(args)} failed:\n{out.stdout}\n{out.stderr}')
-    return {'startup_s': events['starting'] - started, 'loop_s': end - events['starting'],
+    return {'startup_s': loop[0] - started, 'loop_s': loop[1] - loop[0], 'wall_s': wall,
             'exit': out.returncode}
 
 
@@ -287,53 +286,83 @@ def studies(runs: int, step) -> dict:
             'studies_run_ms': 1000 * one_s / quarter}
 
 
+# the live view's bench: what each run has beside the graph (--foxglove, and which viewer)
+# and how long a run is: 20 s of paper_sim (10 000 samples, about 3.5 s of lockstep here),
+# so that a busy second of the host shifts a run less than the 5 % to be seen
+VIEWER_RUN_S = 20.0
+VIEWER_KINDS = {'without': ('without the view', None, None),
+                'view': ('with the view (no viewer)', True, None),
+                'robot': ('a viewer of /joint_states and the robot', True,
+                          (ifc.JOINT_STATES, '/tf', '/tf_static', '/robot_description')),
+                'viewer': ('a viewer subscribed to every channel', True, 'all')}
+
+
 def viewer(runs: int, step) -> dict:
     """
-    Time lockstep paper_sim without the live view, with it, and with a viewer taking it.
+    Time lockstep paper_sim (VIEWER_RUN_S) without the live view, with it, with viewers.
 
-    `runs` runs of each in turns (a busy minute then shifts all three); the plant's loop
-    time (its first sample to its last) of each, their medians and the ratios.
+    `runs` runs of each kind in turns (a busy minute then shifts all of them); per kind the
+    plant's loop time (its first sample to its last) and the whole command's (its start-up
+    and end too: the view is one more process to start), their medians and ratios to the
+    runs without the view, and the joint states a second the viewers received.
     """
     import socket
-    import statistics
     from ..viewer_client import FoxgloveClient
     folder = Path(tempfile.mkdtemp(prefix='fwfr-bench-viewer-'))
-    loops: dict = {'without': [], 'view': [], 'viewer': []}
+    loops: dict = {kind: [] for kind in VIEWER_KINDS}
+    walls: dict = {kind: [] for kind in VIEWER_KINDS}
+    rates: dict = {kind: [] for kind, (_, _, topics) in VIEWER_KINDS.items() if topics}
     for k in range(runs):
-        step(f'viewer: lockstep paper_sim {k + 1} of {runs}, without, with the view, with a '
-             'viewer')
-        for kind in loops:
+        step(f'viewer: lockstep paper_sim {k + 1} of {runs}, ' + ', '.join(
+            label for label, _, _ in VIEWER_KINDS.values()))
+        for kind, (_, served, topics) in VIEWER_KINDS.items():
             args = []
             client = None
-            if kind != 'without':
+            if served:
                 with socket.socket() as probe:
                     probe.bind(('127.0.0.1', 0))
                     port = probe.getsockname()[1]
                 args = ['--foxglove', str(port)]
-                if kind == 'viewer':
-                    client = FoxgloveClient(port)
+                if topics:
+                    client = FoxgloveClient(port, topics=None if topics == 'all' else topics)
                     client.start()
-            loops[kind].append(graph_run(folder / f'{kind}{k}', 'paper_sim', *args)['loop_s'])
+            run = graph_run(folder / f'{kind}{k}', 'paper_sim', '--set',
+                            f'timing.duration={VIEWER_RUN_S}', *args)
+            loops[kind].append(run['loop_s'])
+            walls[kind].append(run['wall_s'])
             if client is not None:
                 client.join(timeout=30)
-    medians = {kind: statistics.median(v) for kind, v in loops.items()}
-    return {'viewer_runs': runs, 'viewer_loops_s': loops,
-            **{f'viewer_{kind}_median_s': m for kind, m in medians.items()},
-            'view_over_without': medians['view'] / medians['without'],
-            'viewer_over_without': medians['viewer'] / medians['without']}
+                rates[kind].append(len(client.received.get(ifc.JOINT_STATES, []))
+                                   / run['loop_s'])
+    result = {'viewer_runs': runs, 'viewer_loops_s': loops, 'viewer_walls_s': walls,
+              'viewer_joint_states_hz': rates}
+    for kind in VIEWER_KINDS:
+        result[f'viewer_{kind}_median_s'] = statistics.median(loops[kind])
+        result[f'viewer_{kind}_wall_median_s'] = statistics.median(walls[kind])
+        if kind != 'without':
+            result[f'{kind}_over_without'] = (statistics.median(loops[kind])
+                                              / statistics.median(loops['without']))
+            result[f'{kind}_wall_over_without'] = (statistics.median(walls[kind])
+                                                   / statistics.median(walls['without']))
+    return result
 
 
 def _print_viewer(result: dict) -> None:
     r = result
-    print(f"the live view's cost to lockstep paper_sim ({r['viewer_runs']} runs of each in "
-          f"turns, the plant's loop time, median [min-max]):")
-    for kind, label in (('without', 'without the view'), ('view', 'with the view (no viewer)'),
-                        ('viewer', 'with a viewer subscribed to every channel')):
+    print(f"the live view's cost to lockstep paper_sim ({VIEWER_RUN_S:g} s, "
+          f"{r['viewer_runs']} runs of each in "
+          f"turns; median [min-max] of the plant's loop, ratio to the runs without; the "
+          f"whole command's ratio; joint states a second a viewer received):")
+    for kind, (label, _, topics) in VIEWER_KINDS.items():
         loops = r['viewer_loops_s'][kind]
-        ratio = '' if kind == 'without' else \
-            f"   {r[f'{kind}_over_without']:.2f}x (goal <= 1.05x)"
-        print(f'  {label:<44} {r[f"viewer_{kind}_median_s"]:.3f} s '
-              f'[{min(loops):.3f}-{max(loops):.3f}]{ratio}')
+        line = (f'  {label:<42} {r[f"viewer_{kind}_median_s"]:.3f} s '
+                f'[{min(loops):.3f}-{max(loops):.3f}]')
+        if kind != 'without':
+            line += (f"  {r[f'{kind}_over_without']:.2f}x (goal <= 1.05x), whole "
+                     f"{r[f'{kind}_wall_over_without']:.2f}x")
+        if topics:
+            line += f"  {statistics.median(r['viewer_joint_states_hz'][kind]):.0f}/s"
+        print(line)
 
 
 def _print_studies(result: dict) -> None:

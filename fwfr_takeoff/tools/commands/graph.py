@@ -20,7 +20,7 @@ from ...core.sim import parameters as P
 from ...core.sim.parameters import ConfigError
 from ...core.sim.scenario import hardware_config_path, scenario_path
 from ..launch import (NODES, DomainLock, Graph, exit_code, graph_environment, log_tail, nest,
-                      write_parameter_file)
+                      plant_loop, write_parameter_file)
 from ..summary import format_completeness, format_link, format_metrics
 from ..trace import (answers_in_time_by_rate, format_budget, format_rates, hop_budget,
                      missed_cycles)
@@ -222,8 +222,12 @@ def cmd_run(args) -> int:
     series = series_from_log(log, scenario.model.n)
     metrics = run_metrics(scenario, series, scenario.params['controller.mode'])
     wall = time.monotonic() - started
+    duration = scenario.params['timing.duration']
+    loop = plant_loop(graph.log('plant'))   # the speed of the run itself, start-up aside
     print(f'run of {scenario.name} over the graph: {len(series["q"])} samples in {wall:.1f} s '
-          f"wall ({scenario.params['timing.duration'] / wall:.2f}x real time incl. start-up)")
+          f'wall ({duration / wall:.2f}x real time incl. start-up'
+          + (f'; the loop {loop[1] - loop[0]:.2f} s, {duration / (loop[1] - loop[0]):.2f}x)'
+             if loop and loop[1] > loop[0] else ')'))
     print(format_metrics(metrics, ifc.joint_names(scenario.model.n)))
     print(format_completeness(completeness(log)))
     if args.hardware and log.messages.get(ifc.DIAGNOSTICS):
