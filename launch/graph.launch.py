@@ -4,6 +4,7 @@ The fwfr_takeoff graph: recorder, observer, controller, trajectory and plant.
     ros2 launch fwfr_takeoff graph.launch.py scenario:=paper_sim [mode:=lqg]
         [profile:=prototype] [backend:=sim|serial] [port:=/dev/ttyACM0]
         [bridge_config:=prototype] [record:=true] [output:=runs/paper_sim/paper_sim.mcap]
+        [foxglove:=8765]
 
 The recorder starts first and the plant waits until DDS has matched the endpoints that
 must see the first sample (the recorder's readers, the plant's writers), so the log holds
@@ -43,7 +44,16 @@ ARGUMENTS = {
     'realtime': ('false', 'plant at the sample rate on a steady clock instead of lockstep'),
     'rt_priority': ('40', 'real time: SCHED_FIFO priority of plant, gpi_observer and '
                     'controller (0 = the ordinary scheduler; refused by the OS: a warning)'),
+    'foxglove': ('', 'serve the running graph to Foxglove on ws://127.0.0.1:<this port> '
+                 '(node foxglove_live, best effort; "" = no live view)'),
 }
+
+
+def _port(text: str) -> int:
+    try:
+        return int(text)
+    except ValueError:
+        raise ValueError(f'foxglove:={text}: must be a TCP port number (e.g. 8765)') from None
 
 
 def _nodes(context):
@@ -88,6 +98,10 @@ def _nodes(context):
         nodes.append(Node(package='fwfr_takeoff', executable=name, name=name,
                           output='screen',
                           parameters=[sim_time if name == 'trajectory' else control]))
+    if value['foxglove']:   # a viewer's: the run neither waits for it nor ends with it
+        nodes.append(Node(package='fwfr_takeoff', executable='foxglove_live',
+                          name='foxglove_live', output='screen',
+                          parameters=[dict(shared, port=_port(value['foxglove']))]))
     plant = Node(package='fwfr_takeoff', executable='plant', name='plant', output='screen',
                  parameters=[*plant_files, plant_parameters])
     nodes.append(plant)

@@ -18,7 +18,8 @@ import pytest
 from fwfr_takeoff.core import contract as ifc
 from fwfr_takeoff.core.logs.mcap_log import read_log
 from fwfr_takeoff.tools.launch import DomainLock
-from graph_helpers import REPO
+from fwfr_takeoff.tools.viewer_client import FoxgloveClient
+from graph_helpers import REPO, free_port
 
 ROS_TOOLS = REPO.parent / 'shared' / 'ros-tools'
 pytestmark = [pytest.mark.ros_tools, pytest.mark.skipif(
@@ -61,10 +62,13 @@ def test_launch_runs_the_graph_to_a_complete_log_and_clock_is_current(ros_env, t
     # real time: the run lasts its 4 s, so that echo, started once the log holds /clock,
     # meets the graph still running (lockstep ran 4 s of samples in about 2 s: the run
     # could end before echo's discovery did)
+    port = free_port()
+    viewer = FoxgloveClient(port, topics=[ifc.JOINT_STATES])   # and a viewer of it live
+    viewer.start()
     launch = subprocess.Popen(
         ['ros2', 'launch', 'fwfr_takeoff', 'graph.launch.py', 'scenario:=paper_experiment',
-         'realtime:=true', f'output:={log_path}'], env=env, stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT, text=True, start_new_session=True)
+         'realtime:=true', f'output:={log_path}', f'foxglove:={port}'], env=env,
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True)
     try:
         deadline = time.monotonic() + 60
         while time.monotonic() < deadline and not (
@@ -87,6 +91,9 @@ def test_launch_runs_the_graph_to_a_complete_log_and_clock_is_current(ros_env, t
     log = read_log(log_path)
     assert not log.truncated and log.metadata['scenario'] == 'paper_experiment'
     assert len(log.messages[ifc.JOINT_STATES]) == 2001   # 4 s at 2 ms, from sample 0
+    viewer.join(timeout=30)
+    assert len(viewer.received.get(ifc.JOINT_STATES, [])) > 1000, sorted(viewer.received)
+    assert set(viewer.received) == {ifc.JOINT_STATES}   # what it subscribed to, only
 
 
 @pytest.mark.parametrize('node', NODES)
