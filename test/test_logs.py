@@ -179,6 +179,10 @@ def test_tf_messages_are_the_bytes_rosbags_writes_and_compose_to_the_tip(tmp_pat
         stamp = int(rng.integers(0, 2 ** 31 * 10 ** 9))
         assert packer.pack(stamp, t, r) == cdr.encode_tf(
             [(stamp, parent, child, t[i], r[i]) for i, (parent, child) in enumerate(frames)])
+    stamps = rng.integers(0, 2 ** 31 * 10 ** 9, size=20)   # a batch: the same bytes
+    t, r = rng.normal(size=(20, 2, 3)), rng.normal(size=(20, 2, 4))
+    assert packer.pack_many(stamps, t, r) == [packer.pack(s, t[k], r[k])
+                                              for k, s in enumerate(stamps)]
     scenario = load_scenario('bird5')
     result = simulate(scenario)
     write_simulation(tmp_path / 'bird5.mcap', result)

@@ -91,3 +91,11 @@ def test_the_page_of_a_study_names_every_failed_draw_with_its_overrides(chromium
                                  re.search(r'<body([^>]*)>', dom.stdout).group(1)))
     assert attributes.get('rendered') == 'yes' and attributes.get('errors') == '', attributes
     assert int(attributes['failed-rows']) == failed
+
+
+def test_the_foxglove_screenshot_wants_a_built_app_and_says_so(tmp_path):
+    made = subprocess.run([sys.executable, str(REPO / 'scripts' / 'foxglove_screenshot.py'),
+                           '--app', str(tmp_path)], capture_output=True, text=True,
+                          timeout=60)
+    assert made.returncode == 2 and 'no index.html there' in made.stderr, made.stderr
+    assert 'Traceback' not in made.stderr

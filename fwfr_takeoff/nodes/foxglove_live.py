@@ -33,6 +33,7 @@ import threading
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray
+import numpy as np
 import rclpy
 from rclpy.clock import Clock, ClockType
 from rclpy.parameter import Parameter
@@ -215,9 +216,10 @@ class FoxgloveLiveNode(FwfrNode):
             return
         frames = joint_transforms(self.lengths, [position for _, (position, _, _) in unpacked],
                                   prefix)
-        for i, (stamp, _) in enumerate(unpacked):
-            self.transforms.log(self.packers[prefix].pack(
-                stamp, [t[i] for _, _, t, _ in frames], [r[i] for _, _, _, r in frames]))
+        for data in self.packers[prefix].pack_many(
+                [stamp for stamp, _ in unpacked], np.stack([t for _, _, t, _ in frames], axis=1),
+                np.stack([r for _, _, _, r in frames], axis=1)):
+            self.transforms.log(data)
 
     def send_signals(self, commands: list, offsets: dict) -> None:
         """One JSON message per command: its torques, limits and its sample's θ1 − θ10."""

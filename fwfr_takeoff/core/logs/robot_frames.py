@@ -79,8 +79,8 @@ def write_robot(log, urdf: str, lengths, trees: dict, first_ns: int) -> int:
         packer = cdr.TfPacker([(parent, child) for parent, child, _, _ in frames])
         translations = np.stack([t for _, _, t, _ in frames], axis=1)   # (samples, n, 3)
         rotations = np.stack([r for _, _, _, r in frames], axis=1)
-        for k, stamp in enumerate(stamps):
-            log.write(TF, int(log_times[k]), packer.pack(stamp, translations[k], rotations[k]))
+        for log_time, data in zip(log_times, packer.pack_many(stamps, translations, rotations)):
+            log.write(TF, int(log_time), data)
             written += 1
     return written
 
