@@ -10,7 +10,7 @@ from rosbags.typesys import Stores, get_typestore
 
 from fwfr_takeoff.core import contract as ifc
 from fwfr_takeoff.core.sim.scenario import load_scenario
-from fwfr_takeoff.nodes.foxglove_live import RateBudget, thin
+from fwfr_takeoff.nodes.foxglove_live import RateBudget, RunPace, thin
 from fwfr_takeoff.ros_env import localhost_by_default
 from fwfr_takeoff.tools.launch import DomainLock
 from fwfr_takeoff.tools.viewer_client import FoxgloveClient
@@ -89,6 +89,16 @@ def test_a_late_batch_timer_still_sends_the_rate_a_second():
     assert budget.due(0.992 + 1e-4) == 1   # a batch right after the last: at least one
 
 
+def test_a_run_ahead_of_the_clock_is_taken_for_lockstep_and_real_time_is_not():
+    realtime, lockstep = RunPace(), RunPace()
+    for k in range(60):   # batches 20 ms apart (+-8 ms late) over 1.2 s
+        now = 0.02 * k + (0.008 if k % 3 == 0 else 0.0)
+        assert not realtime.faster(int(0.02 * k * 1e9), now)
+        lockstep.faster(int(4 * 0.02 * k * 1e9), now)   # four times real time
+    assert lockstep.ahead
+    assert lockstep.faster(0, 1.3) and not lockstep.faster(10**7, 1.6)   # a new run, slow
+
+
 def test_a_port_in_use_is_one_line_that_names_it():
     with socket.socket() as taken:
         taken.bind(('127.0.0.1', 0))
@@ -115,5 +125,6 @@ def test_bench_times_the_view_against_the_graph_without_it():
     assert out.returncode == 0, out.stdout + out.stderr
     result = json.loads(out.stdout)
     assert {len(v) for v in result['viewer_loops_s'].values()} == {1}
-    for ratio in ('view_over_without', 'viewer_over_without'):   # a ratio, not a bound
+    for ratio in ('view_over_without', 'viewer_over_without', 'robot_over_without',
+                  'robot_wall_over_without'):   # a ratio, not a bound
         assert 0.2 < result[ratio] < 5.0, result

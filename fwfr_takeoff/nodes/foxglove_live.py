@@ -5,14 +5,17 @@ Its own process beside the graph, a best-effort reader of the graph's topics whi
 viewer is subscribed to them or to what they feed (a slow viewer drops samples; it never
 holds a writer back, and with nobody watching it reads nothing). It takes what arrived,
 `view_rate_hz` times a second, from readers that no executor waits on, and sends at most
-`max_rate_hz` samples a second of each topic: a real-time run at 500 Hz goes out whole, a
-lockstep run that runs faster is thinned evenly (the log has every sample). Measured on 2
-cores in lockstep (`fwfr-takeoff bench --viewer`), with a viewer subscribed to every
-channel: a callback per sample cost the graph 1.26x its time; every sample in batches
-1.10x (the viewer's own decoding of some 12 000 messages a second is most of it); the
-newest of each batch 1.02x. Each topic goes out as the CDR bytes it came in, with the
-ros2msg schema rosbag2 writes, so Foxglove decodes them as it decodes a log. Beside
-them, computed here from the angles:
+`max_rate_hz` samples a second of each topic: a real-time run at 500 Hz goes out whole.
+A run whose stamps go faster than the steady clock (lockstep) is thinned evenly to
+`lockstep_rate_hz` (the log has every sample): lockstep goes as fast as the CPU lets it
+(its processes took 1.4 of the 2 cores here over a run, start-up included), so what the
+view and its viewer take slows it; a viewer of the robot at 500 samples a second took 16 %
+of a core here and its Python client 6 %, at 100 a second 9 % and 2 %. It
+follows no clock: under use_sim_time rclpy would follow /clock, which a lockstep plant
+publishes each sample (9 % of a core with nobody watching). What it costs is measured by
+`fwfr-takeoff bench --viewer` (docs: Performance). Each topic goes out as the CDR bytes
+it came in, with the ros2msg schema rosbag2 writes, so Foxglove decodes them as it
+decodes a log. Beside them, computed here from the angles:
 - /robot_description (std_msgs/String: the run's URDF), sent again every second so that a
   viewer that connects later has it;
 - /tf (tf2_msgs/TFMessage): the links' frames of the measured (`measured/...`) and the
@@ -43,7 +46,7 @@ from std_msgs.msg import Float64MultiArray
 
 from ..core import contract as ifc
 from ..core.logs import cdr
-from ..core.logs.cdr_fixed import JointStateLayout
+from ..core.logs.cdr_fixed import JointStateLayout, leading_stamp
 from ..core.logs.robot_frames import (ROBOT_DESCRIPTION, TF, TF_STATIC, TREES,
                                       joint_transforms, tip_transform)
 from ..scheduling import set_nice
@@ -54,6 +57,8 @@ VIEWER_NICE = 10   # below the graph and the recorder, still given a share of a 
 VIEWED = {ifc.JOINT_STATES: JointState, ifc.TRUE_STATE: JointState,
           ifc.JOINT_COMMANDS: JointState, ifc.REFERENCE: JointState,
           ifc.OBSERVER: Float64MultiArray, ifc.DIAGNOSTICS: DiagnosticArray}
+# the graph topics whose CDR starts with the sample's stamp (a std_msgs/Header)
+STAMPED = (ifc.JOINT_STATES, ifc.TRUE_STATE, ifc.JOINT_COMMANDS, ifc.REFERENCE)
 # what each graph topic is read for: its own channel, and the channels computed from it
 FEEDS = {ifc.JOINT_STATES: (TF, SIGNALS), ifc.TRUE_STATE: (TF,),
          ifc.JOINT_COMMANDS: (SIGNALS,), ifc.DIAGNOSTICS: (SIGNALS,)}
@@ -82,10 +87,17 @@ PARAMETERS = [
      'it (Hz)', lambda v: None if math.isfinite(v) and 1.0 <= v <= 500.0
      else 'must be 1..500 Hz'),
     ('max_rate_hz', 500.0, 'at most this many samples a second of each topic go out (and '
-     'of each chain\'s frames): a real-time run at 500 Hz whole, a faster lockstep run '
-     'thinned evenly (every sample of it cost lockstep 1.10x on 2 cores with a viewer)',
+     'of each chain\'s frames): a real-time run at 500 Hz whole',
+     lambda v: None if math.isfinite(v) and 1.0 <= v <= 10000.0 else 'must be 1..10000 Hz'),
+    ('lockstep_rate_hz', 100.0, 'at most this many samples a second of each topic while '
+     'the run goes faster than real time (lockstep, its stamps ahead of the clock): lockstep '
+     'takes all the CPU there is, so what a viewer takes slows it',
      lambda v: None if math.isfinite(v) and 1.0 <= v <= 10000.0 else 'must be 1..10000 Hz'),
 ]
+# a run is taken for lockstep when its stamps go this much faster than the steady clock
+# (real time: 1, with the jitter of a batch; lockstep on 2 cores: 3-6)
+FASTER_THAN_REAL_TIME = 1.5
+PACE_WINDOW_S = 0.2   # s of the steady clock over which the run's pace is measured
 
 
 class Watchers:
@@ -154,6 +166,7 @@ class FoxgloveLiveNode(FwfrNode):
         self.readers: dict = {}
         self.watched: set = set()
         self.budget = RateBudget(self.node_parameters['max_rate_hz'], time.monotonic())
+        self.pace = RunPace()
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(0.1, self.follow_viewers, clock=steady)
         self.create_timer(1.0 / self.node_parameters['view_rate_hz'], self.take_batch,
@@ -183,8 +196,16 @@ class FoxgloveLiveNode(FwfrNode):
 
     def take_batch(self) -> None:
         """Send what each reader holds, its frames and signals (the batch timer)."""
-        keep = self.budget.due(time.monotonic())
-        taken = {topic: thin(_take_all(reader), keep) for topic, reader in self.readers.items()}
+        now = time.monotonic()
+        arrived = {topic: _take_all(reader) for topic, reader in self.readers.items()}
+        stamped = next((samples[-1] for topic, samples in arrived.items()
+                        if samples and topic in STAMPED), None)
+        if stamped is not None and self.pace.faster(leading_stamp(stamped), now):
+            self.budget.rate_hz = self.node_parameters['lockstep_rate_hz']
+        else:
+            self.budget.rate_hz = self.node_parameters['max_rate_hz']
+        keep = self.budget.due(now)
+        taken = {topic: thin(samples, keep) for topic, samples in arrived.items()}
         for topic, samples in taken.items():
             channel = self.channels[topic]
             for data in samples:
@@ -280,6 +301,25 @@ class RateBudget:
         keep = max(1, int(due))
         self.last_s, self.owed = now_s, min(due - keep, 1.0)
         return keep
+
+
+class RunPace:
+    """Whether the run goes faster than real time: its stamps against the steady clock."""
+
+    def __init__(self):
+        self.since = None          # (steady s, stamp ns) where the window began
+        self.ahead = False
+
+    def faster(self, stamp_ns, now_s: float) -> bool:
+        """Take the newest sample's stamp (ns) at steady time now_s (s); say if lockstep."""
+        if stamp_ns is None:
+            return self.ahead
+        if self.since is None or stamp_ns < self.since[1]:   # the first, or a new run
+            self.since = (now_s, stamp_ns)
+        elif now_s - self.since[0] >= PACE_WINDOW_S:
+            pace = (stamp_ns - self.since[1]) / 1e9 / (now_s - self.since[0])
+            self.ahead, self.since = pace > FASTER_THAN_REAL_TIME, (now_s, stamp_ns)
+        return self.ahead
 
 
 def thin(samples: list, keep: int) -> list:

@@ -304,7 +304,9 @@ def viewer(runs: int, step) -> dict:
     `runs` runs of each kind in turns (a busy minute then shifts all of them); per kind the
     plant's loop time (its first sample to its last) and the whole command's (its start-up
     and end too: the view is one more process to start), their medians and ratios to the
-    runs without the view, and the joint states a second the viewers received.
+    runs without the view, and the joint states a second the viewers received. (The CPU
+    time of the runs is no steadier here: this VM's host steals time unseen, and what it
+    steals is counted to whatever ran.)
     """
     import socket
     from ..viewer_client import FoxgloveClient

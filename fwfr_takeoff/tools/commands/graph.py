@@ -329,7 +329,8 @@ def register(sub) -> None:
                    help='serve the running graph to Foxglove on ws://127.0.0.1:PORT (default '
                         '8765): its topics, the robot\'s URDF and frames, the signals to '
                         'watch (node foxglove_live, its own process, best effort; at most '
-                        '500 samples a second of each topic)')
+                        '500 samples a second of each topic, 100 while the run goes faster '
+                        'than real time)')
     p.add_argument('--hardware', metavar='PORT',
                    help='the plant is the Nucleo on this serial port (or the port '
                         '`fwfr-takeoff nucleo-emulator` printed): real time, backend serial')
