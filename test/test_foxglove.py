@@ -96,7 +96,9 @@ def test_a_run_ahead_of_the_clock_is_taken_for_lockstep_and_real_time_is_not():
         assert not realtime.faster(int(0.02 * k * 1e9), now)
         lockstep.faster(int(4 * 0.02 * k * 1e9), now)   # four times real time
     assert lockstep.ahead
-    assert lockstep.faster(0, 1.3) and not lockstep.faster(10**7, 1.6)   # a new run, slow
+    assert lockstep.faster(0, 1.3) and not lockstep.faster(10**7, 1.9)   # a new run, slow
+    slow = RunPace()   # lockstep on a busy machine, 1.3 times real time
+    assert not slow.faster(0, 0.0) and slow.faster(int(1.3 * 0.6e9), 0.6)
 
 
 def test_a_port_in_use_is_one_line_that_names_it():

@@ -95,9 +95,11 @@ PARAMETERS = [
      lambda v: None if math.isfinite(v) and 1.0 <= v <= 10000.0 else 'must be 1..10000 Hz'),
 ]
 # a run is taken for lockstep when its stamps go this much faster than the steady clock
-# (real time: 1, with the jitter of a batch; lockstep on 2 cores: 3-6)
-FASTER_THAN_REAL_TIME = 1.5
-PACE_WINDOW_S = 0.2   # s of the steady clock over which the run's pace is measured
+# (real time: 1, within the newest sample's delivery delay; lockstep on 2 cores: 3-6 in a
+# quiet minute, 1.3-1.8 in a busy one, when a threshold of 1.5 sent it at 500 a second
+# now and then, which slowed it further)
+FASTER_THAN_REAL_TIME = 1.25
+PACE_WINDOW_S = 0.5   # s of the steady clock over which the run's pace is measured
 
 
 class Watchers:
