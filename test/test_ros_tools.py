@@ -26,7 +26,7 @@ pytestmark = [pytest.mark.ros_tools, pytest.mark.skipif(
     not (ROS_TOOLS / 'install.sh').is_file(),
     reason=f'{ROS_TOOLS} is absent: the real ros2 command line is not available here')]
 VENV = Path(sys.prefix)
-NODES = ['plant', 'gpi_observer', 'controller', 'trajectory', 'recorder']
+NODES = ['plant', 'gpi_observer', 'controller', 'trajectory', 'recorder', 'foxglove_live']
 
 
 @pytest.fixture(scope='module')
@@ -62,13 +62,10 @@ def test_launch_runs_the_graph_to_a_complete_log_and_clock_is_current(ros_env, t
     # real time: the run lasts its 4 s, so that echo, started once the log holds /clock,
     # meets the graph still running (lockstep ran 4 s of samples in about 2 s: the run
     # could end before echo's discovery did)
-    port = free_port()
-    viewer = FoxgloveClient(port, topics=[ifc.JOINT_STATES])   # and a viewer of it live
-    viewer.start()
     launch = subprocess.Popen(
         ['ros2', 'launch', 'fwfr_takeoff', 'graph.launch.py', 'scenario:=paper_experiment',
-         'realtime:=true', f'output:={log_path}', f'foxglove:={port}'], env=env,
-        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True)
+         'realtime:=true', f'output:={log_path}'], env=env, stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT, text=True, start_new_session=True)
     try:
         deadline = time.monotonic() + 60
         while time.monotonic() < deadline and not (
@@ -91,7 +88,26 @@ def test_launch_runs_the_graph_to_a_complete_log_and_clock_is_current(ros_env, t
     log = read_log(log_path)
     assert not log.truncated and log.metadata['scenario'] == 'paper_experiment'
     assert len(log.messages[ifc.JOINT_STATES]) == 2001   # 4 s at 2 ms, from sample 0
+
+
+def test_launch_serves_the_live_view_to_a_viewer(ros_env, tmp_path):
+    # its own launch: beside the one above it slowed `ros2 topic echo` past the run's end
+    env, _ = ros_env
+    port = free_port()
+    viewer = FoxgloveClient(port, topics=[ifc.JOINT_STATES])
+    viewer.start()
+    launch = subprocess.Popen(
+        ['ros2', 'launch', 'fwfr_takeoff', 'graph.launch.py', 'scenario:=paper_experiment',
+         'realtime:=true', f'output:={tmp_path / "exp.mcap"}', f'foxglove:={port}'], env=env,
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True)
+    try:
+        output, _ = launch.communicate(timeout=180)
+    finally:
+        if launch.poll() is None:
+            os.killpg(launch.pid, signal.SIGINT)
+            launch.wait(timeout=30)
     viewer.join(timeout=30)
+    assert launch.returncode == 0, output
     assert len(viewer.received.get(ifc.JOINT_STATES, [])) > 1000, sorted(viewer.received)
     assert set(viewer.received) == {ifc.JOINT_STATES}   # what it subscribed to, only
 
@@ -103,6 +119,8 @@ def test_ros2_run_each_node_and_dump_its_parameters(ros_env, tmp_path, node):
             'scenario.name:=paper_experiment']
     if node == 'recorder':
         args += ['-p', f'output:={tmp_path / "r.mcap"}']
+    if node == 'foxglove_live':
+        args += ['-p', 'port:=0']   # any free one
     if node != 'plant':
         args += ['-p', 'use_sim_time:=true']
     proc = subprocess.Popen(args, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
