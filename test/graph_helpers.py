@@ -105,7 +105,7 @@ def process_running(pid: int) -> bool:
     try:
         with open(f'/proc/{pid}/status') as status:
             return 'zombie' not in status.read().lower()
-    except FileNotFoundError:
+    except (FileNotFoundError, ProcessLookupError):   # gone, or gone between open and read
         return False
 
 
