@@ -98,7 +98,7 @@ def _nodes(context):
         nodes.append(Node(package='fwfr_takeoff', executable=name, name=name,
                           output='screen',
                           parameters=[sim_time if name == 'trajectory' else control]))
-    if value['foxglove']:   # a viewer's: the run neither waits for it nor ends with it
+    if value['foxglove']:   # a viewer's: the plant does not wait for it
         nodes.append(Node(package='fwfr_takeoff', executable='foxglove_live',
                           name='foxglove_live', output='screen',
                           parameters=[dict(shared, port=_port(value['foxglove']))]))

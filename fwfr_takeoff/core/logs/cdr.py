@@ -160,7 +160,7 @@ class TfPacker:
 
     def __init__(self, frames):
         import struct
-        self._double, self._uint = struct.Struct('<d'), struct.Struct('<I')
+        double, uint = struct.Struct('<d'), struct.Struct('<I')
         sentinel = [(1000.0 + 7 * j) for j in range(7 * len(frames))]
         stamps = [(0x7A000000 + j, 0x3B000000 + j) for j in range(len(frames))]
         template = encode_tf([
@@ -174,29 +174,20 @@ class TfPacker:
             if at < 0 or template.find(packed, at + 1) >= 0:
                 raise AssertionError('a TFMessage field not found exactly once')
             return at
-        self._numbers = [offset(self._double.pack(v)) for v in sentinel]
+        numbers = [offset(double.pack(v)) for v in sentinel]
         # the numbers that lie one after the other (a transform's 7): (offset, first, count)
         self._runs = []
-        for j, at in enumerate(self._numbers):
+        for j, at in enumerate(numbers):
             if self._runs and at == self._runs[-1][0] + 8 * self._runs[-1][2]:
                 self._runs[-1][2] += 1
             else:
                 self._runs.append([at, j, 1])
-        self._stamps = [(offset(self._uint.pack(sec)), offset(self._uint.pack(nsec)))
+        self._stamps = [(offset(uint.pack(sec)), offset(uint.pack(nsec)))
                         for sec, nsec in stamps]
 
     def pack(self, stamp_ns: int, translations, rotations) -> bytes:
         """Pack translations (frames, 3) m and rotations (frames, 4) at one stamp (ns)."""
-        out = bytearray(self._template)
-        sec, nanosec = divmod(int(stamp_ns), 1_000_000_000)
-        for sec_at, nsec_at in self._stamps:
-            self._uint.pack_into(out, sec_at, sec)
-            self._uint.pack_into(out, nsec_at, nanosec)
-        values = np.concatenate((np.asarray(translations, float),
-                                 np.asarray(rotations, float)), axis=1).ravel().tolist()
-        for at, value in zip(self._numbers, values):
-            self._double.pack_into(out, at, value)
-        return bytes(out)
+        return self.pack_many([stamp_ns], [translations], [rotations])[0]
 
     def pack_many(self, stamps_ns, translations, rotations) -> list:
         """
@@ -205,8 +196,9 @@ class TfPacker:
         stamps_ns (samples,), translations (samples, frames, 3) m, rotations (samples,
         frames, 4).
 
-        Measured against a pack() per sample (3 frames): 32 against 64 us for the live
-        view's batches of 10, 0.9 against 4.0 ms for the recorder's of 1000.
+        Measured against packing each sample on its own with struct (3 frames): 32 against
+        64 us for the live view's batches of 10, 0.9 against 4.0 ms for the recorder's of
+        1000.
         """
         stamps = np.asarray(stamps_ns, dtype=np.int64)
         out = np.tile(np.frombuffer(self._template, np.uint8), (len(stamps), 1))
