@@ -221,14 +221,15 @@ class FwfrNode(Node):
         # recorder records the run (wait_for_recorder)
         self._kept: Optional[KeptSamples] = None
         self._sample_writers: dict = {}
-        if name != 'recorder':
+        # the recorder's progress matters only to a node that waits for it (its exit, a
+        # lockstep plant's hold-back): to any other it was a wake-up every 100 samples
+        if name != 'recorder' and self.has_parameter('wait_for_recorder') and \
+                self.get_parameter('wait_for_recorder').value:
             self.create_subscription(UInt64, ifc.RECORDER_PROGRESS, self.on_recorder_progress,
                                      qos(ifc.RECORDER_PROGRESS))
-            if self.has_parameter('wait_for_recorder') and \
-                    self.get_parameter('wait_for_recorder').value:
-                self._kept = KeptSamples()
-                self.create_subscription(String, ifc.RECORDER_MISSING, self.on_missing,
-                                         qos(ifc.RECORDER_MISSING))
+            self._kept = KeptSamples()
+            self.create_subscription(String, ifc.RECORDER_MISSING, self.on_missing,
+                                     qos(ifc.RECORDER_MISSING))
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self._startup_done = True
 
