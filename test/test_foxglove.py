@@ -68,6 +68,10 @@ def test_a_client_gets_the_joint_states_the_frames_and_the_robot_of_a_live_run(t
              if f.transforms[0].child_frame_id == 'measured/link1']
     assert len(drawn) >= 0.5 * samples and drawn == sorted(drawn)
     assert set(drawn) <= set(states)
+    # one message a sample with both chains (as robot_state_publisher sends a sample's frames)
+    both = [f for f in frames if {'measured/link1', 'true/link1'}
+            <= {t.child_frame_id for t in f.transforms}]
+    assert len(both) >= 0.5 * samples and len(got['/tf']) <= len(states) + 1
     assert load_scenario('paper_sim').urdf().encode() in got['/robot_description'][0][1]
     signals = [json.loads(payload) for _, payload in got['/fwfr/view/signals']]
     assert len(signals) >= 0.5 * samples

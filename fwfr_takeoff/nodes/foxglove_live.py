@@ -18,9 +18,10 @@ it came in, with the ros2msg schema rosbag2 writes, so Foxglove decodes them as 
 decodes a log. Beside them, computed here from the angles:
 - /robot_description (std_msgs/String: the run's URDF), sent again every second so that a
   viewer that connects later has it;
-- /tf (tf2_msgs/TFMessage): the links' frames of the measured (`measured/...`) and the
-  true (`true/...`) chain of each sample sent, the bytes the log holds
-  (core/logs/robot_frames), and
+- /tf (tf2_msgs/TFMessage): one message per sample sent, with the links' frames of the
+  measured (`measured/...`) and the true (`true/...`) chain, the frames the log holds
+  (core/logs/robot_frames; the log has a message per tree: here one per sample halves what
+  a viewer decodes), and
   /tf_static with each tree's tip frame, sent again with the description;
 - /fwfr/view/signals (JSON, per command sent): θ1 − θ10 (deg) of the sample the command
   answered, the knee's and the hip's torques with their limits, and the plant's late
@@ -38,7 +39,6 @@ import time
 from diagnostic_msgs.msg import DiagnosticArray
 import numpy as np
 import rclpy
-from rclpy.clock import Clock, ClockType
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
@@ -103,19 +103,27 @@ PACE_WINDOW_S = 0.5   # s of the steady clock over which the run's pace is measu
 
 
 class Watchers:
-    """The channels viewers are subscribed to (the SDK's server listener; its own thread)."""
+    """
+    The channels viewers are subscribed to (the SDK's server listener; its own thread).
 
-    def __init__(self):
+    on_change() is called on each subscription and unsubscription (from the SDK's thread:
+    the node's guard condition, so that the view follows them without polling).
+    """
+
+    def __init__(self, on_change=lambda: None):
         self.lock = threading.Lock()
         self.count: dict = {}   # topic -> subscribed clients
+        self.on_change = on_change
 
     def on_subscribe(self, client, channel) -> None:
         with self.lock:
             self.count[channel.topic] = self.count.get(channel.topic, 0) + 1
+        self.on_change()
 
     def on_unsubscribe(self, client, channel) -> None:
         with self.lock:
             self.count[channel.topic] = max(0, self.count.get(channel.topic, 0) - 1)
+        self.on_change()
 
     def watched(self) -> set:
         with self.lock:
@@ -129,7 +137,9 @@ class FoxgloveLiveNode(FwfrNode):
                          parameter_overrides=overrides, **node_options)
         import foxglove   # only this node needs the SDK
         self.foxglove = foxglove
-        self.watchers = Watchers()
+        # a viewer's subscription wakes the spin loop (a guard condition: no polling timer)
+        self.viewers_changed = self.create_guard_condition(self.follow_viewers)
+        self.watchers = Watchers(on_change=self.viewers_changed.trigger)
         # the channels before the server: a viewer that connected while they were being made
         # was now and then refused its subscription to the first ("unknown channel")
         self.channels = {topic: self._cdr_channel(topic, ifc.TYPES[topic]) for topic in VIEWED}
@@ -150,9 +160,12 @@ class FoxgloveLiveNode(FwfrNode):
         self.lengths, self.q0 = model.lengths, self.scenario.q0
         self.limits = [float(v) for v in self.scenario.torque_limits]
         self.urdf = cdr.encode_string(self.scenario.urdf())
-        self.packers = {prefix: cdr.TfPacker([(parent, child) for parent, child, _, _ in
-                                              joint_transforms(self.lengths, [self.q0], prefix)])
-                        for prefix in TREES}
+        # a sample's /tf: the frames of the trees it has, in one message (as
+        # robot_state_publisher sends a sample's frames): one packer per set of trees
+        self.packers = {trees: cdr.TfPacker([
+            (parent, child) for prefix in trees
+            for parent, child, _, _ in joint_transforms(self.lengths, [self.q0], prefix)])
+            for trees in (('measured/', 'true/'), ('measured/',), ('true/',))}
         self.states = JointStateLayout(ifc.joint_names(self.n), ('position', 'velocity',
                                                                  'effort'))
         self.commands = JointStateLayout(ifc.actuated_joint_names(self.n), ('effort',))
@@ -169,12 +182,12 @@ class FoxgloveLiveNode(FwfrNode):
         self.watched: set = set()
         self.budget = RateBudget(self.node_parameters['max_rate_hz'], time.monotonic())
         self.pace = RunPace()
-        steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self.create_timer(0.1, self.follow_viewers, clock=steady)
-        self.create_timer(1.0 / self.node_parameters['view_rate_hz'], self.take_batch,
-                          clock=steady)
-        self.create_timer(1.0, self.send_description, clock=steady)
-        self.send_description()
+        # the batches are LeanSpin's deadlines on the steady clock, and only while a viewer
+        # watches: rclpy's timers went through its executor (about 0.3 ms a wake-up), and
+        # with nobody watching the view's three took 4 % of a core here
+        self.period_ns = int(1e9 / self.node_parameters['view_rate_hz'])
+        self.deadline_ns = None
+        self.described_ns = 0   # steady time of the last description sent (ns)
         refused = set_nice(VIEWER_NICE)   # the graph's and the recorder's CPU first
         if refused:
             self.get_logger().warning(f'niceness {VIEWER_NICE} refused by the OS ({refused})')
@@ -182,7 +195,11 @@ class FoxgloveLiveNode(FwfrNode):
                                f"{self.node_parameters['host']}:{self.server.port}")
 
     def follow_viewers(self) -> None:
-        """Read the graph topics that a viewer's channels need; stop reading the others."""
+        """
+        Read the graph topics that a viewer's channels need; stop reading the others.
+
+        Batches run while anything is watched; a new viewer gets the robot at once.
+        """
         self.watched = self.watchers.watched()
         for topic in VIEWED:
             needed = topic in self.watched or any(c in self.watched for c in FEEDS.get(topic, ()))
@@ -190,6 +207,22 @@ class FoxgloveLiveNode(FwfrNode):
                 self.open_reader(topic)
             elif not needed and topic in self.readers:
                 self.reader_node.destroy_subscription(self.readers.pop(topic))
+        if not self.watched:
+            self.deadline_ns = None
+            return
+        self.send_description()
+        if self.deadline_ns is None:
+            self.deadline_ns = time.monotonic_ns() + self.period_ns
+
+    def on_deadline(self) -> None:
+        """Send a batch (LeanSpin calls this at self.deadline_ns), the robot every second."""
+        now = time.monotonic_ns()
+        self.deadline_ns += self.period_ns
+        if now >= self.deadline_ns:   # a period late (the core was busy): no burst after
+            self.deadline_ns = now + self.period_ns
+        self.take_batch()
+        if now - self.described_ns >= 1_000_000_000:
+            self.send_description()
 
     def open_reader(self, topic: str) -> None:
         """Read `topic` from now on (best effort, its newest samples kept until a batch)."""
@@ -197,7 +230,7 @@ class FoxgloveLiveNode(FwfrNode):
             VIEWED[topic], topic, lambda data: None, BEST_EFFORT, raw=True)
 
     def take_batch(self) -> None:
-        """Send what each reader holds, its frames and signals (the batch timer)."""
+        """Send what each reader holds, its frames and signals (one batch)."""
         now = time.monotonic()
         arrived = {topic: _take_all(reader) for topic, reader in self.readers.items()}
         stamped = next((samples[-1] for topic, samples in arrived.items()
@@ -216,8 +249,7 @@ class FoxgloveLiveNode(FwfrNode):
             self.count_late(taken[ifc.DIAGNOSTICS])
         offsets = self.theta1_offsets(taken.get(ifc.JOINT_STATES, []))
         if TF in self.watched:
-            for topic, prefix in ((ifc.JOINT_STATES, 'measured/'), (ifc.TRUE_STATE, 'true/')):
-                self.draw(prefix, taken.get(topic, []))
+            self.draw(taken.get(ifc.JOINT_STATES, []), arrived.get(ifc.TRUE_STATE, []), keep)
         if SIGNALS in self.watched:
             self.send_signals(taken.get(ifc.JOINT_COMMANDS, []), offsets)
 
@@ -232,16 +264,34 @@ class FoxgloveLiveNode(FwfrNode):
                 self.theta1_offset = offsets[stamp]
         return offsets
 
-    def draw(self, prefix: str, states: list) -> None:
-        """Send the chain's frames of each sample of a batch as /tf."""
-        unpacked = [u for u in map(self.states.unpack, states) if u is not None]
-        if not unpacked:
-            return
-        frames = joint_transforms(self.lengths, [position for _, (position, _, _) in unpacked],
-                                  prefix)
-        for data in self.packers[prefix].pack_many(
-                [stamp for stamp, _ in unpacked], np.stack([t for _, _, t, _ in frames], axis=1),
-                np.stack([r for _, _, _, r in frames], axis=1)):
+    def draw(self, measured: list, true: list, keep: int) -> None:
+        """
+        Send one /tf per sample sent: its measured chain, and its true one where it came.
+
+        measured: the /joint_states samples this batch sends; true: every true state that
+        arrived, of which those of the same stamps are drawn (where no /joint_states came,
+        `keep` of them, thinned as a topic's samples are).
+        """
+        angles = {tree: {} for tree in TREES}   # tree: {stamp ns: positions}
+        for tree, samples in (('measured/', measured), ('true/', true)):
+            for unpacked in map(self.states.unpack, samples):
+                if unpacked is not None:
+                    angles[tree][unpacked[0]] = unpacked[1][0]
+        stamps = list(angles['measured/']) or thin(list(angles['true/']), keep)
+        groups: dict = {}   # the trees a sample has: its stamps
+        for stamp in stamps:
+            trees = tuple(tree for tree in TREES if stamp in angles[tree])
+            groups.setdefault(trees, []).append(stamp)
+        messages = []
+        for trees, group in groups.items():
+            translations, rotations = [], []
+            for tree in trees:
+                frames = joint_transforms(self.lengths, [angles[tree][s] for s in group], tree)
+                translations += [t for _, _, t, _ in frames]
+                rotations += [r for _, _, _, r in frames]
+            messages += zip(group, self.packers[trees].pack_many(
+                group, np.stack(translations, axis=1), np.stack(rotations, axis=1)))
+        for _, data in sorted(messages, key=lambda m: m[0]):
             self.transforms.log(data)
 
     def send_signals(self, commands: list, offsets: dict) -> None:
@@ -276,6 +326,8 @@ class FoxgloveLiveNode(FwfrNode):
         return self.foxglove.Channel(topic, schema=schema, message_encoding='cdr')
 
     def send_description(self):
+        """Send the URDF and the tip frames (what a viewer that connects later needs)."""
+        self.described_ns = time.monotonic_ns()
         self.description.log(self.urdf)
         self.static_transforms.log(cdr.encode_tf(
             [(0, *tip_transform(self.lengths, prefix)) for prefix in TREES]))
