@@ -22,6 +22,8 @@ import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
+
 from ...core import contract as ifc
 from ...core.logs import cdr
 from ...core.logs.mcap_log import read_log
@@ -297,6 +299,21 @@ VIEWER_KINDS = {'without': ('without the view', None, None),
                 'viewer': ('a viewer subscribed to every channel', True, 'all')}
 
 
+def paired_ratio(base, other, draws: int = 2000, seed: int = 0) -> tuple:
+    """
+    Return the median of the per-round ratios other[k] / base[k] and its 90 % interval.
+
+    The runs of a round are taken one after the other, so a busy minute of the host
+    shifts both: the ratio of a round is steadier than either time. The interval is the
+    percentile bootstrap of that median (`draws` resamples of the rounds, seeded).
+    """
+    ratios = np.asarray(other, float) / np.asarray(base, float)
+    resampled = np.random.default_rng(seed).choice(ratios, (draws, len(ratios)))
+    medians = np.median(resampled, axis=1)
+    return (float(np.median(ratios)), float(np.percentile(medians, 5)),
+            float(np.percentile(medians, 95)))
+
+
 def viewer(runs: int, step) -> dict:
     """
     Time lockstep paper_sim (VIEWER_RUN_S) without the live view, with it, with viewers.
@@ -304,7 +321,8 @@ def viewer(runs: int, step) -> dict:
     `runs` runs of each kind in turns (a busy minute then shifts all of them); per kind the
     plant's loop time (its first sample to its last) and the whole command's (its start-up
     and end too: the view is one more process to start), their medians and ratios to the
-    runs without the view, and the joint states a second the viewers received. (The CPU
+    runs without the view, the median of the rounds' ratios with its 90 % interval
+    (paired_ratio), and the joint states a second the viewers received. (The CPU
     time of the runs is no steadier here: this VM's host steals time unseen, and what it
     steals is counted to whatever ran.)
     """
@@ -344,6 +362,7 @@ def viewer(runs: int, step) -> dict:
         if kind != 'without':
             result[f'{kind}_over_without'] = (statistics.median(loops[kind])
                                               / statistics.median(loops['without']))
+            result[f'{kind}_paired_over_without'] = paired_ratio(loops['without'], loops[kind])
             result[f'{kind}_wall_over_without'] = (statistics.median(walls[kind])
                                                    / statistics.median(walls['without']))
     return result
@@ -353,14 +372,17 @@ def _print_viewer(result: dict) -> None:
     r = result
     print(f"the live view's cost to lockstep paper_sim ({VIEWER_RUN_S:g} s, "
           f"{r['viewer_runs']} runs of each in "
-          f"turns; median [min-max] of the plant's loop, ratio to the runs without; the "
-          f"whole command's ratio; joint states a second a viewer received):")
+          f"turns; median [min-max] of the plant's loop, ratio of the medians to the runs "
+          f"without, the median of each round's ratio [its 90 % interval]; the whole "
+          f"command's ratio; joint states a second a viewer received):")
     for kind, (label, _, topics) in VIEWER_KINDS.items():
         loops = r['viewer_loops_s'][kind]
         line = (f'  {label:<42} {r[f"viewer_{kind}_median_s"]:.3f} s '
                 f'[{min(loops):.3f}-{max(loops):.3f}]')
         if kind != 'without':
-            line += (f"  {r[f'{kind}_over_without']:.2f}x (goal <= 1.05x), whole "
+            paired, low, high = r[f'{kind}_paired_over_without']
+            line += (f"  {r[f'{kind}_over_without']:.2f}x, per round {paired:.2f}x "
+                     f"[{low:.2f}-{high:.2f}] (goal <= 1.05x), whole "
                      f"{r[f'{kind}_wall_over_without']:.2f}x")
         if topics:
             line += f"  {statistics.median(r['viewer_joint_states_hz'][kind]):.0f}/s"
