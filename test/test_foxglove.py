@@ -12,6 +12,7 @@ from fwfr_takeoff.core import contract as ifc
 from fwfr_takeoff.core.sim.scenario import load_scenario
 from fwfr_takeoff.nodes.foxglove_live import RateBudget, RunPace, thin
 from fwfr_takeoff.ros_env import localhost_by_default
+from fwfr_takeoff.tools.commands.bench import paired_ratio
 from fwfr_takeoff.tools.launch import DomainLock
 from fwfr_takeoff.tools.viewer_client import FoxgloveClient
 from graph_helpers import CLI, free_port
@@ -134,3 +135,14 @@ def test_bench_times_the_view_against_the_graph_without_it():
     for ratio in ('view_over_without', 'viewer_over_without', 'robot_over_without',
                   'robot_wall_over_without'):   # a ratio, not a bound
         assert 0.2 < result[ratio] < 5.0, result
+    low, median, high = sorted(result['robot_paired_over_without'])
+    assert result['robot_paired_over_without'][0] == median and 0.2 < median < 5.0
+
+
+def test_the_ratio_of_each_round_cancels_a_busy_minute_the_ratio_of_medians_does_not():
+    base = [3.5, 7.0, 3.6, 10.0, 3.4]   # the host busy in rounds 2 and 4
+    other = [3.6, 7.3, 3.8, 10.2, 12.0]   # +3..6 %, and one round where it went busy
+    median, low, high = paired_ratio(base, other)
+    assert median == pytest.approx(7.3 / 7.0) and 3.6 / 3.5 <= low <= median <= high
+    assert sorted(other)[2] / sorted(base)[2] > 1.9   # what the ratio of medians says
+    assert paired_ratio(base, base) == (1.0, 1.0, 1.0)
