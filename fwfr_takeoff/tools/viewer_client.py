@@ -13,11 +13,17 @@ import threading
 import time
 
 
+TOGGLE_S = 0.05   # s: the longest a change of `watching` waits for the next message
+QUIET_S = 10.0    # s without a message from the server: the client ends
+
+
 class FoxgloveClient(threading.Thread):
     """
     Subscribe to the channels the server on 127.0.0.1:port advertises; keep what comes.
 
     topics: the channels' topics to subscribe to (None: every one advertised).
+    Clear `watching` to unsubscribe from them all, set it to subscribe again (within
+    TOGGLE_S); `toggles` holds (CLOCK_MONOTONIC ns, watching) of each change sent.
     """
 
     def __init__(self, port: int, connect_s: float = 120.0, topics=None):
@@ -27,6 +33,9 @@ class FoxgloveClient(threading.Thread):
         self.received: dict = {}    # topic -> [(log_time_ns, payload)]
         self.connected = threading.Event()
         self.advertised: list = []
+        self.watching = threading.Event()
+        self.watching.set()
+        self.toggles: list = []
 
     def run(self):
         from websockets.sync.client import connect
@@ -41,29 +50,55 @@ class FoxgloveClient(threading.Thread):
                     return
                 time.sleep(0.1)
         self.connected.set()
-        subscriptions, subscribed = {}, set()
         with ws:
-            while True:
-                try:
-                    message = ws.recv(timeout=10)
-                except Exception:   # closed at the end of the run, or quiet
+            self._serve(ws)
+
+    def _serve(self, ws) -> None:
+        subscriptions: dict = {}   # subscription id -> topic (ids never reused)
+        active: dict = {}          # channel id -> subscription id, while watching
+        wanted: dict = {}          # channel id -> topic of the channels to take
+        watching = True
+        quiet_since = time.monotonic()
+        while True:
+            if self.watching.is_set() != watching:
+                watching = not watching
+                if watching:
+                    self._subscribe(ws, wanted, subscriptions, active)
+                else:
+                    ws.send(json.dumps({'op': 'unsubscribe',
+                                        'subscriptionIds': list(active.values())}))
+                    active.clear()
+                self.toggles.append((time.monotonic_ns(), watching))
+            try:
+                message = ws.recv(timeout=TOGGLE_S)
+            except TimeoutError:
+                if time.monotonic() - quiet_since > QUIET_S:
                     return
-                if isinstance(message, str):
-                    op = json.loads(message)
-                    if op['op'] == 'advertise':
-                        self.advertised += [(c['id'], c['topic']) for c in op['channels']]
-                        new = []
-                        for channel in op['channels']:
-                            if channel['id'] in subscribed or (   # advertised again
-                                    self.topics is not None
-                                    and channel['topic'] not in self.topics):
-                                continue
-                            subscribed.add(channel['id'])
-                            subscriptions[len(subscriptions) + 1] = channel['topic']
-                            new.append({'id': len(subscriptions), 'channelId': channel['id']})
-                        if new:
-                            ws.send(json.dumps({'op': 'subscribe', 'subscriptions': new}))
-                elif message[0] == 1:   # message data: subscription id, log time, payload
-                    subscription, log_time = struct.unpack_from('<IQ', message, 1)
-                    self.received.setdefault(subscriptions[subscription], []).append(
-                        (log_time, message[13:]))
+                continue
+            except Exception:   # closed at the end of the run
+                return
+            quiet_since = time.monotonic()
+            if isinstance(message, str):
+                op = json.loads(message)
+                if op['op'] == 'advertise':
+                    self.advertised += [(c['id'], c['topic']) for c in op['channels']]
+                    wanted.update({c['id']: c['topic'] for c in op['channels']
+                                   if self.topics is None or c['topic'] in self.topics})
+                    if watching:
+                        self._subscribe(ws, wanted, subscriptions, active)
+            elif message[0] == 1:   # message data: subscription id, log time, payload
+                subscription, log_time = struct.unpack_from('<IQ', message, 1)
+                self.received.setdefault(subscriptions[subscription], []).append(
+                    (log_time, message[13:]))
+
+    @staticmethod
+    def _subscribe(ws, wanted: dict, subscriptions: dict, active: dict) -> None:
+        """Subscribe to each wanted channel not yet subscribed to (a new id each time)."""
+        new = []
+        for channel, topic in wanted.items():
+            if channel not in active:   # not advertised again, nor subscribed already
+                subscriptions[len(subscriptions) + 1] = topic
+                active[channel] = len(subscriptions)
+                new.append({'id': len(subscriptions), 'channelId': channel})
+        if new:
+            ws.send(json.dumps({'op': 'subscribe', 'subscriptions': new}))

@@ -368,6 +368,71 @@ def viewer(runs: int, step) -> dict:
     return result
 
 
+# one long lockstep run whose viewer is subscribed in every other window: 20 s of paper_sim
+# for each run of the others (at least 40 s), windows of 2 s of the steady clock
+TOGGLED_S_PER_RUN, TOGGLED_MIN_S = 20.0, 40.0
+TOGGLE_WINDOW_S = 2.0
+
+
+def viewer_toggled(runs: int, folder: Path, step) -> dict:
+    """
+    Time one long lockstep run whose viewer of the robot watches in every other window.
+
+    Windows of TOGGLE_WINDOW_S (the steady clock); the plant's samples in each from its
+    trace (`run --trace`: when it published each); each window with the viewer against the
+    mean time a sample of the windows without it on either side (a host that slows or
+    speeds up over the three shifts the mean as it shifts the middle), by paired_ratio.
+    Neighbouring windows share the host's minute, which runs taken one after the other do
+    not. Each window with the viewer starts with its subscription (the view opens its
+    readers, DDS matches them), which a viewer that stays costs once only.
+    """
+    import socket
+    import threading
+    from ..viewer_client import FoxgloveClient
+    with socket.socket() as probe:
+        probe.bind(('127.0.0.1', 0))
+        port = probe.getsockname()[1]
+    client = FoxgloveClient(port, topics=VIEWER_KINDS['robot'][2])
+    client.start()
+    done: dict = {}
+    seconds = max(TOGGLED_MIN_S, TOGGLED_S_PER_RUN * runs)
+    run = threading.Thread(target=lambda: done.update(graph_run(
+        folder / 'toggled', 'paper_sim', '--set', f'timing.duration={seconds}',
+        '--foxglove', str(port), '--trace')))
+    run.start()
+    step(f'viewer: one lockstep run of {seconds:g} s, the viewer of the robot in '
+         f'every other {TOGGLE_WINDOW_S:g} s')
+    client.connected.wait(timeout=120)
+    while run.is_alive():
+        run.join(timeout=TOGGLE_WINDOW_S)
+        if client.watching.is_set():
+            client.watching.clear()
+        else:
+            client.watching.set()
+    client.join(timeout=30)
+    if 'loop_s' not in done:
+        raise RuntimeError('the toggled run failed (its log: ' f'{folder / "toggled"})')
+    rows = [line.split(',') for line in
+            (folder / 'toggled' / 'nodes' / 'plant.trace.csv').read_text().splitlines()[1:]]
+    published = np.sort([int(row[3]) for row in rows if row[1] == 'publish'])
+    edges = np.array([t for t, _ in client.toggles])
+    inside = (edges[:-1] >= published[0]) & (edges[1:] <= published[-1])
+    samples = np.diff(np.searchsorted(published, edges))
+    per_sample = np.where(inside & (samples > 0), np.diff(edges) / np.maximum(samples, 1), 0)
+    watched = [w for _, w in client.toggles[:-1]]
+    without, with_viewer = [], []
+    for k in range(1, len(per_sample) - 1):   # a window with it, one without on each side
+        if watched[k] and min(per_sample[k - 1:k + 2]) > 0:
+            without.append((per_sample[k - 1] + per_sample[k + 1]) / 2)
+            with_viewer.append(per_sample[k])
+    if not without:
+        raise RuntimeError('the toggled run was shorter than three windows')
+    return {'toggled_run_s': seconds, 'toggled_pairs': len(without),
+            'toggled_ms_per_sample': [1e-6 * float(t) for t in without],
+            'toggled_viewer_ms_per_sample': [1e-6 * float(t) for t in with_viewer],
+            'toggled_over_without': paired_ratio(without, with_viewer)}
+
+
 def _print_viewer(result: dict) -> None:
     r = result
     print(f"the live view's cost to lockstep paper_sim ({VIEWER_RUN_S:g} s, "
@@ -387,6 +452,12 @@ def _print_viewer(result: dict) -> None:
         if topics:
             line += f"  {statistics.median(r['viewer_joint_states_hz'][kind]):.0f}/s"
         print(line)
+    paired, low, high = r['toggled_over_without']
+    print(f"  one lockstep run of {r['toggled_run_s']:g} s, the viewer of the robot subscribed "
+          f"in every other {TOGGLE_WINDOW_S:g} s: {r['toggled_pairs']} pairs of windows, "
+          f"the time a sample with it over the windows on either side: {paired:.2f}x "
+          f"[{low:.2f}-{high:.2f}] (goal <= 1.05x; "
+          f"{statistics.median(r['toggled_ms_per_sample']):.3f} ms a sample without)")
 
 
 def _print_studies(result: dict) -> None:
@@ -414,7 +485,9 @@ def cmd_bench(args) -> int:
     def say(text):
         print(f'bench: {text}...', file=sys.stderr, flush=True)
     if args.viewer:
-        result = {'cores': os.cpu_count(), **viewer(args.viewer, say)}
+        result = {'cores': os.cpu_count(), **viewer(args.viewer, say),
+                  **viewer_toggled(args.viewer, Path(tempfile.mkdtemp(
+                      prefix='fwfr-bench-viewer-')), say)}
         if args.json:
             print(json.dumps(result, indent=2))
         else:
@@ -497,6 +570,8 @@ def register(sub) -> None:
                         'local Dask cluster against a fork pool, and on 1 and 2 workers')
     p.add_argument('--viewer', type=int, nargs='?', const=7, metavar='RUNS',
                    help='only the live view\'s cost: RUNS lockstep runs (default 7) each '
-                        'without it, with it and with a viewer subscribed, in turns')
+                        'without it, with it and with a viewer subscribed, in turns; then '
+                        'one run of 20 s a RUN (40 s at least) whose viewer of the robot '
+                        'watches in every other 2 s')
     p.add_argument('--json', action='store_true', help='print the figures as JSON')
     p.set_defaults(func=cmd_bench)
