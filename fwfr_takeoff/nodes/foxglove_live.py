@@ -9,9 +9,9 @@ holds a writer back, and with nobody watching it reads nothing). It takes what a
 A run whose stamps go faster than the steady clock (lockstep) is thinned evenly to
 `lockstep_rate_hz` (the log has every sample): lockstep goes as fast as the CPU lets it
 (its processes took 1.4 of the 2 cores here over a run, start-up included), so what the
-view and its viewer take slows it; a viewer of the robot at 500 samples a second took 16 %
-of a core here and its Python client 6 %, at 100 a second 9 % and 2 %. It
-follows no clock: under use_sim_time rclpy would follow /clock, which a lockstep plant
+view and its viewer take slows it (a viewer of the robot at 500 samples a second took 16 %
+of a core here and its Python client 6 %; at 100 a second, the figures in the docs, Logs).
+It follows no clock: under use_sim_time rclpy would follow /clock, which a lockstep plant
 publishes each sample (9 % of a core with nobody watching). What it costs is measured by
 `fwfr-takeoff bench --viewer` (docs: Performance). Each topic goes out as the CDR bytes
 it came in, with the ros2msg schema rosbag2 writes, so Foxglove decodes them as it
