@@ -5,6 +5,7 @@ import socket
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 from rosbags.typesys import Stores, get_typestore
 
@@ -77,6 +78,28 @@ def test_a_client_gets_the_joint_states_the_frames_and_the_robot_of_a_live_run(t
     signals = [json.loads(payload) for _, payload in got['/fwfr/view/signals']]
     assert len(signals) >= 0.5 * samples
     assert {'theta1_minus_theta10_deg', 'knee_torque', 'knee_limit'} <= set(signals[-1])
+
+
+def test_a_lockstep_run_goes_out_thinned_in_fewer_batches(tmp_path):
+    port = free_port()
+    client = FoxgloveClient(port, topics=[ifc.JOINT_STATES, '/tf'])
+    client.start()
+    lock = DomainLock()
+    env = localhost_by_default(dict(os.environ, ROS_DOMAIN_ID=str(lock.domain)))
+    run = subprocess.run(CLI + ['run', 'paper_sim', '--foxglove', str(port), '--set',
+                                'timing.duration=20', '--no-plots', '-o', str(tmp_path)],
+                         capture_output=True, text=True, env=env, timeout=600)
+    lock.close()
+    client.join(timeout=30)
+    assert run.returncode == 0, run.stdout + run.stderr
+    sent = np.array([log_time for log_time, _ in client.received[ifc.JOINT_STATES]])
+    span_s = (sent[-1] - sent[0]) / 1e9
+    batches = 1 + int(np.sum(np.diff(sent) > 5_000_000))   # a batch's messages go together
+    # lockstep (faster than real time after its first 0.5 s) goes out at 100 samples a
+    # second in 20 batches, not at 500 in 50: each batch wakes the view and its viewers
+    assert 30 < len(sent) / span_s < 200 and batches / span_s < 35, \
+        (len(sent), batches, span_s)
+    assert len(client.received['/tf']) == len(sent)   # one a sample, both chains in it
 
 
 def test_a_faster_run_is_thinned_evenly_to_the_views_rate():

@@ -7,7 +7,8 @@ holds a writer back, and with nobody watching it reads nothing). It takes what a
 `view_rate_hz` times a second, from readers that no executor waits on, and sends at most
 `max_rate_hz` samples a second of each topic: a real-time run at 500 Hz goes out whole.
 A run whose stamps go faster than the steady clock (lockstep) is thinned evenly to
-`lockstep_rate_hz` (the log has every sample): lockstep goes as fast as the CPU lets it
+`lockstep_rate_hz`, sent `lockstep_view_rate_hz` times a second (the log has every
+sample): lockstep goes as fast as the CPU lets it
 (its processes took 1.4 of the 2 cores here over a run, start-up included), so what the
 view and its viewer take slows it (a viewer of the robot at 500 samples a second took 16 %
 of a core here and its Python client 6 %; at 100 a second, the figures in the docs, Logs).
@@ -66,9 +67,10 @@ FEEDS = {ifc.JOINT_STATES: (TF, SIGNALS), ifc.TRUE_STATE: (TF,),
 # use_sim_time (what a shared parameter file gives every node) rclpy follows /clock, which
 # a lockstep plant publishes each sample: that took 9 % of a core here with nobody watching
 NO_SIM_TIME = [Parameter('use_sim_time', Parameter.Type.BOOL, False)]
-# what a reader keeps between two batches: 0.2 s of a 500 Hz stream at 50 Hz in real time
-# (lockstep faster: the oldest go first, best effort)
-READER_DEPTH = 100
+# what a reader keeps between two batches: a lockstep batch (3000 samples a second in a
+# quiet minute here, 20 batches a second) whole, so that it is thinned evenly; a real-time
+# one has 10 (500 Hz, 50 batches a second). More: the oldest go first, best effort
+READER_DEPTH = 200
 BEST_EFFORT = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=READER_DEPTH,
                          reliability=ReliabilityPolicy.BEST_EFFORT,
                          durability=DurabilityPolicy.VOLATILE)
@@ -93,6 +95,10 @@ PARAMETERS = [
      'the run goes faster than real time (lockstep, its stamps ahead of the clock): lockstep '
      'takes all the CPU there is, so what a viewer takes slows it',
      lambda v: None if math.isfinite(v) and 1.0 <= v <= 10000.0 else 'must be 1..10000 Hz'),
+    ('lockstep_view_rate_hz', 20.0, 'how often the view sends while the run goes faster than '
+     'real time (Hz): each batch wakes the view, the SDK\'s sender and every viewer, which '
+     'lockstep pays for',
+     lambda v: None if math.isfinite(v) and 1.0 <= v <= 500.0 else 'must be 1..500 Hz'),
 ]
 # a run is taken for lockstep when its stamps go this much faster than the steady clock
 # (real time: 1, within the newest sample's delivery delay; lockstep on 2 cores: 3-6 in a
@@ -235,10 +241,11 @@ class FoxgloveLiveNode(FwfrNode):
         arrived = {topic: _take_all(reader) for topic, reader in self.readers.items()}
         stamped = next((samples[-1] for topic, samples in arrived.items()
                         if samples and topic in STAMPED), None)
-        if stamped is not None and self.pace.faster(leading_stamp(stamped), now):
-            self.budget.rate_hz = self.node_parameters['lockstep_rate_hz']
-        else:
-            self.budget.rate_hz = self.node_parameters['max_rate_hz']
+        lockstep = stamped is not None and self.pace.faster(leading_stamp(stamped), now)
+        self.budget.rate_hz = self.node_parameters[
+            'lockstep_rate_hz' if lockstep else 'max_rate_hz']
+        self.period_ns = int(1e9 / self.node_parameters[
+            'lockstep_view_rate_hz' if lockstep else 'view_rate_hz'])
         keep = self.budget.due(now)
         taken = {topic: thin(samples, keep) for topic, samples in arrived.items()}
         for topic, samples in taken.items():
