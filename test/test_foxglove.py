@@ -13,7 +13,7 @@ from fwfr_takeoff.core import contract as ifc
 from fwfr_takeoff.core.sim.scenario import load_scenario
 from fwfr_takeoff.nodes.foxglove_live import RateBudget, RunPace, thin
 from fwfr_takeoff.ros_env import localhost_by_default
-from fwfr_takeoff.tools.commands.bench import paired_ratio
+from fwfr_takeoff.tools.commands.bench import paired_ratio, window_times
 from fwfr_takeoff.tools.launch import DomainLock
 from fwfr_takeoff.tools.viewer_client import FoxgloveClient
 from graph_helpers import CLI, free_port
@@ -169,3 +169,23 @@ def test_the_ratio_of_each_round_cancels_a_busy_minute_the_ratio_of_medians_does
     assert median == pytest.approx(7.3 / 7.0) and 3.6 / 3.5 <= low <= median <= high
     assert sorted(other)[2] / sorted(base)[2] > 1.9   # what the ratio of medians says
     assert paired_ratio(base, base) == (1.0, 1.0, 1.0)
+
+
+def test_windows_with_a_viewer_are_timed_against_their_neighbours():
+    # a plant whose sample takes 1 ms, 1.1 ms while watched (odd windows of 1 s) and 5 ms
+    # over the first 0.2 s after the viewer subscribes; the host slows it 1 % a window
+    toggles = [(k * 10**9, k % 2 == 1) for k in range(12)]
+    published, t = [], 0.0
+    while t < 11e9:
+        window = int(t // 1e9)
+        ms = 1.0 if window % 2 == 0 else (5.0 if t - window * 1e9 < 0.2e9 else 1.1)
+        t += ms * 1e6 * (1 + 0.01 * window)
+        published.append(int(t))
+    published = np.array(published)
+    without, with_viewer = window_times(published, toggles, 0)
+    # windows 3, 5, 7, 9: a neighbour on either side within the loop (window 0 starts
+    # before the first sample)
+    assert len(without) == 4
+    whole = paired_ratio(without, with_viewer)[0]
+    steady = paired_ratio(*window_times(published, toggles, int(0.5e9)))[0]
+    assert whole > 1.2 and steady == pytest.approx(1.1, rel=0.01)

@@ -372,6 +372,7 @@ def viewer(runs: int, step) -> dict:
 # for each run of the others (at least 40 s), windows of 2 s of the steady clock
 TOGGLED_S_PER_RUN, TOGGLED_MIN_S = 20.0, 40.0
 TOGGLE_WINDOW_S = 2.0
+SETTLE_S = 0.5   # s after each change left out of the steady figure
 
 
 def viewer_toggled(runs: int, folder: Path, step) -> dict:
@@ -415,22 +416,39 @@ def viewer_toggled(runs: int, folder: Path, step) -> dict:
     rows = [line.split(',') for line in
             (folder / 'toggled' / 'nodes' / 'plant.trace.csv').read_text().splitlines()[1:]]
     published = np.sort([int(row[3]) for row in rows if row[1] == 'publish'])
-    edges = np.array([t for t, _ in client.toggles])
-    inside = (edges[:-1] >= published[0]) & (edges[1:] <= published[-1])
-    samples = np.diff(np.searchsorted(published, edges))
-    per_sample = np.where(inside & (samples > 0), np.diff(edges) / np.maximum(samples, 1), 0)
-    watched = [w for _, w in client.toggles[:-1]]
+    without, with_viewer = window_times(published, client.toggles, 0)
+    if not without:
+        raise RuntimeError('the toggled run was shorter than three windows')
+    steady = window_times(published, client.toggles, int(SETTLE_S * 1e9))
+    return {'toggled_run_s': seconds, 'toggled_pairs': len(without),
+            'toggled_ms_per_sample': [1e-6 * float(t) for t in without],
+            'toggled_viewer_ms_per_sample': [1e-6 * float(t) for t in with_viewer],
+            'toggled_over_without': paired_ratio(without, with_viewer),
+            'toggled_steady_over_without': paired_ratio(*steady)}
+
+
+def window_times(published, toggles: list, settle_ns: int) -> tuple:
+    """
+    Return the time a sample (ns) of each window with the viewer and of those beside it.
+
+    published: the plant's steady times of its samples (ns, sorted); toggles: (steady ns,
+    watching) of each change, each the start of a window; the first settle_ns of every
+    window are left out (the view opening or closing its readers). A window with the
+    viewer counts where it and a window without it on either side lie within the loop:
+    ([the mean of its neighbours' times], [its time]).
+    """
+    edges = np.array([t for t, _ in toggles])
+    starts, ends = edges[:-1] + settle_ns, edges[1:]
+    inside = (edges[:-1] >= published[0]) & (ends <= published[-1]) & (ends > starts)
+    samples = np.searchsorted(published, ends) - np.searchsorted(published, starts)
+    per_sample = np.where(inside & (samples > 0), (ends - starts) / np.maximum(samples, 1), 0)
+    watched = [w for _, w in toggles[:-1]]
     without, with_viewer = [], []
     for k in range(1, len(per_sample) - 1):   # a window with it, one without on each side
         if watched[k] and min(per_sample[k - 1:k + 2]) > 0:
             without.append((per_sample[k - 1] + per_sample[k + 1]) / 2)
             with_viewer.append(per_sample[k])
-    if not without:
-        raise RuntimeError('the toggled run was shorter than three windows')
-    return {'toggled_run_s': seconds, 'toggled_pairs': len(without),
-            'toggled_ms_per_sample': [1e-6 * float(t) for t in without],
-            'toggled_viewer_ms_per_sample': [1e-6 * float(t) for t in with_viewer],
-            'toggled_over_without': paired_ratio(without, with_viewer)}
+    return without, with_viewer
 
 
 def _print_viewer(result: dict) -> None:
@@ -453,11 +471,14 @@ def _print_viewer(result: dict) -> None:
             line += f"  {statistics.median(r['viewer_joint_states_hz'][kind]):.0f}/s"
         print(line)
     paired, low, high = r['toggled_over_without']
+    steady, steady_low, steady_high = r['toggled_steady_over_without']
     print(f"  one lockstep run of {r['toggled_run_s']:g} s, the viewer of the robot subscribed "
-          f"in every other {TOGGLE_WINDOW_S:g} s: {r['toggled_pairs']} pairs of windows, "
-          f"the time a sample with it over the windows on either side: {paired:.2f}x "
+          f"in every other {TOGGLE_WINDOW_S:g} s: {r['toggled_pairs']} windows, the time a "
+          f"sample with it over the windows on either side: {paired:.2f}x "
           f"[{low:.2f}-{high:.2f}] (goal <= 1.05x; "
-          f"{statistics.median(r['toggled_ms_per_sample']):.3f} ms a sample without)")
+          f"{statistics.median(r['toggled_ms_per_sample']):.3f} ms a sample without); "
+          f"leaving out {SETTLE_S:g} s after each change (the view opening or closing its "
+          f"readers): {steady:.2f}x [{steady_low:.2f}-{steady_high:.2f}]")
 
 
 def _print_studies(result: dict) -> None:
