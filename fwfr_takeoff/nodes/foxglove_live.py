@@ -280,11 +280,16 @@ class FoxgloveLiveNode(FwfrNode):
         `keep` of them, thinned as a topic's samples are).
         """
         angles = {tree: {} for tree in TREES}   # tree: {stamp ns: positions}
-        for tree, samples in (('measured/', measured), ('true/', true)):
-            for unpacked in map(self.states.unpack, samples):
-                if unpacked is not None:
-                    angles[tree][unpacked[0]] = unpacked[1][0]
-        stamps = list(angles['measured/']) or thin(list(angles['true/']), keep)
+        for unpacked in map(self.states.unpack, measured):
+            if unpacked is not None:
+                angles['measured/'][unpacked[0]] = unpacked[1][0]
+        if angles['measured/']:   # only the true states of those stamps are unpacked
+            true = [data for data in true if leading_stamp(data) in angles['measured/']]
+        for unpacked in map(self.states.unpack, true if angles['measured/'] else
+                            thin(true, keep)):
+            if unpacked is not None:
+                angles['true/'][unpacked[0]] = unpacked[1][0]
+        stamps = list(angles['measured/'] or angles['true/'])
         groups: dict = {}   # the trees a sample has: its stamps
         for stamp in stamps:
             trees = tuple(tree for tree in TREES if stamp in angles[tree])
