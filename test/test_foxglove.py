@@ -99,7 +99,9 @@ def test_a_lockstep_run_goes_out_thinned_in_fewer_batches(tmp_path):
     # second in 20 batches, not at 500 in 50: each batch wakes the view and its viewers
     assert 30 < len(sent) / span_s < 200 and batches / span_s < 35, \
         (len(sent), batches, span_s)
-    assert len(client.received['/tf']) == len(sent)   # one a sample, both chains in it
+    # one a sample, both chains in it (a batch or two differ: the viewer's two
+    # subscriptions reach the view one after the other)
+    assert abs(len(client.received['/tf']) - len(sent)) <= 0.05 * len(sent)
 
 
 def test_a_faster_run_is_thinned_evenly_to_the_views_rate():
@@ -125,8 +127,12 @@ def test_a_run_ahead_of_the_clock_is_taken_for_lockstep_and_real_time_is_not():
         lockstep.faster(int(4 * 0.02 * k * 1e9), now)   # four times real time
     assert lockstep.ahead
     assert lockstep.faster(0, 1.3) and not lockstep.faster(10**7, 1.9)   # a new run, slow
-    slow = RunPace()   # lockstep on a busy machine, 1.3 times real time
-    assert not slow.faster(0, 0.0) and slow.faster(int(1.3 * 0.6e9), 0.6)
+    slow = RunPace()   # lockstep on a busy machine, 1.3 times real time: two windows
+    assert not slow.faster(0, 0.0) and not slow.faster(int(1.3 * 0.6e9), 0.6)
+    assert slow.faster(int(1.3 * 1.2e9), 1.2)
+    starved = RunPace()   # real time, one batch found only a sample 0.3 s old
+    stamps = [0.0, 0.5 - 0.3, 1.0, 1.5, 2.0]
+    assert not any([starved.faster(int(t * 1e9), 0.5 * k) for k, t in enumerate(stamps)])
 
 
 def test_a_port_in_use_is_one_line_that_names_it():

@@ -108,7 +108,12 @@ def test_launch_serves_the_live_view_to_a_viewer(ros_env, tmp_path):
             launch.wait(timeout=30)
     viewer.join(timeout=30)
     assert launch.returncode == 0, output
-    assert len(viewer.received.get(ifc.JOINT_STATES, [])) > 1000, sorted(viewer.received)
+    # real time goes out whole from when the view is up (it starts beside the graph, and
+    # on a loaded machine 2 s into the 4 s run now and then: 919 samples in a CI run)
+    sent = [log_time for log_time, _ in viewer.received.get(ifc.JOINT_STATES, [])]
+    assert len(sent) > 200, sorted(viewer.received)
+    span_s = (sent[-1] - sent[0]) / 1e9
+    assert len(sent) / span_s > 0.5 * 500, (len(sent), span_s)
     assert set(viewer.received) == {ifc.JOINT_STATES}   # what it subscribed to, only
 
 

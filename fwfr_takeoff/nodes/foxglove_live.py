@@ -106,6 +106,10 @@ PARAMETERS = [
 # now and then, which slowed it further)
 FASTER_THAN_REAL_TIME = 1.25
 PACE_WINDOW_S = 0.5   # s of the steady clock over which the run's pace is measured
+# windows in a row that must be faster: in real time a batch that found only a stale
+# sample (the view starved of CPU for 0.15 s, its samples late) makes the next window look
+# faster, the one after that not
+FASTER_WINDOWS = 2
 
 
 class Watchers:
@@ -374,6 +378,7 @@ class RunPace:
 
     def __init__(self):
         self.since = None          # (steady s, stamp ns) where the window began
+        self.faster_windows = 0    # windows in a row faster than real time
         self.ahead = False
 
     def faster(self, stamp_ns, now_s: float) -> bool:
@@ -384,7 +389,9 @@ class RunPace:
             self.since = (now_s, stamp_ns)
         elif now_s - self.since[0] >= PACE_WINDOW_S:
             pace = (stamp_ns - self.since[1]) / 1e9 / (now_s - self.since[0])
-            self.ahead, self.since = pace > FASTER_THAN_REAL_TIME, (now_s, stamp_ns)
+            self.faster_windows = self.faster_windows + 1 if pace > FASTER_THAN_REAL_TIME else 0
+            self.ahead = self.faster_windows >= FASTER_WINDOWS
+            self.since = (now_s, stamp_ns)
         return self.ahead
 
 
