@@ -30,6 +30,7 @@ from ...core.logs.mcap_log import read_log
 from ...core.sim.scenario import load_scenario
 from ...core.sim.simulator import simulate, simulate_batch
 from ..launch import plant_loop
+from ..trace import read_traces
 from .common import bridge_config_with
 
 CLI = [sys.executable, '-m', 'fwfr_takeoff.tools.cli']
@@ -314,6 +315,14 @@ def paired_ratio(base, other, draws: int = 2000, seed: int = 0) -> tuple:
             float(np.percentile(medians, 95)))
 
 
+def _free_port() -> int:
+    """Return a TCP port on 127.0.0.1 that is free now (for a run's live view)."""
+    import socket
+    with socket.socket() as probe:
+        probe.bind(('127.0.0.1', 0))
+        return probe.getsockname()[1]
+
+
 def viewer(runs: int, step) -> dict:
     """
     Time lockstep paper_sim (VIEWER_RUN_S) without the live view, with it, with viewers.
@@ -326,7 +335,6 @@ def viewer(runs: int, step) -> dict:
     time of the runs is no steadier here: this VM's host steals time unseen, and what it
     steals is counted to whatever ran.)
     """
-    import socket
     from ..viewer_client import FoxgloveClient
     folder = Path(tempfile.mkdtemp(prefix='fwfr-bench-viewer-'))
     loops: dict = {kind: [] for kind in VIEWER_KINDS}
@@ -339,9 +347,7 @@ def viewer(runs: int, step) -> dict:
             args = []
             client = None
             if served:
-                with socket.socket() as probe:
-                    probe.bind(('127.0.0.1', 0))
-                    port = probe.getsockname()[1]
+                port = _free_port()
                 args = ['--foxglove', str(port)]
                 if topics:
                     client = FoxgloveClient(port, topics=None if topics == 'all' else topics)
@@ -387,12 +393,9 @@ def viewer_toggled(runs: int, folder: Path, step) -> dict:
     not. Each window with the viewer starts with its subscription (the view opens its
     readers, DDS matches them), which a viewer that stays costs once only.
     """
-    import socket
     import threading
     from ..viewer_client import FoxgloveClient
-    with socket.socket() as probe:
-        probe.bind(('127.0.0.1', 0))
-        port = probe.getsockname()[1]
+    port = _free_port()
     client = FoxgloveClient(port, topics=VIEWER_KINDS['robot'][2])
     client.start()
     done: dict = {}
@@ -412,10 +415,9 @@ def viewer_toggled(runs: int, folder: Path, step) -> dict:
             client.watching.set()
     client.join(timeout=30)
     if 'loop_s' not in done:
-        raise RuntimeError('the toggled run failed (its log: ' f'{folder / "toggled"})')
-    rows = [line.split(',') for line in
-            (folder / 'toggled' / 'nodes' / 'plant.trace.csv').read_text().splitlines()[1:]]
-    published = np.sort([int(row[3]) for row in rows if row[1] == 'publish'])
+        raise RuntimeError(f'the toggled run failed (its log: {folder / "toggled"})')
+    published = np.sort(list(read_traces(folder / 'toggled' / 'nodes')[
+        ('plant', 'publish')].values()))
     without, with_viewer = window_times(published, client.toggles, 0)
     if not without:
         raise RuntimeError('the toggled run was shorter than three windows')
