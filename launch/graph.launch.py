@@ -98,10 +98,13 @@ def _nodes(context):
         nodes.append(Node(package='fwfr_takeoff', executable=name, name=name,
                           output='screen',
                           parameters=[sim_time if name == 'trajectory' else control]))
-    if value['foxglove']:   # a viewer's: the plant does not wait for it
+    if value['foxglove']:   # a viewer's: the plant does not wait for it; it follows the
+        # recorder's log as it grows (no writer delivers to it), the topics without one
+        view = dict(shared, port=_port(value['foxglove']))
+        if record:
+            view['log'] = os.path.abspath(output)
         nodes.append(Node(package='fwfr_takeoff', executable='foxglove_live',
-                          name='foxglove_live', output='screen',
-                          parameters=[dict(shared, port=_port(value['foxglove']))]))
+                          name='foxglove_live', output='screen', parameters=[view]))
     plant = Node(package='fwfr_takeoff', executable='plant', name='plant', output='screen',
                  parameters=[*plant_files, plant_parameters])
     nodes.append(plant)

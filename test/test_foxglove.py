@@ -11,7 +11,11 @@ from rosbags.typesys import Stores, get_typestore
 
 from fwfr_takeoff.core import contract as ifc
 from fwfr_takeoff.core.sim.scenario import load_scenario
-from fwfr_takeoff.nodes.foxglove_live import RateBudget, RunPace, thin
+from fwfr_takeoff.core.logs import cdr
+from fwfr_takeoff.core.logs.cdr_fixed import leading_stamp
+from fwfr_takeoff.core.logs.runlog import open_run_log
+from fwfr_takeoff.nodes.foxglove_live import (
+    BURST_S, READER_DEPTH, LogSource, RateBudget, RunPace, thin)
 from fwfr_takeoff.ros_env import localhost_by_default
 from fwfr_takeoff.tools.commands.bench import paired_ratio, window_times
 from fwfr_takeoff.tools.launch import DomainLock
@@ -111,12 +115,33 @@ def test_a_faster_run_is_thinned_evenly_to_the_views_rate():
     assert {b - a for a, b in zip(kept, kept[1:])} == {5}   # evenly
 
 
+def spend_each(budget, times, arriving):
+    """Send what is due of what arrives at each batch's time; return the samples sent."""
+    total = 0
+    for now, count in zip(times, arriving):
+        sent = min(budget.due(now), count)
+        budget.spend(sent)
+        total += sent
+    return total
+
+
 def test_a_late_batch_timer_still_sends_the_rate_a_second():
     budget = RateBudget(500.0, now_s=0.0)
-    # a 50 Hz timer that ran every 31 ms on a busy core: 10 a batch gave 320 a second
-    sent = sum(budget.due(0.031 * k) for k in range(1, 33))   # 0.992 s
+    # a 50 Hz timer that ran every 31 ms on a busy core: 10 a batch gave 320 a second;
+    # lockstep: more arrives than is due
+    sent = spend_each(budget, [0.031 * k for k in range(1, 33)], [100] * 32)   # 0.992 s
     assert 494 <= sent <= 496, sent
     assert budget.due(0.992 + 1e-4) == 1   # a batch right after the last: at least one
+
+
+def test_a_real_time_run_that_comes_a_chunk_at_a_time_goes_out_whole():
+    budget = RateBudget(500.0, now_s=0.0)
+    # batches every 20 ms; the log's chunks land every 0.14 s with 70 samples (500 Hz)
+    times = [0.02 * k for k in range(1, 71)]
+    arriving = [70 if k % 7 == 0 else 0 for k in range(1, 71)]
+    assert spend_each(budget, times, arriving) == sum(arriving) == 700
+    # and what was not used is not kept for ever: a second later, at most BURST_S of it
+    assert budget.due(2.4) == int(500 * BURST_S)
 
 
 def test_a_run_ahead_of_the_clock_is_taken_for_lockstep_and_real_time_is_not():
@@ -133,6 +158,39 @@ def test_a_run_ahead_of_the_clock_is_taken_for_lockstep_and_real_time_is_not():
     starved = RunPace()   # real time, one batch found only a sample 0.3 s old
     stamps = [0.0, 0.5 - 0.3, 1.0, 1.5, 2.0]
     assert not any([starved.faster(int(t * 1e9), 0.5 * k) for k, t in enumerate(stamps)])
+
+
+def test_from_the_log_a_samples_measured_and_true_state_go_out_together(tmp_path):
+    """The recorder writes a few hundred of one topic, then of the other (lockstep)."""
+    path = tmp_path / 'live.mcap'
+    scenario = load_scenario('paper_sim')
+    names = ifc.joint_names(scenario.model.n)
+    source = LogSource(str(path))
+    source.follow({ifc.JOINT_STATES, ifc.TRUE_STATE})
+    assert source.take() == {ifc.JOINT_STATES: [], ifc.TRUE_STATE: []}   # no log yet
+    handed: dict = {ifc.JOINT_STATES: [], ifc.TRUE_STATE: []}
+    with open_run_log(path, scenario, 'adrc', 'test', chunk_size=4096,
+                      flush_chunks=True) as log:
+        for block in range(6):   # the true states 150 samples behind
+            for topic, first in ((ifc.JOINT_STATES, 300 * block),
+                                 (ifc.TRUE_STATE, 300 * block - 150)):
+                for k in range(max(first, 0), first + 300):
+                    log.write(topic, 2_000_000 * k, cdr.encode_joint_state(
+                        2_000_000 * k, names, [0.0, 0.0], [0.0, 0.0], [0.0, 0.0]))
+            batch = source.take()
+            stamps = {topic: [leading_stamp(d) for d in samples]
+                      for topic, samples in batch.items()}
+            assert stamps[ifc.JOINT_STATES] == stamps[ifc.TRUE_STATE]   # paired
+            for topic in handed:
+                handed[topic] += stamps[topic]
+    # up to the true states' newest (1649, but for the chunk being filled), at most
+    # READER_DEPTH a batch (of 300 a block: the newest, as a reader keeps them)
+    assert 1600 * 2_000_000 <= handed[ifc.JOINT_STATES][-1] <= 1649 * 2_000_000
+    assert len(handed[ifc.JOINT_STATES]) <= 6 * READER_DEPTH
+    rest = source.take()   # the log closed (its footer): what was held goes out
+    assert leading_stamp(rest[ifc.JOINT_STATES][-1]) == 2_000_000 * 1799
+    assert len(rest[ifc.JOINT_STATES]) <= READER_DEPTH
+    source.close()
 
 
 def test_a_port_in_use_is_one_line_that_names_it():

@@ -190,12 +190,35 @@ def test_a_guard_triggered_while_the_executor_serves_a_timer_is_served_at_once(c
     node.destroy_node()
 
 
+def test_the_live_view_follows_the_log_it_is_given_and_reads_dds_if_it_cannot(
+        context, tmp_path):
+    from types import SimpleNamespace
+    from fwfr_takeoff.nodes.foxglove_live import DdsSource, LogSource
+    notes = tmp_path / 'notes.mcap'
+    notes.write_text('not a log')
+    node = make(FoxgloveLiveNode, context, port=0, log=str(notes))
+    try:
+        assert isinstance(node.source, LogSource)
+        node.watchers.on_subscribe(None, SimpleNamespace(topic=ifc.JOINT_STATES))
+        node.follow_viewers()
+        errors = []
+        node.get_logger().error = errors.append
+        node.take_batch()   # the file is no log: one line says so, DDS from then on
+        assert isinstance(node.source, DdsSource) and set(node.source.readers) == \
+            {ifc.JOINT_STATES}
+        assert len(errors) == 1 and 'notes.mcap: not an MCAP file' in errors[0] \
+            and 'from DDS instead' in errors[0]
+    finally:
+        node.shutdown_hook()
+        node.destroy_node()
+
+
 def test_the_live_view_follows_no_clock_even_where_the_graph_runs_on_sim_time(context):
     # a lockstep plant publishes /clock each sample: following it took 9 % of a core
     node = make(FoxgloveLiveNode, context, use_sim_time=True, port=0)
     try:
         assert node.get_parameter('use_sim_time').value is False
-        for each in (node, node.reader_node):
+        for each in (node, node.source.node):   # the node and its DDS readers
             assert ifc.CLOCK not in {s.topic_name for s in each.subscriptions}
     finally:
         node.shutdown_hook()

@@ -1,11 +1,14 @@
 """
 foxglove_live: the running graph on Foxglove's WebSocket protocol (127.0.0.1 by default).
 
-Its own process beside the graph, a best-effort reader of the graph's topics while a
-viewer is subscribed to them or to what they feed (a slow viewer drops samples; it never
-holds a writer back, and with nobody watching it reads nothing). It takes what arrived,
-`view_rate_hz` times a second, from readers that no executor waits on, and sends at most
-`max_rate_hz` samples a second of each topic: a real-time run at 500 Hz goes out whole.
+Its own process beside the graph. It takes the graph's samples while a viewer is
+subscribed to them or to what they feed (with nobody watching it reads nothing), from the
+recorder's log as it grows when `log` names it (`run` and the launch file do: then no
+writer of the graph delivers to the view, and a sample comes once its chunk is written,
+0.14 s of a real-time run), else from best-effort DDS readers (a slow viewer drops
+samples; it never holds a writer back). It takes what came `view_rate_hz` times a second
+and sends at most `max_rate_hz` samples a second of each topic: a real-time run at 500 Hz
+goes out whole.
 A run whose stamps go faster than the steady clock (lockstep) is thinned evenly to
 `lockstep_rate_hz`, sent `lockstep_view_rate_hz` times a second (the log has every
 sample): lockstep goes as fast as the CPU lets it
@@ -48,6 +51,8 @@ from std_msgs.msg import Float64MultiArray
 from ..core import contract as ifc
 from ..core.logs import cdr
 from ..core.logs.cdr_fixed import JointStateLayout, leading_stamp
+from ..core.logs.tail import LogTail
+from ..core.logs.mcap_log import LogError
 from ..core.logs.robot_frames import (ROBOT_DESCRIPTION, TF, TF_STATIC, TREES,
                                       joint_transforms, tip_transform)
 from ..scheduling import set_nice
@@ -85,6 +90,10 @@ PARAMETERS = [
     ('host', '127.0.0.1', 'address the WebSocket server listens on (127.0.0.1: this machine '
      'only)', lambda v: None if isinstance(v, str) and v else 'must be a host name or address'),
     ('port', 8765, 'TCP port of the WebSocket server (Foxglove\'s default 8765)', _port),
+    ('log', '', 'the MCAP file the run\'s recorder writes: the view takes the graph\'s samples '
+     'from it as it grows (then no writer of the graph delivers to the view; `run` and the '
+     'launch file set it); "" = read the topics from DDS',
+     lambda v: None if isinstance(v, str) else 'must be a file path or ""'),
     ('view_rate_hz', 50.0, 'how often the view takes what arrived from the graph and sends '
      'it (Hz)', lambda v: None if math.isfinite(v) and 1.0 <= v <= 500.0
      else 'must be 1..500 Hz'),
@@ -110,6 +119,14 @@ PACE_WINDOW_S = 0.5   # s of the steady clock over which the run's pace is measu
 # sample (the view starved of CPU for 0.15 s, its samples late) makes the next window look
 # faster, the one after that not
 FASTER_WINDOWS = 2
+# what a batch may send beyond its rate, of what earlier batches left (s of the rate): a
+# chunk of the log that comes at once, 0.14 s of a real-time run
+BURST_S = 0.25
+# what the log's reader holds of a topic ahead of the others: the recorder wrote 1.6 s of
+# a lockstep run's /joint_states before their true states here (800 samples)
+HELD_SAMPLES = 2000
+# s without growth of the log after which the samples held for the other topics go out
+RELEASE_S = 0.3
 
 
 class Watchers:
@@ -182,13 +199,9 @@ class FoxgloveLiveNode(FwfrNode):
         self.late = 0
         self.theta1_offset = 0.0   # θ1 - θ10 of the newest /joint_states (deg)
         # the graph's topics are read only while a viewer takes them or what they feed: with
-        # nobody watching, reading every sample took CPU from the graph on 2 cores. Their
-        # readers live on a node no executor spins, so a sample wakes nobody: the batch
-        # timer takes them.
-        self.reader_node = rclpy.create_node('foxglove_live_readers', context=self.context,
-                                             start_parameter_services=False,
-                                             parameter_overrides=NO_SIM_TIME)
-        self.readers: dict = {}
+        # nobody watching, reading every sample took CPU from the graph on 2 cores
+        self.source = LogSource(self.node_parameters['log']) if self.node_parameters['log'] \
+            else DdsSource(self.context)
         self.watched: set = set()
         self.budget = RateBudget(self.node_parameters['max_rate_hz'], time.monotonic())
         self.pace = RunPace()
@@ -211,18 +224,22 @@ class FoxgloveLiveNode(FwfrNode):
         Batches run while anything is watched; a new viewer gets the robot at once.
         """
         self.watched = self.watchers.watched()
-        for topic in VIEWED:
-            needed = topic in self.watched or any(c in self.watched for c in FEEDS.get(topic, ()))
-            if needed and topic not in self.readers:
-                self.open_reader(topic)
-            elif not needed and topic in self.readers:
-                self.reader_node.destroy_subscription(self.readers.pop(topic))
+        self.source.follow(self.needed())
+        # from the log, the run's last samples come after its end (the recorder's lag and
+        # its chunk): the view exits once it has handed out the last (within 1 s)
+        following_log = isinstance(self.source, LogSource) and ifc.JOINT_STATES in self.needed()
+        self.samples_handled = (self.samples_handled or 0) if following_log else None
         if not self.watched:
             self.deadline_ns = None
             return
         self.send_description()
         if self.deadline_ns is None:
             self.deadline_ns = time.monotonic_ns() + self.period_ns
+
+    def needed(self) -> set:
+        """Return the graph topics that the watched channels are or are computed from."""
+        return {topic for topic in VIEWED if topic in self.watched or any(
+            channel in self.watched for channel in FEEDS.get(topic, ()))}
 
     def on_deadline(self) -> None:
         """Send a batch (LeanSpin calls this at self.deadline_ns), the robot every second."""
@@ -234,28 +251,35 @@ class FoxgloveLiveNode(FwfrNode):
         if now - self.described_ns >= 1_000_000_000:
             self.send_description()
 
-    def open_reader(self, topic: str) -> None:
-        """Read `topic` from now on (best effort, its newest samples kept until a batch)."""
-        self.readers[topic] = self.reader_node.create_subscription(
-            VIEWED[topic], topic, lambda data: None, BEST_EFFORT, raw=True)
-
     def take_batch(self) -> None:
         """Send what each reader holds, its frames and signals (one batch)."""
         now = time.monotonic()
-        arrived = {topic: _take_all(reader) for topic, reader in self.readers.items()}
-        stamped = next((samples[-1] for topic, samples in arrived.items()
-                        if samples and topic in STAMPED), None)
-        lockstep = stamped is not None and self.pace.faster(leading_stamp(stamped), now)
+        try:
+            arrived = self.source.take()
+        except LogError as exc:   # a log this view cannot follow: the topics from DDS then
+            self.get_logger().error(f'{exc}: reading the topics from DDS instead')
+            self.source.close()
+            self.source = DdsSource(self.context)
+            self.source.follow(self.needed())
+            return
+        # the run's pace from one topic's stamps (each topic's own go forward)
+        paced = next((arrived[topic] for topic in STAMPED if topic in arrived), [])
+        lockstep = self.pace.faster(leading_stamp(paced[-1]) if paced else None, now)
         self.budget.rate_hz = self.node_parameters[
             'lockstep_rate_hz' if lockstep else 'max_rate_hz']
         self.period_ns = int(1e9 / self.node_parameters[
             'lockstep_view_rate_hz' if lockstep else 'view_rate_hz'])
         keep = self.budget.due(now)
         taken = {topic: thin(samples, keep) for topic, samples in arrived.items()}
+        self.budget.spend(max((len(taken[topic]) for topic in STAMPED if topic in taken),
+                              default=0))
         for topic, samples in taken.items():
             channel = self.channels[topic]
             for data in samples:
                 channel.log(data)
+        if self.samples_handled is not None and arrived.get(ifc.JOINT_STATES):
+            self.samples_handled = 1 + round(leading_stamp(arrived[ifc.JOINT_STATES][-1])
+                                             / self.scenario.sample_period_ns)
         if ifc.DIAGNOSTICS in taken:
             self.count_late(taken[ifc.DIAGNOSTICS])
         offsets = self.theta1_offsets(taken.get(ifc.JOINT_STATES, []))
@@ -350,7 +374,7 @@ class FoxgloveLiveNode(FwfrNode):
 
     def shutdown_hook(self):
         self.server.stop()
-        self.reader_node.destroy_node()
+        self.source.close()
 
 
 class RateBudget:
@@ -359,18 +383,24 @@ class RateBudget:
 
     `rate_hz` a second of the time since the previous batch, not a fixed share of the batch
     timer's period (a timer that ran late on a busy core, 10 a batch at 50 Hz, gave 370-410
-    samples a second in lockstep).
+    samples a second in lockstep), and what earlier batches left unsent, up to BURST_S of
+    it: samples that come a chunk of the log at a time (0.14 s of a real-time run) go out
+    whole with the batch that finds them.
     """
 
     def __init__(self, rate_hz: float, now_s: float):
         self.rate_hz, self.last_s, self.owed = rate_hz, now_s, 0.0
 
     def due(self, now_s: float) -> int:
-        """Return the samples due at steady time now_s (s), at least 1; the rest carried."""
-        due = self.rate_hz * (now_s - self.last_s) + self.owed
-        keep = max(1, int(due))
-        self.last_s, self.owed = now_s, min(due - keep, 1.0)
-        return keep
+        """Return the samples due at steady time now_s (s), at least 1 (spend: those sent)."""
+        self.owed = min(self.owed + self.rate_hz * (now_s - self.last_s),
+                        self.rate_hz * BURST_S)
+        self.last_s = now_s
+        return max(1, math.ceil(self.owed))   # 69.99... of a chunk of 70 at 500 Hz: 70
+
+    def spend(self, sent: int) -> None:
+        """Take the samples a batch sent (of its fullest topic) from what is due."""
+        self.owed = max(-1.0, self.owed - sent)
 
 
 class RunPace:
@@ -401,6 +431,98 @@ def thin(samples: list, keep: int) -> list:
         return samples
     step = len(samples) / keep
     return [samples[len(samples) - 1 - int(i * step)] for i in reversed(range(keep))]
+
+
+class DdsSource:
+    """
+    The graph's topics from DDS: a best-effort reader of each topic a viewer needs.
+
+    The readers live on a node no executor spins, so a sample wakes nobody: each batch
+    takes what they hold (the newest READER_DEPTH).
+    """
+
+    def __init__(self, context):
+        self.node = rclpy.create_node('foxglove_live_readers', context=context,
+                                      start_parameter_services=False,
+                                      parameter_overrides=NO_SIM_TIME)
+        self.readers: dict = {}
+
+    def follow(self, topics: set) -> None:
+        """Read these topics from now on (best effort); stop reading the others."""
+        for topic in VIEWED:
+            if topic in topics and topic not in self.readers:
+                self.readers[topic] = self.node.create_subscription(
+                    VIEWED[topic], topic, lambda data: None, BEST_EFFORT, raw=True)
+            elif topic not in topics and topic in self.readers:
+                self.node.destroy_subscription(self.readers.pop(topic))
+
+    def take(self) -> dict:
+        """{topic: [CDR bytes]} of what arrived since the last take, oldest first."""
+        return {topic: _take_all(reader) for topic, reader in self.readers.items()}
+
+    def close(self) -> None:
+        self.node.destroy_node()
+
+
+class LogSource:
+    """
+    The graph's topics from the recorder's log as it grows (core/logs/tail).
+
+    No writer of the graph delivers a sample to the view: on 2 cores a viewer of the robot
+    cost lockstep 1.04x [1.03-1.06] with the view reading DDS, 0.99x [0.98-1.00] with it
+    reading the log (docs: Logs). A sample comes once its chunk is written (0.14 s of a
+    real-time run at 500 Hz). The recorder writes what it takes of one topic, then of the
+    next (in lockstep up to 800 of each), so the stamped topics are handed out up to the
+    newest stamp that each of them has reached: a sample's measured and true state go in
+    the same batch. What grew while nobody watched is stale; a batch hands out at most
+    READER_DEPTH of a topic, the newest, as a reader keeps them.
+    """
+
+    def __init__(self, path: str):
+        self.tail = LogTail(path)
+        self.held: dict = {}     # stamped topic -> [(stamp ns, CDR)] not handed out yet
+        self.newest: dict = {}   # stamped topic -> its newest stamp read (ns)
+        self.grown_s = 0.0       # steady time the log last grew (s)
+        self.stale = False       # the log's growth up to now is not to be handed out
+
+    def follow(self, topics: set) -> None:
+        """Take these topics from the log's growth from now on."""
+        if topics and not self.tail.topics:   # what grew while nobody watched is stale
+            self.stale = True
+            self.held, self.newest = {}, {}
+        self.tail.topics = set(topics)
+        self.held = {topic: self.held.get(topic, []) for topic in STAMPED if topic in topics}
+
+    def take(self) -> dict:
+        """{topic: [CDR bytes]} of the log's growth since the last take, oldest first."""
+        arrived: dict = {topic: [] for topic in self.tail.topics}
+        now = time.monotonic()
+        if self.stale:
+            self.tail.read()
+            self.stale = False
+        for topic, _, data in self.tail.read():
+            self.grown_s = now
+            if topic in self.held:
+                stamp = leading_stamp(data)
+                self.held[topic].append((stamp, data))
+                self.newest[topic] = stamp
+            else:
+                arrived[topic].append(data)
+        # up to the stamp that every stamped topic read so far has reached; all of them once
+        # the log has stopped growing (the run's end, or a topic that stopped)
+        until = min((self.newest[topic] for topic in self.held if topic in self.newest),
+                    default=None) if now - self.grown_s < RELEASE_S and not self.tail.ended \
+            else None
+        for topic, samples in self.held.items():
+            cut = len(samples) if until is None else next(
+                (k for k, (stamp, _) in enumerate(samples) if stamp > until), len(samples))
+            cut = max(cut, len(samples) - HELD_SAMPLES)
+            arrived[topic] = [data for _, data in samples[:cut]]
+            del samples[:cut]
+        return {topic: samples[-READER_DEPTH:] for topic, samples in arrived.items()}
+
+    def close(self) -> None:
+        self.tail.close()
 
 
 def _take_all(reader) -> list:

@@ -390,8 +390,8 @@ def viewer_toggled(runs: int, folder: Path, step) -> dict:
     mean time a sample of the windows without it on either side (a host that slows or
     speeds up over the three shifts the mean as it shifts the middle), by paired_ratio.
     Neighbouring windows share the host's minute, which runs taken one after the other do
-    not. Each window with the viewer starts with its subscription (the view opens its
-    readers, DDS matches them), which a viewer that stays costs once only.
+    not. Each window with the viewer starts with its subscription (the view starts to read
+    the log), which a viewer that stays costs once only.
     """
     import threading
     from ..viewer_client import FoxgloveClient

@@ -133,8 +133,10 @@ def cmd_run(args) -> int:
         for name in ('plant', 'gpi_observer', 'controller'):
             graph_parameters[name]['trace_file'] = str(
                 (out_dir / 'nodes' / f'{name}.trace.csv').resolve())
-    if args.foxglove is not None:   # the view reads the graph only while a viewer watches:
-        graph_parameters['foxglove_live'] = {'port': args.foxglove}   # nothing to wait for
+    if args.foxglove is not None:   # the view reads the graph only while a viewer watches
+        # (nothing to wait for), and from the recorder's log: no writer delivers to it
+        graph_parameters['foxglove_live'] = {'port': args.foxglove,
+                                             'log': str(log_path.resolve())}
     if args.hardware:   # the same graph with the Nucleo (or its emulator) as the plant
         bridge = P.read_parameter_file(hardware_config_path(args.bridge_config))
         graph_parameters['plant'].update(nest(bridge), backend='serial', realtime=True)
