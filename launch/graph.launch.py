@@ -45,7 +45,8 @@ ARGUMENTS = {
     'rt_priority': ('40', 'real time: SCHED_FIFO priority of plant, gpi_observer and '
                     'controller (0 = the ordinary scheduler; refused by the OS: a warning)'),
     'foxglove': ('', 'serve the running graph to Foxglove on ws://127.0.0.1:<this port> '
-                 '(node foxglove_live, best effort; "" = no live view)'),
+                 '(node foxglove_live: the log as the recorder writes it, DDS with '
+                 'record:=false; "" = no live view)'),
 }
 
 
@@ -100,7 +101,8 @@ def _nodes(context):
                           parameters=[sim_time if name == 'trajectory' else control]))
     if value['foxglove']:   # a viewer's: the plant does not wait for it; it follows the
         # recorder's log as it grows (no writer delivers to it), the topics without one
-        view = dict(shared, port=_port(value['foxglove']))
+        view = dict(shared, port=_port(value['foxglove']),
+                    pace='real_time' if realtime else 'lockstep')
         if record:
             view['log'] = os.path.abspath(output)
         nodes.append(Node(package='fwfr_takeoff', executable='foxglove_live',

@@ -193,21 +193,37 @@ def test_from_the_log_a_samples_measured_and_true_state_go_out_together(tmp_path
     source.close()
 
 
-def test_a_port_in_use_is_one_line_that_names_it():
+def with_port_in_use(command) -> tuple:
+    """Run command(port) (its argv) in a domain of its own, a listener on that port."""
     with socket.socket() as taken:
         taken.bind(('127.0.0.1', 0))
         taken.listen()
         port = taken.getsockname()[1]
         lock = DomainLock()
         env = localhost_by_default(dict(os.environ, ROS_DOMAIN_ID=str(lock.domain)))
-        done = subprocess.run([sys.executable, '-m', 'fwfr_takeoff.nodes.foxglove_live',
-                               '--ros-args', '-p', 'scenario.name:=paper_sim',
-                               '-p', f'port:={port}'], capture_output=True, text=True,
-                              env=env, timeout=120)
+        done = subprocess.run(command(port), capture_output=True, text=True, env=env,
+                              timeout=300)
         lock.close()
+    return port, done
+
+
+def test_a_port_in_use_is_one_line_that_names_it():
+    port, done = with_port_in_use(lambda port: [
+        sys.executable, '-m', 'fwfr_takeoff.nodes.foxglove_live', '--ros-args',
+        '-p', 'scenario.name:=paper_sim', '-p', f'port:={port}'])
     errors = [line for line in done.stderr.splitlines() if line.startswith('[ERROR]')]
     assert done.returncode == 2 and len(errors) == 1, done.stderr
     assert f'cannot serve on 127.0.0.1:{port}' in errors[0] and 'in use' in errors[0]
+
+
+def test_a_run_whose_view_cannot_serve_says_so_and_goes_on(tmp_path):
+    _, run = with_port_in_use(lambda port: CLI + [
+        'run', 'paper_sim', '--foxglove', str(port), '--set', 'timing.duration=1',
+        '--no-plots', '-o', str(tmp_path)])
+    assert run.returncode == 0, run.stdout + run.stderr
+    assert 'Foxglove: the live view is not serving' in run.stdout
+    assert 'completed upright' in run.stdout and 'fault:' not in run.stdout
+    assert 'live view: node foxglove_live exited (code 2)' in run.stdout
 
 
 def test_bench_times_the_view_against_the_graph_without_it():

@@ -9,7 +9,8 @@ writer of the graph delivers to the view, and a sample comes once its chunk is w
 samples; it never holds a writer back). It takes what came `view_rate_hz` times a second
 and sends at most `max_rate_hz` samples a second of each topic: a real-time run at 500 Hz
 goes out whole.
-A run whose stamps go faster than the steady clock (lockstep) is thinned evenly to
+A lockstep run (`pace`, which `run` and the launch file set; "auto": its stamps go faster
+than the steady clock) is thinned evenly to
 `lockstep_rate_hz`, sent `lockstep_view_rate_hz` times a second (the log has every
 sample): lockstep goes as fast as the CPU lets it
 (its processes took 1.4 of the 2 cores here over a run, start-up included), so what the
@@ -59,6 +60,7 @@ from ..scheduling import set_nice
 from .common import FwfrNode, NodeStartError, run
 
 SIGNALS = '/fwfr/view/signals'
+PACES = ('auto', 'lockstep', 'real_time')
 VIEWER_NICE = 10   # below the graph and the recorder, still given a share of a busy core
 VIEWED = {ifc.JOINT_STATES: JointState, ifc.TRUE_STATE: JointState,
           ifc.JOINT_COMMANDS: JointState, ifc.REFERENCE: JointState,
@@ -108,6 +110,11 @@ PARAMETERS = [
      'real time (Hz): each batch wakes the view, the SDK\'s sender and every viewer, which '
      'lockstep pays for',
      lambda v: None if math.isfinite(v) and 1.0 <= v <= 500.0 else 'must be 1..500 Hz'),
+    ('pace', 'auto', 'how the run goes: "lockstep" or "real_time" (`run` and the launch '
+     'file say which), "auto" = from its stamps against the steady clock (a log\'s samples '
+     'come a block at a time when the recorder lags: its stamps then jump, and a busy '
+     'lockstep run read from one was taken for real time)',
+     lambda v: None if v in PACES else f'must be one of {", ".join(PACES)}'),
 ]
 # a run is taken for lockstep when its stamps go this much faster than the steady clock
 # (real time: 1, within the newest sample's delivery delay; lockstep on 2 cores: 3-6 in a
@@ -264,7 +271,9 @@ class FoxgloveLiveNode(FwfrNode):
             return
         # the run's pace from one topic's stamps (each topic's own go forward)
         paced = next((arrived[topic] for topic in STAMPED if topic in arrived), [])
-        lockstep = self.pace.faster(leading_stamp(paced[-1]) if paced else None, now)
+        pace = self.node_parameters['pace']
+        lockstep = pace == 'lockstep' or pace == 'auto' and self.pace.faster(
+            leading_stamp(paced[-1]) if paced else None, now)
         self.budget.rate_hz = self.node_parameters[
             'lockstep_rate_hz' if lockstep else 'max_rate_hz']
         self.period_ns = int(1e9 / self.node_parameters[

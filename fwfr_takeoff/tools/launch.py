@@ -128,12 +128,14 @@ class Graph:
         return self.processes[name].log_path.read_text(errors='replace')
 
     def wait_for_log(self, name: str, text: str, timeout: float = 30.0) -> bool:
-        """Wait until node `name` has logged `text`; False after timeout (s)."""
+        """Wait until node `name` has logged `text`; False after timeout (s) or its exit."""
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
             if text in self.log(name):
                 return True
-            time.sleep(0.1)
+            if self.processes[name].process.poll() is not None:
+                return text in self.log(name)
+            time.sleep(0.05)
         return False
 
     def stop(self, timeout: float = 5.0) -> dict:

@@ -41,6 +41,9 @@ DEATH_POLICY = {
     'foxglove_live': ('go on', 'go on'),     # a viewer: the run does not need it
 }
 RECORDER_RESTARTS = 3
+# what the live view logs once its server is up (nodes/foxglove_live.py), and how long the
+# run waits for it (s)
+VIEW_SERVING, VIEW_START_S = 'serving the graph to Foxglove on', 30.0
 
 
 def control_path(scenario) -> tuple:
@@ -64,6 +67,7 @@ class _RunWatch:
         self.graph, self.realtime, self.started = graph, realtime, started
         self.segments = [log_path]
         self.events: list = []
+        self.viewer_events: list = []   # the live view's: the run does not need it
         self.handled: set = set()
         self.sample = 0
 
@@ -91,9 +95,11 @@ class _RunWatch:
                 what += f'; not restarted again (after {RECORDER_RESTARTS} restarts)'
             elif name in ('gpi_observer', 'controller'):
                 what += '; the plant\'s command timeout zeroes the torques'
+            elif name == 'foxglove_live':
+                what += '; the run goes on without the live view'
             else:
                 what += '; the controller keeps the trajectory it holds'
-            self.events.append(what)
+            (self.viewer_events if name == 'foxglove_live' else self.events).append(what)
             print(f'fwfr-takeoff: warning: {what}', file=sys.stderr)
         return None
 
@@ -135,8 +141,9 @@ def cmd_run(args) -> int:
                 (out_dir / 'nodes' / f'{name}.trace.csv').resolve())
     if args.foxglove is not None:   # the view reads the graph only while a viewer watches
         # (nothing to wait for), and from the recorder's log: no writer delivers to it
-        graph_parameters['foxglove_live'] = {'port': args.foxglove,
-                                             'log': str(log_path.resolve())}
+        graph_parameters['foxglove_live'] = {
+            'port': args.foxglove, 'log': str(log_path.resolve()),
+            'pace': 'real_time' if args.realtime or args.hardware else 'lockstep'}
     if args.hardware:   # the same graph with the Nucleo (or its emulator) as the plant
         bridge = P.read_parameter_file(hardware_config_path(args.bridge_config))
         graph_parameters['plant'].update(nest(bridge), backend='serial', realtime=True)
@@ -161,8 +168,14 @@ def cmd_run(args) -> int:
             graph.start(name)
         if args.foxglove is not None:
             graph.start('foxglove_live')
-            print(f'  Foxglove: ws://127.0.0.1:{args.foxglove} (the layout: '
-                  'config/foxglove_layout.json)')
+            # the plant starts once the view serves: its start-up (0.5 s of CPU, the SDK
+            # and rclpy) had slowed a lockstep run's first second on 2 cores
+            if graph.wait_for_log('foxglove_live', VIEW_SERVING, timeout=VIEW_START_S):
+                print(f'  Foxglove: ws://127.0.0.1:{args.foxglove} (the layout: '
+                      'config/foxglove_layout.json)')
+            else:
+                print(f"  Foxglove: the live view is not serving (its log: "
+                      f"{graph.processes['foxglove_live'].log_path}); the run goes on")
         plant = graph.start('plant', capture_stdout=True)
         lines: queue.Queue = queue.Queue()
         threading.Thread(target=_plant_lines, args=(plant.process.stdout, lines),
@@ -197,7 +210,7 @@ def cmd_run(args) -> int:
         signal.signal(signal.SIGTERM, previous)
     plant_code = codes.get('plant')
     for name, code in codes.items():
-        if name in ('plant', 'recorder') or code in (0, -2, 130):
+        if name in ('plant', 'recorder', 'foxglove_live') or code in (0, -2, 130):
             continue
         if code == -signal.SIGKILL:   # stateless; only its exit hung after the run
             print(f'fwfr-takeoff: warning: node {name} did not stop on SIGINT/SIGTERM and was '
@@ -255,6 +268,8 @@ def cmd_run(args) -> int:
                   f'/nucleo.trace.csv`, then `fwfr-takeoff trace {out_dir}`)')
     for event in watch.events:
         print(f'  fault: {event}')
+    for event in watch.viewer_events:   # not a fault of the run: its result stands
+        print(f'  live view: {event}')
     if not args.no_plots:
         from ..plots import plot_run
         for path in plot_run(log_path, out_dir):
@@ -330,9 +345,9 @@ def register(sub) -> None:
     p.add_argument('--foxglove', type=int, nargs='?', const=8765, metavar='PORT',
                    help='serve the running graph to Foxglove on ws://127.0.0.1:PORT (default '
                         '8765): its topics, the robot\'s URDF and frames, the signals to '
-                        'watch (node foxglove_live, its own process, best effort; at most '
-                        '500 samples a second of each topic, 100 while the run goes faster '
-                        'than real time)')
+                        'watch (node foxglove_live, its own process, reading the log as the '
+                        'recorder writes it; at most 500 samples a second of each topic, 100 '
+                        'while the run goes faster than real time)')
     p.add_argument('--hardware', metavar='PORT',
                    help='the plant is the Nucleo on this serial port (or the port '
                         '`fwfr-takeoff nucleo-emulator` printed): real time, backend serial')
