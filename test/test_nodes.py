@@ -205,7 +205,7 @@ def test_the_live_view_follows_the_log_it_is_given_and_reads_dds_if_it_cannot(
         node.get_logger().error = errors.append
         node.take_batch()   # the file is no log: one line says so, DDS from then on
         assert isinstance(node.source, DdsSource) and set(node.source.readers) == \
-            {ifc.JOINT_STATES}
+            {ifc.JOINT_STATES} and node.samples_handled is None
         assert len(errors) == 1 and 'notes.mcap: not an MCAP file' in errors[0] \
             and 'from DDS instead' in errors[0]
     finally:

@@ -267,7 +267,7 @@ class FoxgloveLiveNode(FwfrNode):
             self.get_logger().error(f'{exc}: reading the topics from DDS instead')
             self.source.close()
             self.source = DdsSource(self.context)
-            self.source.follow(self.needed())
+            self.follow_viewers()   # its readers, and no waiting for the log at the end
             return
         # the run's pace from one topic's stamps (each topic's own go forward)
         paced = next((arrived[topic] for topic in STAMPED if topic in arrived), [])
@@ -513,6 +513,8 @@ class LogSource:
             self.grown_s = now
             if topic in self.held:
                 stamp = leading_stamp(data)
+                if stamp is None:   # too short to hold a stamp: no sample
+                    continue
                 self.held[topic].append((stamp, data))
                 self.newest[topic] = stamp
             else:
