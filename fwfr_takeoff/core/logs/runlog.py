@@ -25,6 +25,12 @@ from .mcap_log import LogError, LogWriter
 from .robot_frames import write_robot
 
 
+def segment_name(path, k: int) -> Path:
+    """Return the file of segment k of the log `path` (1: `path` itself, k: <stem>.<k>.mcap)."""
+    path = Path(path)
+    return path if k == 1 else path.with_name(f'{path.stem}.{k}{path.suffix}')
+
+
 def segment_path(path, run_started: float) -> Path:
     """
     Return the file a recorder (re)started during a run writes to.
@@ -38,7 +44,7 @@ def segment_path(path, run_started: float) -> Path:
         return path
     k = 2
     while True:
-        candidate = path.with_name(f'{path.stem}.{k}{path.suffix}')
+        candidate = segment_name(path, k)
         if not candidate.exists() or candidate.stat().st_mtime < run_started:
             return candidate
         k += 1

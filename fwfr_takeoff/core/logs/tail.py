@@ -23,6 +23,7 @@ from pathlib import Path
 from mcap.opcode import Opcode
 
 from .mcap_log import LogError
+from .runlog import segment_name
 
 MAGIC = b'\x89MCAP0\r\n'
 RECORD_HEAD = struct.Struct('<BQ')      # opcode, content length (bytes)
@@ -55,9 +56,7 @@ class LogTail:
 
     @property
     def path(self) -> Path:
-        if self.segment == 1:
-            return self.first
-        return self.first.with_name(f'{self.first.stem}.{self.segment}{self.first.suffix}')
+        return segment_name(self.first, self.segment)
 
     def read(self) -> list:
         """Return [(topic, log time ns, CDR bytes)] completed since the last read, oldest first."""
@@ -121,8 +120,7 @@ class LogTail:
 
     def _follow_next_segment(self) -> None:
         """Go on in the next segment once it exists, written since this one was opened."""
-        following = self.first.with_name(
-            f'{self.first.stem}.{self.segment + 1}{self.first.suffix}')
+        following = segment_name(self.first, self.segment + 1)
         try:
             if following.stat().st_mtime >= self._opened_at:
                 self._restart(self.segment + 1)
